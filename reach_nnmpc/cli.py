@@ -1,0 +1,54 @@
+"""The ``reach-nnmpc`` command: bench tools, simulator, data collection, training, evaluation, demo, replay.
+
+Each sub-command lives in its own module under ``reach_nnmpc.commands`` with a ``register(subparsers)`` function, so
+this file stays a table of contents and importing it stays cheap (torch, mujoco and rclpy load only when used).
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+from collections.abc import Sequence
+
+# (module under reach_nnmpc.commands, command name): one line per sub-command.
+COMMANDS: tuple[tuple[str, str], ...] = (
+    ("sim", "sim"),
+    ("arm", "arm"),
+    ("collect", "collect"),
+    ("train", "train"),
+    ("evaluate", "eval"),
+    ("bench", "bench"),
+    ("demo", "demo"),
+    ("replay", "replay"),
+)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="reach-nnmpc", description=__doc__.splitlines()[0])
+    subparsers = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    for module_name, command in COMMANDS:
+        try:
+            module = importlib.import_module(f"reach_nnmpc.commands.{module_name}")
+        except ModuleNotFoundError as exc:
+            if exc.name != f"reach_nnmpc.commands.{module_name}":
+                raise
+            continue  # a command not built yet
+        module.register(subparsers, command)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except KeyboardInterrupt:
+        return 130
+    except (OSError, ValueError) as exc:  # clear one-line errors for the user's mistakes (bad port, bad file)
+        print(f"reach-nnmpc {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,83 @@
+"""Per-joint constants of the Reach Alpha 5: device ids, torque<->current conversion and limits.
+
+Defaults come from ../shared/reference/reach-alpha5-physics.md (datasheet "DS" Table 4 for Kt, Gr and eta; RDML
+joint_limits.yaml for position limits). Every value can be overridden from parameters (config/*.yaml).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, replace
+
+
+@dataclass(frozen=True, slots=True)
+class JointSpec:
+    """One actuator. Rotary joints are in rad, rad/s and N·m; the jaws in the arm's native mm and mm/s."""
+
+    name: str
+    device_id: int
+    kt: float  # motor torque constant [N·m/A]
+    gear_ratio: float
+    efficiency: float  # gearbox efficiency applied to the torque<->current map (1.0 = ideal, E2's convention)
+    current_limit_ma: float  # |I| sent to the arm is clamped to this
+    position_min: float
+    position_max: float
+    velocity_limit: float
+    prismatic: bool = False  # the jaws: reported in mm, published in m
+
+    @property
+    def torque_per_amp(self) -> float:
+        """Output torque per ampere of quadrature current [N·m/A]."""
+        return self.kt * self.gear_ratio * self.efficiency
+
+    @property
+    def torque_limit(self) -> float:
+        """The output torque that the current limit allows [N·m]."""
+        return self.current_limit_ma / 1000.0 * self.torque_per_amp
+
+    def torque_to_current_ma(self, torque_nm: float) -> float:
+        """mA = τ / (Kt·Gr·η) · 1000, clamped to ±current_limit_ma. Raises on NaN/inf."""
+        if not math.isfinite(torque_nm):
+            raise ValueError(f"{self.name}: non-finite torque {torque_nm!r}")
+        current = torque_nm / self.torque_per_amp * 1000.0
+        return max(-self.current_limit_ma, min(self.current_limit_ma, current))
+
+    def current_ma_to_torque(self, current_ma: float) -> float:
+        """The torque a measured current corresponds to, by the same linear map (friction not included)."""
+        return current_ma / 1000.0 * self.torque_per_amp
+
+
+# Kt / Gr / eta: DS Table 4 (E, D, C share one actuator type; B and the jaws another).
+# Current limits: user safety clamps chosen so the torque limit matches the simulator's saturation
+# (physics ref §5.1: 9 N·m for E/D/C at 20.2 N·m/A -> 450 mA; B about 0.6 N·m at 7.10 N·m/A -> 85 mA).
+# Position limits: RDML joint_limits.yaml, with D's lower limit at 0 (ALPHA: "true lower limit is 0").
+ALPHA5_JOINTS: tuple[JointSpec, ...] = (
+    JointSpec("axis_e", 0x05, 0.0134, 1754.4, 0.86, 450.0, 0.0, 6.10, 0.5236),
+    JointSpec("axis_d", 0x04, 0.0134, 1754.4, 0.86, 450.0, 0.0, 3.49, 0.5236),
+    JointSpec("axis_c", 0x03, 0.0134, 1754.4, 0.86, 450.0, 0.0, 3.22, 0.5236),
+    JointSpec("axis_b", 0x02, 0.0271, 340.4, 0.77, 85.0, 0.0, 3.22, 0.8727),
+    JointSpec("axis_a", 0x01, 0.0271, 348.7, 0.77, 100.0, 0.0, 15.0, 3.0, prismatic=True),
+)
+
+CONTROLLED_JOINTS: tuple[str, ...] = ("axis_e", "axis_d", "axis_c", "axis_b")
+"""The seed paper's joints 1-4 (base, shoulder, elbow, wrist rotate); the jaws are not controlled."""
+
+
+def joint_by_name(name: str, joints: Sequence[JointSpec] = ALPHA5_JOINTS) -> JointSpec:
+    for joint in joints:
+        if joint.name == name:
+            return joint
+    raise KeyError(f"unknown joint {name!r}; known: {[j.name for j in joints]}")
+
+
+def with_overrides(joint: JointSpec, **changes: float) -> JointSpec:
+    """A copy of ``joint`` with some constants replaced (from parameters), validated."""
+    updated = replace(joint, **changes)  # type: ignore[arg-type]
+    for key in ("kt", "gear_ratio", "efficiency", "current_limit_ma"):
+        value = getattr(updated, key)
+        if not (math.isfinite(value) and value > 0):
+            raise ValueError(f"{joint.name}.{key} must be a positive number, got {value!r}")
+    if updated.efficiency > 1.0:
+        raise ValueError(f"{joint.name}.efficiency must be <= 1, got {updated.efficiency}")
+    return updated
