@@ -45,6 +45,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         return int(args.func(args) or 0)
     except KeyboardInterrupt:
         return 130
+    except BrokenPipeError:  # `reach-nnmpc arm watch --json | head`: the reader is done, so are we
+        sys.stderr.close()
+        return 0
     except (OSError, ValueError) as exc:  # clear one-line errors for the user's mistakes (bad port, bad file)
         print(f"reach-nnmpc {args.command}: error: {exc}", file=sys.stderr)
         return 2

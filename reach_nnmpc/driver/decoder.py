@@ -80,6 +80,7 @@ class StreamDecoder:
         self._buffer.clear()
 
     def _decode_chunk(self, chunk: bytes) -> Packet | None:
+        packet: Packet | None
         try:
             packet = decode_frame(chunk)
         except DecodeError as first_error:

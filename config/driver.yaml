@@ -1,0 +1,18 @@
+# driver_node parameters. `/**/driver_node:` matches the node in any namespace (ros2-conventions.md §1.1).
+/**/driver_node:
+  ros__parameters:
+    port: /dev/ttyUSB0
+    baud: 115200
+    rate_hz: 20.0
+    joints: [axis_e, axis_d, axis_c, axis_b]   # effort command order; axis_a (jaws) is reported, not controlled
+    publish_jaws: true
+    command_timeout: 0.25        # s without an effort command -> safe_action
+    safe_action: hold            # hold | disable | zero_current
+    reply_timeout: 0.035         # s to wait for the 15 replies of one cycle
+    capture_serial: false        # publish raw bytes on ~/serial/rx, ~/serial/tx (for replay)
+    # Per-joint torque<->current constants in `joints` order; empty = datasheet defaults (driver/joints.py):
+    # mA = torque / (kt * gear_ratio * efficiency) * 1000, clamped to +-current_limit_ma.
+    kt: []
+    gear_ratio: []
+    efficiency: []
+    current_limit_ma: []

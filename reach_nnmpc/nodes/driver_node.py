@@ -1,0 +1,234 @@
+"""driver_node: the Reach Alpha 5 on a serial port, as ROS topics.
+
+Parameters                          Topics
+  port            /dev/ttyUSB0        pub  /joint_states                 sensor_msgs/JointState (reliable, 10)
+  baud            115200              pub  ~/applied_effort              std_msgs/Float64MultiArray (N·m sent)
+  rate_hz         20.0                pub  /diagnostics                  diagnostic_msgs/DiagnosticArray (1 Hz)
+  joints          [axis_e, d, c, b]   pub  ~/serial/rx, ~/serial/tx      std_msgs/UInt8MultiArray (capture_serial)
+  publish_jaws    true                sub  effort_controller/commands    std_msgs/Float64MultiArray (N·m, reliable)
+  command_timeout 0.25 s
+  safe_action     hold | disable | zero_current
+  reply_timeout   0.035 s
+  capture_serial  false
+  kt, gear_ratio, efficiency, current_limit_ma   per-joint lists in `joints` order (empty = datasheet defaults)
+
+Everything that computes lives in reach_nnmpc.driver (no ROS); this file only wires it to topics.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from collections.abc import Sequence
+from typing import Any
+
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray, UInt8MultiArray
+
+from reach_nnmpc.driver.client import ArmClient, ArmState
+from reach_nnmpc.driver.driver_loop import CommandRejectedError, DriverLoop, SafeAction
+from reach_nnmpc.driver.joints import JointSpec, joint_by_name, with_overrides
+from reach_nnmpc.driver.link import SerialLink
+from reach_nnmpc.nodes.params import ParameterError, declare_and_get
+
+JOINT_CONSTANTS = ("kt", "gear_ratio", "efficiency", "current_limit_ma")
+
+
+def controlled_joint_specs(names: Sequence[str], overrides: dict[str, Sequence[float]]) -> list[JointSpec]:
+    """The controlled joints with per-joint constants from parameters (an empty list keeps the defaults)."""
+    specs = []
+    for index, name in enumerate(names):
+        try:
+            spec = joint_by_name(name)
+        except KeyError as exc:
+            raise ParameterError(str(exc)) from None
+        if spec.prismatic:
+            raise ParameterError(f"joint {name!r} is the jaws; only rotary joints take effort commands")
+        changes: dict[str, float] = {}
+        for key, values in overrides.items():
+            if len(values) == 0:
+                continue
+            if len(values) != len(names):
+                raise ParameterError(f"parameter {key!r} has {len(values)} values for {len(names)} joints")
+            changes[key] = float(values[index])
+        try:
+            specs.append(with_overrides(spec, **changes))
+        except ValueError as exc:
+            raise ParameterError(str(exc)) from None
+    return specs
+
+
+class DriverNode(Node):
+    def __init__(self, **node_options: Any) -> None:
+        super().__init__("driver_node", **node_options)
+        p = declare_and_get(
+            self,
+            {
+                "port": "/dev/ttyUSB0",
+                "baud": 115200,
+                "rate_hz": 20.0,
+                "joints": ["axis_e", "axis_d", "axis_c", "axis_b"],
+                "publish_jaws": True,
+                "command_timeout": 0.25,
+                "safe_action": "hold",
+                "reply_timeout": 0.035,
+                "capture_serial": False,
+                "diagnostics_period": 1.0,
+                **{key: Parameter.Type.DOUBLE_ARRAY for key in JOINT_CONSTANTS},
+            },
+        )
+        if not p["rate_hz"] > 0:
+            raise ParameterError(f"rate_hz must be positive, got {p['rate_hz']}")
+        self.controlled = controlled_joint_specs(p["joints"], {k: p[k] for k in JOINT_CONSTANTS})
+        reported: list[JointSpec] = list(self.controlled)
+        if p["publish_jaws"]:
+            reported.append(joint_by_name("axis_a"))
+        try:
+            safe_action = SafeAction.parse(p["safe_action"])
+        except ValueError as exc:
+            raise ParameterError(str(exc)) from None
+
+        self.state_pub = self.create_publisher(JointState, "/joint_states", 10)
+        self.applied_pub = self.create_publisher(Float64MultiArray, "~/applied_effort", 10)
+        self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        self.rx_pub = self.tx_pub = None
+        if p["capture_serial"]:
+            self.rx_pub = self.create_publisher(UInt8MultiArray, "~/serial/rx", 100)
+            self.tx_pub = self.create_publisher(UInt8MultiArray, "~/serial/tx", 100)
+
+        self.link = SerialLink(p["port"], baud=p["baud"], on_rx=self._capture_rx, on_tx=self._capture_tx)
+        self.client = ArmClient(self.link, joints=reported)
+        self.loop = DriverLoop(
+            self.client,
+            self.controlled,
+            command_timeout=p["command_timeout"],
+            safe_action=safe_action,
+            reply_timeout=min(p["reply_timeout"], 0.9 / p["rate_hz"]),
+        )
+        self.port = p["port"]
+        self.rate_hz = p["rate_hz"]
+        self._last_state: ArmState | None = None
+        self._rate_window: list[float] = []
+        self.link.open_or_retry()
+
+        self.create_subscription(Float64MultiArray, "effort_controller/commands", self._on_command, 10)
+        self.create_timer(1.0 / p["rate_hz"], self._on_cycle)
+        self.create_timer(p["diagnostics_period"], self._publish_diagnostics)
+        self.get_logger().info(
+            f"driving {[j.name for j in self.controlled]} on {p['port']} at {p['rate_hz']} Hz, "
+            f"safe action '{safe_action.value}' after {p['command_timeout']} s without commands"
+        )
+
+    # --- topics ------------------------------------------------------------------------------------------------
+
+    def _on_cycle(self) -> None:
+        result = self.loop.cycle(time.monotonic())
+        if result.safe_action_taken:
+            self.get_logger().warning(
+                f"no effort command for {self.loop.command_timeout} s: safe action '{self.loop.safe_action.value}'"
+            )
+        if result.state is not None:
+            self._last_state = result.state
+            self._rate_window.append(time.monotonic())
+            self.state_pub.publish(self._joint_state_msg(result.state))
+
+    def _on_command(self, msg: Float64MultiArray) -> None:
+        try:
+            applied = self.loop.apply_command(list(msg.data), time.monotonic())
+        except CommandRejectedError as exc:
+            self.get_logger().warning(f"effort command rejected ({exc.reason}): {exc}", throttle_duration_sec=1.0)
+            return
+        except OSError as exc:  # link down: the command is lost, the watchdog takes over once the link is back
+            self.get_logger().error(f"effort command not sent: {exc}", throttle_duration_sec=1.0)
+            return
+        if self.loop.counters.commands_applied == 1:
+            self.get_logger().info(f"first effort command applied: {applied} N·m")
+        self.applied_pub.publish(Float64MultiArray(data=applied))
+
+    def _joint_state_msg(self, state: ArmState) -> JointState:
+        msg = JointState()
+        sec = int(state.stamp)
+        msg.header.stamp.sec = sec
+        msg.header.stamp.nanosec = int((state.stamp - sec) * 1e9)
+        msg.name = list(state.names)
+        msg.position = [float(v) for v in state.position]
+        msg.velocity = [float(v) for v in state.velocity]
+        msg.effort = [float(v) for v in state.effort]
+        return msg
+
+    def _capture_rx(self, data: bytes) -> None:
+        if self.rx_pub is not None:
+            self.rx_pub.publish(UInt8MultiArray(data=list(data)))
+
+    def _capture_tx(self, data: bytes) -> None:
+        if self.tx_pub is not None:
+            self.tx_pub.publish(UInt8MultiArray(data=list(data)))
+
+    def _publish_diagnostics(self) -> None:
+        now = time.monotonic()
+        self._rate_window = [t for t in self._rate_window if now - t <= 5.0]
+        rate = len(self._rate_window) / 5.0
+        counters = self.loop.counters
+        link_up = self.link.connected
+        level = DiagnosticStatus.OK
+        message = "ok"
+        if not link_up:
+            level, message = DiagnosticStatus.ERROR, f"serial link down ({self.port})"
+        elif rate < 0.8 * self.rate_hz:
+            level, message = DiagnosticStatus.WARN, f"state rate {rate:.1f} Hz below {self.rate_hz} Hz"
+        values = {
+            "port": self.port,
+            "link_up": str(link_up),
+            "state_rate_hz": f"{rate:.2f}",
+            "cycles": str(counters.cycles),
+            "missed_cycles": str(counters.missed_cycles),
+            "partial_cycles": str(counters.partial_cycles),
+            "commands_applied": str(counters.commands_applied),
+            "watchdog_trips": str(counters.watchdog_trips),
+            **{f"rejected_{k}": str(v) for k, v in counters.rejected.items()},
+            **{k: str(v) for k, v in self.client.stats.items()},
+        }
+        status = DiagnosticStatus(
+            level=level,
+            name="reach_nnmpc/driver",
+            message=message,
+            hardware_id=self.port,
+            values=[KeyValue(key=k, value=v) for k, v in values.items()],
+        )
+        array = DiagnosticArray(status=[status])
+        array.header.stamp = self.get_clock().now().to_msg()
+        self.diag_pub.publish(array)
+
+    def destroy_node(self) -> None:
+        self.link.close()
+        super().destroy_node()
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    rclpy.init(args=None if argv is None else list(argv))
+    node: DriverNode | None = None
+    try:
+        node = DriverNode()
+        rclpy.spin(node)
+    except ParameterError as exc:
+        print(f"driver_node: bad parameter: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        pass
+    except Exception as exc:  # the ExternalShutdownException of a SIGTERM, among others
+        if type(exc).__name__ != "ExternalShutdownException":
+            raise
+    finally:
+        if node is not None:
+            node.destroy_node()
+        if rclpy.ok():
+            rclpy.shutdown()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

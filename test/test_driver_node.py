@@ -1,0 +1,159 @@
+"""driver_node with the real rclpy against the emulator on a real pty (design.md testing tier 3)."""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass, field
+from typing import Any
+
+import pytest
+
+rclpy = pytest.importorskip("rclpy")
+
+from rclpy.executors import SingleThreadedExecutor  # noqa: E402
+from rclpy.node import Node  # noqa: E402
+from sensor_msgs.msg import JointState  # noqa: E402
+from std_msgs.msg import Float64MultiArray  # noqa: E402
+
+from reach_nnmpc.driver.joints import joint_by_name  # noqa: E402
+from reach_nnmpc.driver.protocol import Mode, PacketID  # noqa: E402
+from reach_nnmpc.nodes.driver_node import DriverNode  # noqa: E402
+from reach_nnmpc.nodes.params import ParameterError  # noqa: E402
+from reach_nnmpc.sim.emulator import ArmEmulator  # noqa: E402
+from reach_nnmpc.sim.simple_plant import SimplePlant  # noqa: E402
+
+pytestmark = pytest.mark.ros
+CONTROLLED = ("axis_e", "axis_d", "axis_c", "axis_b")
+
+
+@dataclass
+class Harness:
+    emulator: ArmEmulator
+    driver: DriverNode
+    probe: Node
+    executor: SingleThreadedExecutor
+    states: list[tuple[float, JointState]] = field(default_factory=list)
+    applied: list[list[float]] = field(default_factory=list)
+
+    def spin_for(self, seconds: float) -> None:
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            self.executor.spin_once(timeout_sec=0.01)
+
+    def spin_until(self, condition: Callable[[], bool], timeout: float) -> bool:
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            if condition():
+                return True
+            self.executor.spin_once(timeout_sec=0.01)
+        return condition()
+
+
+def _start(context: Any, port: str, **parameters: Any) -> DriverNode:
+    from rclpy.parameter import Parameter
+
+    overrides = [Parameter("port", value=port), *(Parameter(k, value=v) for k, v in parameters.items())]
+    return DriverNode(context=context, parameter_overrides=overrides)
+
+
+@pytest.fixture
+def harness() -> Iterator[Harness]:
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    emulator = ArmEmulator(SimplePlant())
+    port = emulator.start()
+    driver = _start(context, port, command_timeout=0.3)
+    probe = Node("driver_probe", context=context)
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(driver)
+    executor.add_node(probe)
+    h = Harness(emulator, driver, probe, executor)
+    probe.create_subscription(JointState, "/joint_states", lambda m: h.states.append((time.monotonic(), m)), 50)
+    probe.create_subscription(
+        Float64MultiArray, "/driver_node/applied_effort", lambda m: h.applied.append(list(m.data)), 50
+    )
+    try:
+        yield h
+    finally:
+        executor.shutdown()
+        driver.destroy_node()
+        probe.destroy_node()
+        emulator.stop()
+        rclpy.shutdown(context=context)
+
+
+def test_joint_states_arrive_at_20_hz(harness: Harness) -> None:
+    harness.spin_for(1.0)  # discovery and the first cycles
+    harness.states.clear()
+    harness.spin_for(4.0)
+    stamps = [t for t, _ in harness.states]
+    rate = (len(stamps) - 1) / (stamps[-1] - stamps[0])
+    assert rate == pytest.approx(20.0, rel=0.10), f"{len(stamps)} states, {rate:.2f} Hz"
+    names = list(harness.states[-1][1].name)
+    assert names == [*CONTROLLED, "axis_a"]
+    assert all(math.isfinite(v) for v in harness.states[-1][1].position)
+
+
+def test_effort_command_becomes_clamped_current_packets(harness: Harness) -> None:
+    pub = harness.probe.create_publisher(Float64MultiArray, "effort_controller/commands", 10)
+    harness.spin_until(lambda: pub.get_subscription_count() > 0, 5.0)
+    torques = [1.0, 2.0, -50.0, 0.3]  # axis_c far beyond its limit: must be clamped
+    pub.publish(Float64MultiArray(data=torques))
+    assert harness.spin_until(lambda: len(harness.applied) > 0, 3.0)
+    assert harness.spin_until(lambda: len(harness.emulator.received(PacketID.CURRENT)) >= 4, 1.0)
+    for name, torque in zip(CONTROLLED, torques, strict=True):
+        spec = joint_by_name(name)
+        packets = harness.emulator.received(PacketID.CURRENT, spec.device_id)
+        assert packets, f"no CURRENT packet reached {name}"
+        expected = torque / (spec.kt * spec.gear_ratio * spec.efficiency) * 1000.0
+        expected = max(-spec.current_limit_ma, min(spec.current_limit_ma, expected))
+        assert packets[-1].float() == pytest.approx(expected, rel=1e-5), name
+        modes = harness.emulator.received(PacketID.MODE, spec.device_id)
+        assert modes and modes[-1].data == bytes([Mode.CURRENT])
+    clamped = joint_by_name("axis_c")
+    assert harness.applied[0][2] == pytest.approx(-clamped.torque_limit, rel=1e-5)
+
+
+@pytest.mark.parametrize("bad", [[1.0, float("nan"), 0.0, 0.0], [1.0, 2.0, 3.0], [float("inf")] * 4])
+def test_nan_inf_and_wrong_length_commands_are_rejected(harness: Harness, bad: list[float]) -> None:
+    pub = harness.probe.create_publisher(Float64MultiArray, "effort_controller/commands", 10)
+    harness.spin_until(lambda: pub.get_subscription_count() > 0, 5.0)
+    pub.publish(Float64MultiArray(data=bad))
+    harness.spin_for(0.5)
+    assert harness.emulator.received(PacketID.CURRENT) == []
+    assert harness.applied == []
+    assert sum(harness.driver.loop.counters.rejected.values()) == 1
+
+
+def test_stale_command_trips_the_watchdog_into_hold(harness: Harness) -> None:
+    pub = harness.probe.create_publisher(Float64MultiArray, "effort_controller/commands", 10)
+    harness.spin_until(lambda: pub.get_subscription_count() > 0, 5.0)
+    pub.publish(Float64MultiArray(data=[0.5, 0.5, 0.5, 0.1]))
+    assert harness.spin_until(lambda: len(harness.applied) == 1, 3.0)
+    assert harness.driver.loop.counters.watchdog_trips == 0
+    # No further command: after command_timeout (0.3 s) the driver holds every controlled joint (VELOCITY 0).
+    assert harness.spin_until(lambda: harness.driver.loop.counters.watchdog_trips == 1, 2.0)
+    for name in CONTROLLED:
+        spec = joint_by_name(name)
+        assert harness.spin_until(lambda d=spec.device_id: bool(harness.emulator.received(PacketID.VELOCITY, d)), 1.0)
+        assert harness.emulator.received(PacketID.VELOCITY, spec.device_id)[-1].float() == 0.0, name
+    harness.spin_for(0.5)
+    assert harness.driver.loop.counters.watchdog_trips == 1  # once per lapse, not every cycle
+
+
+def test_malformed_parameters_are_clear_errors() -> None:
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    try:
+        with pytest.raises(ParameterError, match="rate_hz"):
+            _start(context, "/dev/null", rate_hz="fast")
+        with pytest.raises(ParameterError, match="current_limit_ma"):
+            _start(context, "/dev/null", current_limit_ma=[100.0, 100.0])
+        with pytest.raises(ParameterError, match="safe_action"):
+            _start(context, "/dev/null", safe_action="panic")
+        with pytest.raises(ParameterError, match="unknown joint"):
+            _start(context, "/dev/null", joints=["axis_e", "elbow"])
+    finally:
+        rclpy.shutdown(context=context)

@@ -1,0 +1,89 @@
+"""colcon builds the package the way the vehicle does, and the installed executables start."""
+
+from __future__ import annotations
+
+import configparser
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+EXECUTABLES = ("driver_node", "nnmpc_node", "logger_node", "reach-nnmpc")
+
+
+def test_setup_cfg_lists_existing_data_files() -> None:
+    config = configparser.ConfigParser()
+    config.read(ROOT / "setup.cfg")
+    for target, files in config["options.data_files"].items():
+        for name in filter(None, (f.strip() for f in files.replace("\n", ",").split(","))):
+            assert (ROOT / name).is_file(), f"setup.cfg installs {name} into {target}, but it does not exist"
+
+
+def test_package_xml_is_format_3_ament_python() -> None:
+    import xml.etree.ElementTree as ET
+
+    root = ET.parse(ROOT / "package.xml").getroot()
+    assert root.get("format") == "3"
+    assert root.findtext("name") == "reach_nnmpc"
+    assert root.findtext("export/build_type") == "ament_python"
+    depends = {e.text for e in root.findall("exec_depend")}
+    assert {"rclpy", "sensor_msgs", "std_msgs", "diagnostic_msgs", "trajectory_msgs"} <= depends
+
+
+@pytest.mark.slow
+def test_colcon_build_installs_runnable_executables(tmp_path: Path) -> None:
+    colcon = shutil.which("colcon") or str(Path(sys.executable).with_name("colcon"))
+    if not Path(colcon).exists():
+        pytest.fail("colcon is not installed (requirements/test.txt: colcon-common-extensions)")
+    workspace = tmp_path / "ws"
+    (workspace / "src").mkdir(parents=True)
+    # A copy, as on the vehicle: the workspace must not depend on the editable install of the checkout.
+    shutil.copytree(
+        ROOT,
+        workspace / "src" / "reach_nnmpc",
+        ignore=shutil.ignore_patterns(".venv", ".git", "build", "install", "log", "__pycache__", "*.egg-info", "out"),
+    )
+    result = subprocess.run(
+        [colcon, "build", "--packages-select", "reach_nnmpc"],
+        cwd=workspace,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
+    prefix = workspace / "install" / "reach_nnmpc"
+    for exe in EXECUTABLES:
+        assert (prefix / "lib" / "reach_nnmpc" / exe).is_file(), f"{exe} not installed under lib/reach_nnmpc"
+    assert (prefix / "share" / "ament_index" / "resource_index" / "packages" / "reach_nnmpc").is_file()
+    assert (prefix / "share" / "reach_nnmpc" / "package.xml").is_file()
+    assert (prefix / "share" / "reach_nnmpc" / "launch" / "reach_nnmpc.launch.py").is_file()
+
+    # The installed driver_node starts, keeps retrying a missing port instead of crashing, and stops on SIGINT.
+    site = next((prefix / "lib").glob("python3*/site-packages"))
+    env = dict(os.environ, PYTHONPATH=f"{site}{os.pathsep}{os.environ.get('PYTHONPATH', '')}")
+    proc = subprocess.Popen(
+        [str(prefix / "lib" / "reach_nnmpc" / "driver_node"), "--ros-args", "-p", "port:=/dev/reach_nnmpc_missing"],
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+    )
+    try:
+        time.sleep(4.0)
+        assert proc.poll() is None, f"driver_node exited early: {proc.communicate()[0][-2000:]}"
+    finally:
+        proc.send_signal(signal.SIGINT)
+        output = proc.communicate(timeout=20)[0]
+    assert "driving" in output, output[-2000:]
+    assert str(site) in subprocess.run(
+        [sys.executable, "-c", "import reach_nnmpc, sys; print(reach_nnmpc.__file__)"],
+        env=env,
+        capture_output=True,
+        text=True,
+    ).stdout
