@@ -84,6 +84,7 @@ def test_colcon_build_installs_runnable_executables(tmp_path: Path) -> None:
     assert str(site) in subprocess.run(
         [sys.executable, "-c", "import reach_nnmpc, sys; print(reach_nnmpc.__file__)"],
         env=env,
+        cwd=tmp_path,  # not the checkout: `python -c` puts the working directory first on sys.path
         capture_output=True,
         text=True,
     ).stdout

@@ -15,7 +15,7 @@ pip_q torch==2.13.0
 pip_q -r requirements/runtime.txt -r requirements/ros.txt -r requirements/test.txt
 .venv/bin/python -c "import torch, rclpy, mujoco, nlopt; assert torch.__version__.startswith('2.13.0')" \
   || { echo "[bootstrap] dependency check failed" >&2; exit 1; }
-pip_q --no-deps --no-build-isolation -e .
+pip_q --no-deps --no-build-isolation --config-settings editable_mode=compat -e .
 .venv/bin/python -c "import reach_nnmpc" || { echo "[bootstrap] reach_nnmpc not importable" >&2; exit 1; }
 rm -f .venv/.bootstrap-*; touch "$stamp"
 echo "[bootstrap] done" >&2

@@ -1,0 +1,12 @@
+# logger_node parameters. `/**/logger_node:` matches the node in any namespace (ros2-conventions.md §1.1).
+/**/logger_node:
+  ros__parameters:
+    output_dir: ""               # bag directory to create; "" = ./bags/reach_nnmpc_<YYYYmmdd-HHMMSS>
+    topics: []                   # topics to record; [] = every topic, new ones picked up as they appear
+    exclude_topics: [/parameter_events]   # fnmatch patterns never recorded
+    split_bytes: 0               # start a new .mcap at this size (0 = never)
+    split_seconds: 0.0           # ... or after this much log time (0 = never)
+    compression: zstd            # zstd | lz4 | none (MCAP chunk compression)
+    discovery_period_s: 1.0      # how often to look for new topics
+    diagnostics_period_s: 1.0    # /diagnostics period
+    queue_depth: 100             # history depth of each subscription

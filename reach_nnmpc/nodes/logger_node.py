@@ -1,0 +1,272 @@
+"""logger_node: record topics into a rosbag2 MCAP bag (``ros2 bag play``, rosbags, Foxglove, PlotJuggler open it).
+
+Parameters                                         Topics
+  output_dir          ./bags/reach_nnmpc_<time>      sub  every topic (or `topics`)  serialized (raw=True), QoS
+  topics              [] = every topic, new ones          matched to the publishers' offered QoS
+                      picked up as they appear       pub  /diagnostics               diagnostic_msgs/DiagnosticArray
+  exclude_topics      []  (fnmatch patterns)                 messages, bytes, topics, dropped, errors, path
+  split_bytes         0 = never
+  split_seconds       0.0 = never
+  compression         zstd | lz4 | none
+  discovery_period_s  1.0
+  diagnostics_period_s 1.0
+  queue_depth         100  (history depth of each subscription)
+
+log_time = receive time (node clock), publish_time = the publisher's source timestamp. SIGINT, SIGTERM and
+exceptions close the bag (summary, statistics, metadata.yaml); an unwritable output path or a full disk is an
+error message and a non-zero exit. The writing lives in reach_nnmpc.recording (no ROS); this file wires it.
+"""
+
+from __future__ import annotations
+
+import fnmatch
+import importlib
+import signal
+import sys
+import threading
+import time
+from collections.abc import Sequence
+from pathlib import Path
+from types import FrameType
+from typing import Any
+
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.signals import SignalHandlerOptions
+from rclpy.subscription import Subscription
+from rclpy.topic_endpoint_info import TopicEndpointInfo
+
+from reach_nnmpc.nodes.params import ParameterError, declare_and_get
+from reach_nnmpc.recording.schemas import SchemaNotFoundError
+from reach_nnmpc.recording.writer import BagWriteError, BagWriter, qos_profiles_yaml
+
+_INFINITE_NS = 2147483647 * 10**9  # rmw durations at or beyond this are "infinite"
+_INFINITE = {"sec": 9223372036, "nsec": 854775807}
+
+
+def default_output_dir() -> str:
+    return f"./bags/reach_nnmpc_{time.strftime('%Y%m%d-%H%M%S')}"
+
+
+def message_class(msgtype: str) -> Any:
+    """``pkg/msg/Type`` → the generated class, by importlib (``rosidl_runtime_py`` is not in the wheel set)."""
+    pkg, kind, name = msgtype.split("/")
+    return getattr(importlib.import_module(f"{pkg}.{kind}"), name)
+
+
+def _duration(ns: int) -> dict[str, int]:
+    return dict(_INFINITE) if ns >= _INFINITE_NS or ns < 0 else {"sec": ns // 10**9, "nsec": ns % 10**9}
+
+
+def offered_qos(publishers: Sequence[TopicEndpointInfo]) -> list[dict[str, Any]]:
+    """The publishers' QoS as rosbag2's offered_qos_profiles entries."""
+    out = []
+    for info in publishers:
+        q = info.qos_profile
+        out.append({
+            "history": q.history.name.lower(),
+            "depth": int(q.depth),
+            "reliability": q.reliability.name.lower(),
+            "durability": q.durability.name.lower(),
+            "deadline": _duration(q.deadline.nanoseconds),
+            "lifespan": _duration(q.lifespan.nanoseconds),
+            "liveliness": q.liveliness.name.lower(),
+            "liveliness_lease_duration": _duration(q.liveliness_lease_duration.nanoseconds),
+            "avoid_ros_namespace_conventions": bool(q.avoid_ros_namespace_conventions),
+        })
+    return out
+
+
+def subscription_qos(publishers: Sequence[TopicEndpointInfo], depth: int) -> QoSProfile:
+    """Compatible with every publisher: reliable / transient_local only when all of them offer it."""
+    reliable = all(p.qos_profile.reliability == ReliabilityPolicy.RELIABLE for p in publishers)
+    latched = all(p.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL for p in publishers)
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_LAST,
+        depth=depth,
+        reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
+        durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE,
+    )
+
+
+def wanted(topic: str, include: Sequence[str], exclude: Sequence[str]) -> bool:
+    """Include list (empty = all visible topics), then fnmatch exclusions; hidden topics (``/_x``) only by name."""
+    if any(fnmatch.fnmatchcase(topic, pattern) for pattern in exclude):
+        return False
+    if include:
+        return topic in include
+    return not any(part.startswith("_") for part in topic.split("/"))
+
+
+class LoggerNode(Node):
+    def __init__(self, **node_options: Any) -> None:
+        super().__init__("logger_node", **node_options)
+        p = declare_and_get(
+            self,
+            {
+                "output_dir": "",
+                "topics": Parameter.Type.STRING_ARRAY,
+                "exclude_topics": Parameter.Type.STRING_ARRAY,
+                "split_bytes": 0,
+                "split_seconds": 0.0,
+                "compression": "zstd",
+                "discovery_period_s": 1.0,
+                "diagnostics_period_s": 1.0,
+                "queue_depth": 100,
+            },
+        )
+        if p["compression"] not in ("zstd", "lz4", "none"):
+            raise ParameterError(f"parameter 'compression' must be zstd, lz4 or none, got {p['compression']!r}")
+        for key in ("discovery_period_s", "diagnostics_period_s"):
+            if p[key] <= 0:
+                raise ParameterError(f"parameter {key!r} must be > 0, got {p[key]}")
+        self.include: list[str] = [t for t in p["topics"] if t]
+        self.exclude: list[str] = [t for t in p["exclude_topics"] if t]
+        self.depth: int = max(1, p["queue_depth"])
+        self.output = Path(p["output_dir"] or default_output_dir())
+        self.bag = BagWriter(
+            self.output,
+            split_bytes=p["split_bytes"] or None,
+            split_seconds=p["split_seconds"] or None,
+            compression=p["compression"],
+        )
+        self.subs: dict[str, tuple[Subscription, ReliabilityPolicy]] = {}
+        self.skipped: dict[str, str] = {}  # topic -> why it is not recorded
+        self.dropped = 0  # messages received but not written
+        self.errors = 0
+        self.failure: BagWriteError | None = None
+        self._t0 = time.monotonic()
+        self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        self.create_timer(p["discovery_period_s"], self.discover)
+        self.create_timer(p["diagnostics_period_s"], self.publish_diagnostics)
+        self.get_logger().info(f"recording to {self.output}")
+        self.discover()
+
+    def discover(self) -> None:
+        """Subscribe to every wanted topic that has publishers (and re-match QoS when publishers change)."""
+        for topic, types in self.get_topic_names_and_types():
+            if topic in self.skipped or not wanted(topic, self.include, self.exclude):
+                continue
+            publishers = self.get_publishers_info_by_topic(topic)
+            if not publishers:
+                continue
+            qos = subscription_qos(publishers, self.depth)
+            known = self.subs.get(topic)
+            if known is not None:
+                if known[1] != qos.reliability:  # a best-effort publisher joined: a reliable sub would miss it
+                    self.destroy_subscription(known[0])
+                    self.subs[topic] = (self._subscribe(topic, self.bag.topics[topic], qos), qos.reliability)
+                continue
+            if len(types) != 1:
+                self._skip(topic, f"several types {types}")
+                continue
+            try:
+                cls = message_class(types[0])
+                self.bag.add_topic(topic, types[0], qos_profiles_yaml(offered_qos(publishers)))
+            except (ImportError, AttributeError, ValueError, SchemaNotFoundError) as exc:
+                self._skip(topic, f"{types[0]} cannot be recorded: {exc}")
+                continue
+            self.subs[topic] = (self._subscribe(topic, cls, qos), qos.reliability)
+            self.get_logger().info(f"recording {topic} [{types[0]}] ({qos.reliability.name.lower()})")
+
+    def _subscribe(self, topic: str, cls: Any, qos: QoSProfile) -> Subscription:
+        if isinstance(cls, str):
+            cls = message_class(cls)
+
+        def on_message(data: bytes, info: dict[str, int]) -> None:  # raw=True: CDR bytes + MessageInfo
+            self.record(topic, data, info.get("source_timestamp"))
+
+        callback: Any = on_message
+        return self.create_subscription(cls, topic, callback, qos, raw=True)
+
+    def record(self, topic: str, data: bytes, publish_time_ns: int | None) -> None:
+        try:
+            self.bag.write(topic, data, self.get_clock().now().nanoseconds, publish_time_ns or None)
+        except BagWriteError as exc:
+            self.dropped += 1
+            self.failure = exc
+            raise
+
+    def _skip(self, topic: str, reason: str) -> None:
+        self.skipped[topic] = reason
+        self.errors += 1
+        self.get_logger().warning(f"not recording {topic}: {reason}")
+
+    def publish_diagnostics(self) -> None:
+        elapsed = max(1e-9, time.monotonic() - self._t0)
+        level = DiagnosticStatus.OK
+        if self.failure or self.errors:
+            level = DiagnosticStatus.ERROR if self.failure else DiagnosticStatus.WARN
+        values = {
+            "messages": self.bag.message_count,
+            "bytes": self.bag.byte_count,
+            "topics": len(self.subs),
+            "dropped": self.dropped,
+            "errors": self.errors,
+            "messages_per_s": round(self.bag.message_count / elapsed, 2),
+            "mb_per_s": round(self.bag.byte_count / elapsed / 1e6, 4),
+            "files": len(self.bag.files),
+            "output_path": str(self.output),
+        }
+        values.update({f"messages:{t}": n for t, n in self.bag.message_counts.items()})
+        status = DiagnosticStatus(
+            level=level,
+            name="logger_node: recording",
+            message=str(self.failure) if self.failure else f"{len(self.subs)} topics to {self.output}",
+            hardware_id=str(self.output),
+            values=[KeyValue(key=k, value=str(v)) for k, v in values.items()],
+        )
+        msg = DiagnosticArray(status=[status])
+        msg.header.stamp = self.get_clock().now().to_msg()
+        self.diag_pub.publish(msg)
+
+    def close(self) -> None:
+        """Close the bag (summary, statistics, metadata.yaml). Raises BagWriteError if that fails."""
+        if not self.bag.closed:
+            self.bag.close()
+            counts = ", ".join(f"{t}: {n}" for t, n in self.bag.message_counts.items()) or "no topics"
+            print(f"logger_node: bag {self.output} ({self.bag.message_count} messages; {counts})", flush=True)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    # rclpy handles SIGINT (KeyboardInterrupt / shutdown); SIGTERM stops the loop below, so the bag gets closed
+    rclpy.init(args=None if argv is None else list(argv), signal_handler_options=SignalHandlerOptions.SIGINT)
+    stop = threading.Event()
+
+    def on_sigterm(signum: int, frame: FrameType | None) -> None:
+        stop.set()
+
+    signal.signal(signal.SIGTERM, on_sigterm)
+    node: LoggerNode | None = None
+    code = 0
+    try:
+        node = LoggerNode()
+        while rclpy.ok() and not stop.is_set():
+            rclpy.spin_once(node, timeout_sec=0.1)
+    except ParameterError as exc:
+        print(f"logger_node: bad parameter: {exc}", file=sys.stderr)
+        code = 2
+    except BagWriteError as exc:
+        print(f"logger_node: cannot record: {exc}", file=sys.stderr)
+        code = 1
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            try:
+                node.close()
+            except BagWriteError as exc:
+                print(f"logger_node: cannot finish the bag: {exc}", file=sys.stderr)
+                code = code or 1
+            node.destroy_node()
+        if rclpy.ok():
+            rclpy.shutdown()
+    return code
+
+
+if __name__ == "__main__":
+    sys.exit(main())

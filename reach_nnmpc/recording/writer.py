@@ -1,0 +1,462 @@
+"""A rosbag2 (Jazzy, metadata version 9) bag writer over the ``mcap`` library: no ROS imports.
+
+Layout, as ``ros2 bag record -s mcap`` writes it (``ros2-conventions.md`` §3.1)::
+
+    <directory>/metadata.yaml            rosbag2_bagfile_information, version 9
+    <directory>/<name>_0.mcap            <name> = the directory's base name
+    <directory>/<name>_1.mcap ...        after a split (split_bytes / split_seconds)
+
+Each ``.mcap``: header profile ``ros2``; one ``ros2msg`` schema per type (text and RIHS01 hash from
+:mod:`reach_nnmpc.recording.schemas`); one ``cdr`` channel per topic with metadata ``offered_qos_profiles``
+(YAML) and ``topic_type_hash``; zstd (or lz4, or no) compressed chunks with message indexes; a ``rosbag2``
+metadata record (``serialized_metadata``); summary, statistics and summary offsets written on close and on
+every split. ``metadata.yaml`` is rewritten (atomically) on every split and on close.
+
+Errors writing (unwritable directory, full disk) raise :class:`BagWriteError`, an ``OSError`` carrying the
+path; the writer never drops messages silently.
+"""
+
+from __future__ import annotations
+
+import errno
+import io
+import os
+import time
+from collections.abc import Callable, Iterable, Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from types import TracebackType
+from typing import IO, Any
+
+import yaml
+from mcap.writer import CompressionType, IndexType, Writer
+
+from reach_nnmpc.recording.schemas import MessageSchema, get_schema
+
+__all__ = [
+    "DEFAULT_CHUNK_SIZE",
+    "METADATA_VERSION",
+    "BagWriteError",
+    "BagWriter",
+    "qos_profiles_yaml",
+]
+
+METADATA_VERSION = 9
+DEFAULT_CHUNK_SIZE = 256 * 1024  # modest: bounds what an unflushed chunk can lose on a hard kill
+SERIALIZATION_FORMAT = "cdr"
+_LIBRARY = "reach_nnmpc"
+_COMPRESSION = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4, "none": CompressionType.NONE,
+                "": CompressionType.NONE}
+# rclpy's "infinite" duration as rosbag2 writes it
+_INFINITE = {"sec": 9223372036, "nsec": 854775807}
+
+
+class BagWriteError(OSError):
+    """Writing the bag failed (unwritable path, full disk...). ``filename`` is the path concerned."""
+
+
+def qos_profiles_yaml(profiles: Iterable[Mapping[str, Any]]) -> str:
+    """The ``offered_qos_profiles`` YAML text (a list of profiles) from plain dicts.
+
+    Keys as rosbag2 Jazzy writes them: ``history`` (``keep_last``/``keep_all``), ``depth``, ``reliability``
+    (``reliable``/``best_effort``), ``durability`` (``volatile``/``transient_local``), ``deadline``,
+    ``lifespan``, ``liveliness_lease_duration`` (``{sec, nsec}``), ``liveliness`` (``automatic``...),
+    ``avoid_ros_namespace_conventions``. Missing keys get rosbag2's defaults.
+    """
+    out = []
+    for profile in profiles:
+        full: dict[str, Any] = {
+            "history": "keep_last",
+            "depth": 10,
+            "reliability": "reliable",
+            "durability": "volatile",
+            "deadline": dict(_INFINITE),
+            "lifespan": dict(_INFINITE),
+            "liveliness": "automatic",
+            "liveliness_lease_duration": dict(_INFINITE),
+            "avoid_ros_namespace_conventions": False,
+        }
+        full.update(profile)
+        out.append(full)
+    return _dump_yaml(out) if out else "[]"
+
+
+def _dump_yaml(data: Any) -> str:
+    return yaml.safe_dump(data, default_flow_style=False, sort_keys=False)
+
+
+def _parse_qos(text: str, topic: str) -> list[Any]:
+    if not text.strip():
+        return []
+    try:
+        value = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        raise ValueError(f"offered QoS for {topic} is not valid YAML: {exc}") from exc
+    if value is None:
+        return []
+    if not isinstance(value, list):
+        raise ValueError(f"offered QoS for {topic} must be a YAML list of profiles, got {type(value).__name__}")
+    return value
+
+
+@dataclass
+class _Topic:
+    name: str
+    schema: MessageSchema
+    qos_yaml: str
+    qos: list[Any]
+    messages: int = 0
+    bytes: int = 0
+
+
+@dataclass
+class _FileStats:
+    path: Path
+    start_ns: int | None = None
+    end_ns: int | None = None
+    messages: int = 0
+
+    def as_metadata(self) -> dict[str, Any]:
+        start = self.start_ns or 0
+        return {
+            "path": self.path.name,
+            "starting_time": {"nanoseconds_since_epoch": start},
+            "duration": {"nanoseconds": max(0, (self.end_ns or start) - start)},
+            "message_count": self.messages,
+        }
+
+
+@dataclass
+class _OpenFile:
+    stats: _FileStats
+    stream: IO[bytes]
+    mcap: Writer
+    channels: dict[str, int] = field(default_factory=dict)
+    sequences: dict[str, int] = field(default_factory=dict)
+    pending: int = 0  # bytes added since the last chunk reached the stream
+    opened_at: float = field(default_factory=time.monotonic)
+
+
+def _error(exc: OSError, action: str, path: Path) -> BagWriteError:
+    if isinstance(exc, BagWriteError):
+        return exc
+    code = exc.errno if exc.errno is not None else errno.EIO
+    reason = exc.strerror or str(exc)
+    return BagWriteError(code, f"cannot {action} bag file: {reason}", str(path))
+
+
+class BagWriter:
+    """Write CDR messages into a rosbag2 bag directory (MCAP storage).
+
+    ``with BagWriter(dir) as bag: bag.add_topic(...); bag.write(...)``. ``directory`` must not exist yet or
+    be empty. ``split_bytes`` / ``split_seconds`` start a new ``<name>_<i>.mcap`` once the current file
+    reaches that size (the pending chunk counted uncompressed) or spans that much log time.
+    """
+
+    def __init__(
+        self,
+        directory: str | os.PathLike[str],
+        *,
+        split_bytes: int | None = None,
+        split_seconds: float | None = None,
+        compression: str = "zstd",
+        chunk_size: int = DEFAULT_CHUNK_SIZE,
+        ros_distro: str = "jazzy",
+        custom_data: Mapping[str, str] | None = None,
+    ) -> None:
+        if compression not in _COMPRESSION:
+            raise ValueError(f"compression must be one of zstd, lz4, none; got {compression!r}")
+        if split_bytes is not None and split_bytes <= 0:
+            raise ValueError("split_bytes must be positive (or None)")
+        if split_seconds is not None and split_seconds <= 0:
+            raise ValueError("split_seconds must be positive (or None)")
+        self.path = Path(directory)
+        self.name = self.path.name or "bag"
+        self.split_bytes = split_bytes
+        self.split_ns = None if split_seconds is None else int(split_seconds * 1e9)
+        self.compression = "none" if compression == "" else compression
+        self.chunk_size = int(chunk_size)
+        self.ros_distro = ros_distro
+        self.custom_data = dict(custom_data) if custom_data else None
+        self._topics: dict[str, _Topic] = {}
+        self._files: list[_FileStats] = []
+        self._file: _OpenFile | None = None
+        self._closed = False
+        self.failed: BagWriteError | None = None
+        try:
+            if self.path.exists() and (not self.path.is_dir() or any(self.path.iterdir())):
+                raise BagWriteError(errno.EEXIST, "bag output directory exists and is not empty", str(self.path))
+            self.path.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise _error(exc, "create", self.path) from exc
+        self._open_file()
+        self._write_metadata_yaml()
+
+    # ---- public API ---------------------------------------------------------------------------------------
+
+    def add_topic(self, topic: str, msgtype: str, offered_qos_yaml: str = "", *, qos_yaml: str | None = None) -> None:
+        """Declare ``topic`` of ``msgtype`` (``pkg/msg/Type``). ``offered_qos_yaml``: the publishers' offered
+        QoS as rosbag2's YAML list (see :func:`qos_profiles_yaml`); ``qos_yaml`` is an alias.
+        Re-adding a known topic with the same type is a no-op; a different type is an error."""
+        self._check_open()
+        text = qos_yaml if qos_yaml is not None else offered_qos_yaml
+        schema = get_schema(msgtype)
+        known = self._topics.get(topic)
+        if known is not None:
+            if known.schema.name != schema.name:
+                raise ValueError(f"topic {topic} already recorded as {known.schema.name}, not {schema.name}")
+            return
+        qos = _parse_qos(text, topic)
+        info = _Topic(topic, schema, text if text.strip() else "[]", qos)
+        self._topics[topic] = info
+        current = self._file
+        assert current is not None
+        self._guard(lambda: self._register(current, info), "write")
+
+    def write(self, topic: str, cdr_bytes: bytes, log_time_ns: int, publish_time_ns: int | None = None) -> None:
+        """Append one serialized (CDR) message. ``log_time_ns``: receive time; ``publish_time_ns``: send time
+        (defaults to the log time)."""
+        self._check_open()
+        info = self._topics.get(topic)
+        if info is None:
+            raise KeyError(f"topic {topic} was not added (call add_topic first)")
+        log_time_ns = int(log_time_ns)
+        publish = log_time_ns if publish_time_ns is None else int(publish_time_ns)
+        if self._should_split(log_time_ns):
+            self._guard(self._split, "split")
+        current = self._file
+        assert current is not None
+        data = bytes(cdr_bytes)
+
+        def add() -> None:
+            before = current.stream.tell()
+            sequence = current.sequences[topic] = current.sequences[topic] + 1
+            current.mcap.add_message(current.channels[topic], log_time_ns, data, publish, sequence)
+            current.pending = 0 if current.stream.tell() != before else current.pending + len(data) + 40
+
+        self._guard(add, "write")
+        stats = current.stats
+        stats.messages += 1
+        stats.start_ns = log_time_ns if stats.start_ns is None else min(stats.start_ns, log_time_ns)
+        stats.end_ns = log_time_ns if stats.end_ns is None else max(stats.end_ns, log_time_ns)
+        info.messages += 1
+        info.bytes += len(data)
+
+    def flush(self) -> None:
+        """Write the chunk in progress to disk (costs compression ratio; for periodic safety flushes)."""
+        self._check_open()
+        current = self._file
+        assert current is not None
+
+        def flush() -> None:
+            current.mcap.flush()
+            current.pending = 0
+
+        self._guard(flush, "write")
+
+    def close(self) -> None:
+        """Finish the current file (chunk, indexes, summary, statistics, ``rosbag2`` record) and write
+        ``metadata.yaml``. Idempotent. Raises :class:`BagWriteError` if that fails."""
+        if self._closed:
+            return
+        self._closed = True
+        first: BagWriteError | None = None
+        try:
+            self._finish_file()
+        except BagWriteError as exc:
+            first = exc
+        try:
+            self._write_metadata_yaml()
+        except BagWriteError as exc:
+            first = first or exc
+        if first is not None:
+            raise first
+
+    def __enter__(self) -> BagWriter:
+        return self
+
+    def __exit__(
+        self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
+    ) -> None:
+        self.close()
+
+    # ---- counters -----------------------------------------------------------------------------------------
+
+    @property
+    def closed(self) -> bool:
+        return self._closed
+
+    @property
+    def topics(self) -> dict[str, str]:
+        """topic → message type."""
+        return {name: t.schema.name for name, t in self._topics.items()}
+
+    @property
+    def message_count(self) -> int:
+        return sum(t.messages for t in self._topics.values())
+
+    @property
+    def byte_count(self) -> int:
+        """Payload (CDR) bytes written."""
+        return sum(t.bytes for t in self._topics.values())
+
+    @property
+    def message_counts(self) -> dict[str, int]:
+        return {name: t.messages for name, t in self._topics.items()}
+
+    @property
+    def byte_counts(self) -> dict[str, int]:
+        return {name: t.bytes for name, t in self._topics.items()}
+
+    @property
+    def files(self) -> list[Path]:
+        """The ``.mcap`` files written so far (including the open one)."""
+        return [f.path for f in self._files]
+
+    def metadata(self) -> dict[str, Any]:
+        """The ``rosbag2_bagfile_information`` mapping as it stands."""
+        starts = [f.start_ns for f in self._files if f.start_ns is not None]
+        ends = [f.end_ns for f in self._files if f.end_ns is not None]
+        start = min(starts) if starts else 0
+        end = max(ends) if ends else start
+        return {
+            "version": METADATA_VERSION,
+            "storage_identifier": "mcap",
+            "duration": {"nanoseconds": max(0, end - start)},
+            "starting_time": {"nanoseconds_since_epoch": start},
+            "message_count": self.message_count,
+            "topics_with_message_count": [
+                {
+                    "topic_metadata": {
+                        "name": t.name,
+                        "type": t.schema.name,
+                        "serialization_format": SERIALIZATION_FORMAT,
+                        "offered_qos_profiles": t.qos,
+                        "type_description_hash": t.schema.type_hash,
+                    },
+                    "message_count": t.messages,
+                }
+                for t in self._topics.values()
+            ],
+            "compression_format": "",  # chunk compression is storage-internal (MCAP), as in rosbag2
+            "compression_mode": "",
+            "relative_file_paths": [f.path.name for f in self._files],
+            "files": [f.as_metadata() for f in self._files],
+            "custom_data": self.custom_data,
+            "ros_distro": self.ros_distro,
+        }
+
+    # ---- internals ----------------------------------------------------------------------------------------
+
+    def _check_open(self) -> None:
+        if self._closed:
+            raise ValueError(f"bag {self.path} is closed")
+        if self.failed is not None:
+            raise self.failed
+
+    def _guard(self, action: Callable[[], None], verb: str) -> None:
+        path = self._file.stats.path if self._file is not None else self.path
+        try:
+            action()
+        except OSError as exc:
+            self.failed = _error(exc, verb, path)
+            raise self.failed from exc
+
+    def _should_split(self, log_time_ns: int) -> bool:
+        current = self._file
+        if current is None or current.stats.messages == 0:
+            return False
+        start = current.stats.start_ns
+        if self.split_ns is not None and start is not None and log_time_ns - start >= self.split_ns:
+            return True
+        if self.split_bytes is not None:
+            return current.stream.tell() + current.pending >= self.split_bytes
+        return False
+
+    def _split(self) -> None:
+        self._finish_file()
+        self._open_file()
+        self._write_metadata_yaml()
+
+    def _open_file(self) -> None:
+        path = self.path / f"{self.name}_{len(self._files)}.mcap"
+        try:
+            stream = open(path, "xb", buffering=io.DEFAULT_BUFFER_SIZE)  # noqa: SIM115 (closed in _finish_file)
+        except OSError as exc:
+            raise _error(exc, "create", path) from exc
+        try:
+            mcap = Writer(
+                stream,
+                chunk_size=self.chunk_size,
+                compression=_COMPRESSION[self.compression],
+                index_types=IndexType.ALL,
+                repeat_channels=True,
+                repeat_schemas=True,
+                use_chunking=True,
+                use_statistics=True,
+                use_summary_offsets=True,
+            )
+            mcap.start(profile="ros2", library=f"{_LIBRARY} ({mcap_library()})")
+        except OSError as exc:
+            stream.close()
+            raise _error(exc, "write", path) from exc
+        self._file = _OpenFile(_FileStats(path), stream, mcap)
+        self._files.append(self._file.stats)
+        for info in self._topics.values():
+            self._register(self._file, info)
+
+    def _register(self, current: _OpenFile, info: _Topic) -> None:
+        schema_id = current.mcap.register_schema(info.schema.name, info.schema.encoding, info.schema.data)
+        current.channels[info.name] = current.mcap.register_channel(
+            info.name,
+            SERIALIZATION_FORMAT,
+            schema_id,
+            metadata={"offered_qos_profiles": info.qos_yaml, "topic_type_hash": info.schema.type_hash},
+        )
+        current.sequences[info.name] = 0
+
+    def _finish_file(self) -> None:
+        current, self._file = self._file, None
+        if current is None:
+            return
+        path = current.stats.path
+        try:
+            current.mcap.add_metadata(
+                "rosbag2", {"serialized_metadata": _dump_yaml(self.metadata()).strip()}
+            )
+            current.mcap.finish()
+            current.stream.flush()
+            os.fsync(current.stream.fileno())
+        except OSError as exc:
+            self.failed = _error(exc, "finish", path)
+            raise self.failed from exc
+        finally:
+            try:
+                current.stream.close()
+            except OSError as exc:
+                if self.failed is None:
+                    self.failed = _error(exc, "close", path)
+                    raise self.failed from exc
+
+    def _write_metadata_yaml(self) -> None:
+        target = self.path / "metadata.yaml"
+        tmp = self.path / "metadata.yaml.tmp"
+        try:
+            tmp.write_text(_dump_yaml({"rosbag2_bagfile_information": self.metadata()}), encoding="utf-8")
+            tmp.replace(target)
+        except OSError as exc:
+            error = _error(exc, "write", target)
+            if self.failed is None:
+                self.failed = error
+            raise error from exc
+
+
+def mcap_library() -> str:
+    """``mcap-python/<version>`` for the header's library field."""
+    try:
+        from importlib.metadata import version
+
+        return f"mcap-python/{version('mcap')}"
+    except Exception:  # metadata unavailable: keep the header valid anyway
+        return "mcap-python"
+

@@ -1,0 +1,206 @@
+"""logger_node with the real rclpy: a logger process recording publishers of this process over DDS (UDPv4)."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from collections.abc import Callable, Iterator
+from pathlib import Path
+
+import pytest
+
+rclpy = pytest.importorskip("rclpy")
+
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue  # noqa: E402
+from mcap.reader import make_reader  # noqa: E402
+from rclpy.executors import SingleThreadedExecutor  # noqa: E402
+from rclpy.qos import QoSProfile, ReliabilityPolicy  # noqa: E402
+from rosbags.highlevel import AnyReader  # noqa: E402
+from rosbags.typesys import Stores, get_typestore  # noqa: E402
+from sensor_msgs.msg import JointState  # noqa: E402
+from std_msgs.msg import Float64MultiArray  # noqa: E402
+
+from reach_nnmpc.nodes.logger_node import wanted  # noqa: E402
+from reach_nnmpc.recording.reader import BagReader  # noqa: E402
+
+pytestmark = pytest.mark.ros
+
+DOMAIN = 150 + os.getpid() % 80  # apart from the other tests' domains and from a default-domain stack
+ENV = {**os.environ, "FASTDDS_BUILTIN_TRANSPORTS": "UDPv4", "ROS_DOMAIN_ID": str(DOMAIN)}
+STATUS_NAME = "logger_node: recording"
+
+
+class Ros:
+    def __init__(self) -> None:
+        self.context = rclpy.Context()
+        rclpy.init(context=self.context, domain_id=DOMAIN)
+        self.node = rclpy.create_node("logger_test", context=self.context)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        self.logger_status: dict[str, str] = {}
+        self.node.create_subscription(DiagnosticArray, "/diagnostics", self._on_diagnostics, 50)
+
+    def _on_diagnostics(self, msg: DiagnosticArray) -> None:
+        for status in msg.status:
+            if status.name == STATUS_NAME:
+                self.logger_status = {kv.key: kv.value for kv in status.values}
+
+    def spin(self, seconds: float) -> None:
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            self.executor.spin_once(timeout_sec=0.01)
+
+    def wait_for(self, condition: Callable[[], bool], timeout: float, what: str) -> None:
+        end = time.monotonic() + timeout
+        while not condition():
+            if time.monotonic() > end:
+                raise AssertionError(f"timed out waiting for {what}; logger status {self.logger_status}")
+            self.executor.spin_once(timeout_sec=0.02)
+
+    def recorded(self, topic: str) -> int:
+        return int(self.logger_status.get(f"messages:{topic}", "-1"))
+
+    def close(self) -> None:
+        self.executor.shutdown()
+        self.node.destroy_node()
+        rclpy.shutdown(context=self.context)
+
+
+@pytest.fixture
+def ros(monkeypatch: pytest.MonkeyPatch) -> Iterator[Ros]:
+    monkeypatch.setenv("FASTDDS_BUILTIN_TRANSPORTS", "UDPv4")
+    monkeypatch.setenv("ROS_DOMAIN_ID", str(DOMAIN))
+    r = Ros()
+    yield r
+    r.close()
+
+
+def start_logger(*params: str) -> subprocess.Popen[str]:
+    args = [sys.executable, "-m", "reach_nnmpc.nodes.logger_node", "--ros-args"]
+    for p in params:
+        args += ["-p", p]
+    return subprocess.Popen(args, env=ENV, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def joint_state(i: int) -> JointState:
+    msg = JointState(name=["axis_e", "axis_d", "axis_c", "axis_b", "axis_a"])
+    msg.position = [0.01 * i] * 5
+    msg.velocity = [0.0] * 5
+    msg.effort = [0.1] * 5
+    return msg
+
+
+def test_records_counts_new_topics_and_survives_sigterm(ros: Ros, tmp_path: Path) -> None:
+    bag = tmp_path / "run"
+    proc = start_logger(
+        f"output_dir:={bag}", "discovery_period_s:=0.3", "diagnostics_period_s:=0.3",
+        "exclude_topics:=[/rosout, /parameter_events]",
+    )
+    try:
+        reliable = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+        js = ros.node.create_publisher(JointState, "/joint_states", reliable)
+        cmd = ros.node.create_publisher(Float64MultiArray, "/effort_controller/commands", reliable)
+        diag = ros.node.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        sensor = ros.node.create_publisher(JointState, "/sensor_states", QoSProfile(
+            depth=5, reliability=ReliabilityPolicy.BEST_EFFORT))  # a reliable subscription would never match
+        ros.wait_for(lambda: ros.logger_status != {}, 30.0, "the logger's /diagnostics")
+        ros.wait_for(lambda: js.get_subscription_count() >= 1 and cmd.get_subscription_count() >= 1
+                     and sensor.get_subscription_count() >= 1
+                     and ros.recorded("/joint_states") == 0 and ros.recorded("/effort_controller/commands") == 0,
+                     15.0, "the logger to subscribe")
+        assert ros.logger_status["output_path"] == str(bag)
+
+        n, n_diag = 40, 10
+        for i in range(n):  # twice the stack's rate
+            js.publish(joint_state(i))
+            cmd.publish(Float64MultiArray(data=[0.1 * i, 0.0, 0.0, 0.0]))
+            sensor.publish(joint_state(i))
+            if i % 4 == 0:
+                diag.publish(DiagnosticArray(status=[DiagnosticStatus(name="test: phase1", values=[
+                    KeyValue(key="i", value=str(i))])]))
+            ros.spin(0.025)
+        ros.wait_for(lambda: ros.recorded("/joint_states") == n and ros.recorded("/effort_controller/commands") == n,
+                     15.0, f"{n} states and commands recorded")
+
+        # a topic that appears while recording is picked up
+        late = ros.node.create_publisher(DiagnosticStatus, "/nnmpc_node/status", reliable)
+        ros.wait_for(lambda: late.get_subscription_count() >= 1, 15.0, "the logger to discover /nnmpc_node/status")
+        for i in range(5):
+            late.publish(DiagnosticStatus(name="nnmpc", message=str(i)))
+            ros.spin(0.02)
+        ros.wait_for(lambda: ros.recorded("/nnmpc_node/status") == 5, 15.0, "the late topic recorded")
+
+        # SIGTERM in the middle of a burst
+        end = time.monotonic() + 0.8
+        sent = n
+        while time.monotonic() < end:
+            js.publish(joint_state(sent))
+            sent += 1
+            if sent == n + 20:
+                proc.send_signal(signal.SIGTERM)
+            ros.spin(0.005)
+        out, err = proc.communicate(timeout=20)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+    assert proc.returncode == 0, err
+    assert f"bag {bag}" in out
+
+    reader = BagReader(bag)
+    assert not reader.recovered
+    counts = reader.message_counts
+    assert counts["/effort_controller/commands"] == n
+    assert counts["/nnmpc_node/status"] == 5
+    assert n + 1 <= counts["/joint_states"] <= sent
+    assert "/rosout" not in counts and "/parameter_events" not in counts
+    statuses = [s for m in reader.messages(["/diagnostics"]) for s in reader.decode(m).status]
+    assert sum(s.name == "test: phase1" for s in statuses) == n_diag
+    assert any(s.name == STATUS_NAME for s in statuses)
+    assert "reliability: reliable" in reader.qos_profiles["/joint_states"]
+    assert "reliability: best_effort" in reader.qos_profiles["/sensor_states"]
+    assert counts["/sensor_states"] > 0  # best effort: loss is allowed, no delivery at all is not
+    times = [m.log_time_ns for m in reader.messages()]
+    assert times == sorted(times)
+    commands = [reader.decode(m) for m in reader.messages(["/effort_controller/commands"])]
+    assert [round(c.data[0], 6) for c in commands] == [round(0.1 * i, 6) for i in range(n)]
+
+    # independent readers: summary and statistics are there, every message decodes
+    [mcap_file] = sorted(bag.glob("*.mcap"))
+    with mcap_file.open("rb") as stream:
+        summary = make_reader(stream).get_summary()
+    assert summary is not None and summary.statistics is not None
+    assert summary.statistics.message_count == sum(counts.values())
+    typestore = get_typestore(Stores.ROS2_JAZZY)
+    with AnyReader([bag], default_typestore=typestore) as any_reader:
+        decoded: dict[str, int] = {}
+        for connection, _, raw in any_reader.messages():
+            any_reader.deserialize(raw, connection.msgtype)
+            decoded[connection.topic] = decoded.get(connection.topic, 0) + 1
+    assert {t: c for t, c in counts.items() if c} == decoded
+
+
+def test_unwritable_output_is_an_error_and_nonzero_exit(tmp_path: Path) -> None:
+    blocker = tmp_path / "file"
+    blocker.write_text("")
+    proc = start_logger(f"output_dir:={blocker / 'bag'}")
+    _, err = proc.communicate(timeout=30)
+    assert proc.returncode != 0
+    assert "cannot record" in err and str(blocker / "bag") in err
+
+
+def test_bad_parameter_is_an_error(tmp_path: Path) -> None:
+    proc = start_logger(f"output_dir:={tmp_path / 'bag'}", "compression:=gzip")
+    _, err = proc.communicate(timeout=30)
+    assert proc.returncode == 2 and "compression" in err
+
+
+def test_topic_selection() -> None:
+    assert wanted("/joint_states", [], [])
+    assert not wanted("/driver_node/_hidden", [], [])
+    assert not wanted("/driver_node/serial/rx", [], ["/driver_node/serial/*"])
+    assert wanted("/a", ["/a"], []) and not wanted("/b", ["/a"], [])
+    assert not wanted("/a", ["/a"], ["/a"])
