@@ -94,19 +94,18 @@ class StreamDecoder:
 
     @staticmethod
     def _trim_and_retry(chunk: bytes) -> Packet | None:
-        # The byte two before the delimiter is the raw length L for every frame of < 254 bytes (a zero CRC becomes a
-        # trailing 0x01 code byte, so the last byte is CRC or 0x01, and the one before is L or the CRC). Try both.
-        for offset in (2, 3):
-            if len(chunk) < offset:
-                continue
-            length = chunk[-offset] & 0x7F
-            size = length + 1
-            if 5 <= size < len(chunk):
-                try:
-                    return decode_frame(chunk[-size:])
-                except DecodeError:
-                    continue
-        return None
+        # The byte two before the delimiter is always the raw length L for frames of < 254 bytes: COBS leaves
+        # non-zero bytes alone, and a zero CRC becomes a trailing 0x01 code byte, which still leaves L two places
+        # from the end. So a valid frame preceded by garbage is the last L + 1 bytes of the chunk.
+        if len(chunk) < 2:
+            return None
+        size = (chunk[-2] & 0x7F) + 1
+        if not 5 <= size < len(chunk):
+            return None
+        try:
+            return decode_frame(chunk[-size:])
+        except DecodeError:
+            return None
 
     def _count(self, kind: str) -> None:
         if kind == "crc":

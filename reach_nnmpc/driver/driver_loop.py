@@ -19,7 +19,7 @@ from reach_nnmpc.driver.joints import JointSpec
 class SafeAction(enum.Enum):
     """What the driver does when commands stop (design.md: position hold by default)."""
 
-    HOLD = "hold"  # the arm's own position hold at the current pose
+    HOLD = "hold"  # VELOCITY 0 to every controlled joint: the arm's velocity loop holds the pose (client.py)
     DISABLE = "disable"  # motors off: the arm sinks or floats, use only on a bench
     ZERO_CURRENT = "zero_current"  # current mode, 0 mA: no active torque, friction holds what it can
 

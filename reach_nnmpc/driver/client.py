@@ -1,0 +1,583 @@
+"""The arm client: joint state by request, current (torque) commands, the safe hold, device information.
+
+It speaks packets through a SerialLink and a StreamDecoder and converts between the arm's native units (mm, mA) and
+SI units (rad, m, N·m) with the JointSpec constants. No ROS here: driver_node wires it to topics.
+
+Every received packet goes through one dispatcher, whatever asked for it: requested replies, unsolicited
+HARDWARE_STATUS (1 Hz while a fault is set), heartbeats, and our own frames echoed by an RS-485 adapter
+(bpl-protocol.md §5.7, §5.11). Replies are matched by (device_id, packet_id) only: the protocol carries no sequence
+number, so before each request the input is drained, and whatever was late from the previous cycle updates the
+last-known values without counting as fresh.
+
+Every frame the client writes is built by :func:`reach_nnmpc.driver.protocol.encode_packet` (directly or through
+encode_float_packet), which refuses the destructive bootloader (0xFF) and device-id (0x64) packets (§5.9); device ids
+are restricted to the configured joints, so nothing is ever broadcast (replies to 0xFF collide on RS-485, §5.2).
+"""
+
+from __future__ import annotations
+
+import math
+import struct
+import threading
+import time
+from collections import deque
+from collections.abc import Callable, Iterable, Sequence
+from dataclasses import dataclass, field
+
+from reach_nnmpc.driver.decoder import StreamDecoder
+from reach_nnmpc.driver.joints import ALPHA5_JOINTS, JointSpec
+from reach_nnmpc.driver.link import LinkDownError, SerialLink
+from reach_nnmpc.driver.protocol import (
+    FORBIDDEN_PACKET_IDS,
+    Mode,
+    Packet,
+    PacketID,
+    encode_float_packet,
+    encode_packet,
+)
+
+STATE_PACKETS: tuple[int, ...] = (PacketID.POSITION, PacketID.VELOCITY, PacketID.CURRENT)
+INFO_PACKETS: tuple[int, ...] = (
+    PacketID.SERIAL_NUMBER,
+    PacketID.MODEL_NUMBER,
+    PacketID.SOFTWARE_VERSION,
+    PacketID.INTERNAL_TEMPERATURE,
+    PacketID.VOLTAGE,
+    PacketID.CURRENT_LIMITS,
+    PacketID.HARDWARE_STATUS,
+)
+MM_PER_M = 1000.0
+CONFIG_WRITE_GAP_S = 0.05  # the vendor examples leave 50 ms between configuration writes (bpl-protocol.md §5.10)
+_ECHO_WINDOW_S = 0.5  # an adapter echo comes back within a few byte times; older sent frames cannot be echoes
+
+# HARDWARE_STATUS bytes A..D (bpl-protocol.md §2.4, D1 Table 42; names marked E2 are from libreach only).
+STATUS_FLAG_NAMES: tuple[dict[int, str], ...] = (
+    {
+        0x80: "flash_read_failed",
+        0x40: "over_humidity",
+        0x20: "over_temperature",
+        0x10: "serial_comms_error",
+        0x08: "crc_comms_error",
+        0x04: "motor_driver_fault",
+        0x02: "encoder_position_error",
+        0x01: "encoder_not_detected",
+    },
+    {
+        0x80: "axis_conflict",
+        0x40: "motor_not_connected",
+        0x20: "motor_over_current",
+        0x10: "inner_encoder_error",
+        0x08: "device_id_conflict",
+        0x04: "over_pressure",
+        0x02: "driver_over_current_or_under_voltage",
+        0x01: "driver_over_temperature",
+    },
+    {0x10: "jaw_zero_required", 0x08: "service_due", 0x04: "read_protection", 0x02: "encoder_fault_backlash"},
+    {
+        0x80: "encoder_invalid",
+        0x10: "low_supply_voltage",
+        0x08: "invalid_firmware",
+        0x02: "can_error",
+        0x01: "position_report_not_received",
+    },
+)
+
+
+def decode_status_flags(data: bytes) -> tuple[str, ...]:
+    """Names of the set HARDWARE_STATUS bits; bits no source names come back as ``byteX_bitN``."""
+    names: list[str] = []
+    for index, byte in enumerate(data[:4]):
+        for bit in range(7, -1, -1):
+            mask = 1 << bit
+            if byte & mask:
+                names.append(STATUS_FLAG_NAMES[index].get(mask, f"byte{'ABCD'[index]}_bit{bit}"))
+    return tuple(names)
+
+
+@dataclass(frozen=True, slots=True)
+class ArmState:
+    """One poll of the arm in SI units (jaws in m and m/s), in the client's joint order.
+
+    ``effort`` is N·m from the measured current by the linear map of JointSpec.current_ma_to_torque (friction not
+    included). For the jaws the current→force map is unknown, so their entry is the same map applied to the jaw
+    actuator (a torque-equivalent of the motor current, not a gripping force in N).
+    A joint whose three replies did not all arrive this cycle has ``fresh`` False and carries its last known values
+    (NaN if it never replied).
+    """
+
+    stamp: float  # time.time() when the last reply of this cycle was read
+    names: tuple[str, ...]
+    position: tuple[float, ...]
+    velocity: tuple[float, ...]
+    effort: tuple[float, ...]
+    fresh: tuple[bool, ...]
+
+    @property
+    def fresh_mask(self) -> tuple[bool, ...]:
+        """docs/interfaces.md's name for ``fresh``."""
+        return self.fresh
+
+    @property
+    def all_fresh(self) -> bool:
+        return all(self.fresh)
+
+
+@dataclass(frozen=True, slots=True)
+class DeviceInfo:
+    """What one device reported to an info() request; None where no reply came.
+
+    ``current_limits_ma`` is the two floats in the order received: D1/D2 document [max, min], D3 and libreach
+    [min, max] (bpl-protocol.md §2.1), so no order is assumed here.
+    """
+
+    device_id: int
+    name: str
+    serial_number: int | None
+    model_number: int | None
+    software_version: tuple[int, int, int] | None
+    temperature_c: float | None
+    voltage_v: float | None
+    current_limits_ma: tuple[float, float] | None
+    status_flags: tuple[str, ...] | None  # None: no HARDWARE_STATUS seen (devices send it only while a fault is set)
+    status_bytes: bytes | None
+
+
+@dataclass(frozen=True, slots=True)
+class ArmInfo:
+    stamp: float
+    devices: tuple[DeviceInfo, ...]
+
+    def by_name(self, name: str) -> DeviceInfo:
+        for device in self.devices:
+            if device.name == name:
+                return device
+        raise KeyError(name)
+
+
+@dataclass(slots=True)
+class _JointCache:
+    """Last known native-unit values of one device and when each arrived (time.time())."""
+
+    position: float = math.nan
+    velocity: float = math.nan
+    current_ma: float = math.nan
+    stamps: dict[int, float] = field(default_factory=dict)
+
+
+@dataclass(slots=True)
+class _ClientCounters:
+    polls: int = 0
+    complete_polls: int = 0
+    empty_polls: int = 0  # nothing arrived: poll_state returned None
+    link_down_polls: int = 0
+    echoes_ignored: int = 0
+    status_packets: int = 0
+    unexpected_packets: int = 0  # from unknown devices or with ids the client does not use
+    commands_sent: int = 0
+    stream_restarts: int = 0  # link reopened: decoder reset, commanded modes forgotten
+
+
+PacketCallback = Callable[[Packet], None]
+
+
+class ArmClient:
+    """Reach Alpha 5 over a SerialLink. Thread-safe: one lock for receiving, one for commanding."""
+
+    def __init__(self, link: SerialLink, joints: Sequence[JointSpec] = ALPHA5_JOINTS) -> None:
+        if not joints:
+            raise ValueError("an ArmClient needs at least one joint")
+        if len({j.device_id for j in joints}) != len(joints) or len({j.name for j in joints}) != len(joints):
+            raise ValueError("joint names and device ids must be unique")
+        self.link = link
+        self.joints: tuple[JointSpec, ...] = tuple(joints)
+        self.names: tuple[str, ...] = tuple(j.name for j in self.joints)
+        self.decoder = StreamDecoder()
+        self.on_packet: PacketCallback | None = None  # called for every dispatched packet (after echo filtering)
+        self.on_status: Callable[[int, tuple[str, ...]], None] | None = None  # device id, flag names
+        self._by_name = {j.name: j for j in self.joints}
+        self._by_device = {j.device_id: j for j in self.joints}
+        self._cache = {j.device_id: _JointCache() for j in self.joints}
+        self._timeouts = {j.device_id: 0 for j in self.joints}
+        self._commanded_mode: dict[int, Mode] = {}
+        self._status: dict[int, tuple[float, bytes]] = {}
+        self._info: dict[tuple[int, int], Packet] = {}
+        self._sent: deque[tuple[float, Packet]] = deque(maxlen=64)  # for echo filtering
+        self._sent_lock = threading.Lock()  # appended by the tx side, searched by the rx side
+        self._link_echoes = False
+        self._rx_epoch = link.epoch
+        self._tx_epoch = link.epoch
+        self._counters = _ClientCounters()
+        self._rx_lock = threading.RLock()
+        self._tx_lock = threading.RLock()
+        self._request_frames = b"".join(
+            encode_packet(j.device_id, PacketID.REQUEST, STATE_PACKETS) for j in self.joints
+        )
+        self.last_latency: float | None = None  # request write → last reply of the last complete poll [s]
+
+    # --- state -------------------------------------------------------------------------------------------------
+
+    def poll_state(self, timeout: float = 0.04) -> ArmState | None:
+        """Request POSITION, VELOCITY, CURRENT from every device and gather the replies for up to ``timeout`` s.
+
+        Returns None only when none of the requested replies arrived, and at once (without waiting) while the link
+        is down; the link reopens by itself every ``reconnect_interval``.
+        """
+        with self._rx_lock:
+            self._counters.polls += 1
+            self._receive(wait=False)  # late replies of the last cycle: they update values, never freshness
+            pending = {(j.device_id, pid) for j in self.joints for pid in STATE_PACKETS}
+            got: set[tuple[int, int]] = set()
+            last_reply_wall = 0.0
+            try:
+                self._write_frames(self._request_frames, record=False)
+            except LinkDownError:
+                self._counters.link_down_polls += 1
+                self._counters.empty_polls += 1
+                return None
+            sent_at = time.monotonic()
+            deadline = sent_at + timeout
+            while pending and time.monotonic() < deadline:
+                last_reply_wall = self._collect(pending, got, wait=True) or last_reply_wall
+            if pending:
+                # One last look without waiting: if this thread was descheduled past the deadline, the replies may
+                # be sitting in the input buffer.
+                last_reply_wall = self._collect(pending, got, wait=False) or last_reply_wall
+            if not got:
+                self._counters.empty_polls += 1
+                self._count_timeouts(pending)
+                return None
+            if pending:
+                self._count_timeouts(pending)
+                self.last_latency = None
+            else:
+                self._counters.complete_polls += 1
+                self.last_latency = time.monotonic() - sent_at
+            return self._state(last_reply_wall, got)
+
+    def _collect(self, pending: set[tuple[int, int]], got: set[tuple[int, int]], wait: bool) -> float | None:
+        """Receive once; move arrived (device, packet) keys from pending to got. Returns time.time() if any did."""
+        arrived = False
+        for packet in self._receive(wait=wait):
+            key = (packet.device_id, packet.packet_id)
+            if key in pending:
+                pending.discard(key)
+                got.add(key)
+                arrived = True
+        return time.time() if arrived else None
+
+    def drain(self) -> int:
+        """Read and dispatch whatever is waiting, without requesting anything (unsolicited status, heartbeats,
+        late replies); returns the number of packets dispatched."""
+        with self._rx_lock:
+            return len(self._receive(wait=False))
+
+    def _count_timeouts(self, pending: Iterable[tuple[int, int]]) -> None:
+        for device_id in {device for device, _ in pending}:
+            self._timeouts[device_id] += 1
+
+    def _state(self, stamp: float, got: set[tuple[int, int]]) -> ArmState:
+        position, velocity, effort, fresh = [], [], [], []
+        for joint in self.joints:
+            cache = self._cache[joint.device_id]
+            scale = 1.0 / MM_PER_M if joint.prismatic else 1.0
+            position.append(cache.position * scale)
+            velocity.append(cache.velocity * scale)
+            effort.append(joint.current_ma_to_torque(cache.current_ma))
+            fresh.append(all((joint.device_id, pid) in got for pid in STATE_PACKETS))
+        return ArmState(stamp, self.names, tuple(position), tuple(velocity), tuple(effort), tuple(fresh))
+
+    # --- receiving and dispatch ----------------------------------------------------------------------------------
+
+    def _check_stream_restart(self) -> None:
+        """Receive side: after a reopen the stream restarts mid-frame (bpl-protocol.md §5.4); drop the partial one."""
+        if self.link.epoch != self._rx_epoch:
+            self._rx_epoch = self.link.epoch
+            self.decoder.reset()
+            self._counters.stream_restarts += 1
+
+    def _prepare_tx(self) -> None:
+        """Send side (under the tx lock): reopen if due, and forget commanded modes after a reopen, since the arm
+        may have been power-cycled while unplugged."""
+        self.link.ensure_open()
+        if self.link.epoch != self._tx_epoch:
+            self._tx_epoch = self.link.epoch
+            self._commanded_mode.clear()
+
+    def _receive(self, wait: bool) -> list[Packet]:
+        """Read what the link has, decode and dispatch it; returns the packets that were not filtered out."""
+        data = self.link.read_available(wait=wait)
+        self._check_stream_restart()
+        if not data:
+            return []
+        kept = []
+        for packet in self.decoder.feed(data):
+            if self._dispatch(packet):
+                kept.append(packet)
+        return kept
+
+    def _dispatch(self, packet: Packet) -> bool:
+        now = time.time()
+        if packet.packet_id == PacketID.REQUEST:
+            # Devices never send REQUEST: this is our own frame echoed by a half-duplex adapter (§5.11). From now
+            # on our command frames will come back too, and must not be taken for replies.
+            self._link_echoes = True
+            self._counters.echoes_ignored += 1
+            self._forget_sent(packet)
+            return False
+        if self._link_echoes and self._forget_sent(packet):
+            self._counters.echoes_ignored += 1
+            return False
+        cache = self._cache.get(packet.device_id)
+        if cache is None:
+            self._counters.unexpected_packets += 1
+            return False
+        pid = packet.packet_id
+        if pid in STATE_PACKETS and len(packet.data) < 4:  # CRC-valid but not a float: not a reply we can use
+            self._counters.unexpected_packets += 1
+            return False
+        if pid in STATE_PACKETS:
+            value = packet.float()
+            if pid == PacketID.POSITION:
+                cache.position = value
+            elif pid == PacketID.VELOCITY:
+                cache.velocity = value
+            else:
+                cache.current_ma = value
+            cache.stamps[pid] = now
+        elif pid == PacketID.HARDWARE_STATUS:
+            self._counters.status_packets += 1
+            self._status[packet.device_id] = (now, packet.data)
+            if self.on_status is not None:
+                self.on_status(packet.device_id, decode_status_flags(packet.data))
+        elif pid in INFO_PACKETS or pid == PacketID.MODE:
+            self._info[(packet.device_id, pid)] = packet
+        else:
+            self._counters.unexpected_packets += 1
+        if self.on_packet is not None:
+            self.on_packet(packet)
+        return True
+
+    def _forget_sent(self, packet: Packet) -> bool:
+        """Remove ``packet`` from the recently sent frames if it is one of them (then it was an echo)."""
+        horizon = time.monotonic() - _ECHO_WINDOW_S
+        with self._sent_lock:
+            while self._sent and self._sent[0][0] < horizon:
+                self._sent.popleft()
+            for index, (_, sent) in enumerate(self._sent):
+                if sent == packet:
+                    del self._sent[index]
+                    return True
+        return False
+
+    # --- sending -----------------------------------------------------------------------------------------------
+
+    def _write_frames(self, frames: bytes, record: bool = True) -> None:
+        """The one place bytes reach the link. Every frame was built by protocol.encode_packet."""
+        with self._tx_lock:
+            self._prepare_tx()
+            self.link.write(frames)
+            self._counters.commands_sent += 1
+            if record:
+                now = time.monotonic()
+                with self._sent_lock:
+                    self._sent.extend((now, packet) for packet in StreamDecoder().feed(frames))
+
+    def _joint(self, device: int | str) -> JointSpec:
+        """A configured joint by name or device id; anything else (e.g. broadcast 0xFF) is refused."""
+        joint = self._by_name.get(device) if isinstance(device, str) else self._by_device.get(device)
+        if joint is None:
+            raise ValueError(f"{device!r} is not one of the configured joints {self.names}")
+        return joint
+
+    def set_mode(self, device: int | str, mode: Mode) -> None:
+        joint = self._joint(device)
+        mode = Mode(mode)
+        with self._tx_lock:
+            self._write_frames(encode_packet(joint.device_id, PacketID.MODE, (mode,)))
+            self._commanded_mode[joint.device_id] = mode
+
+    def send_torques(self, names: Sequence[str], torques: Sequence[float]) -> list[float]:
+        """Send CURRENT setpoints for the named joints (N·m → mA, clamped); returns the mA sent, float32-rounded.
+
+        Everything is validated before anything is written: unknown or repeated names, a length mismatch, NaN or
+        inf raise ValueError. A device not already commanded into current mode first gets MODE CURRENT; the mode
+        switch and the setpoints go out in one write.
+        """
+        if len(names) != len(torques):
+            raise ValueError(f"{len(names)} names but {len(torques)} torques")
+        if len(set(names)) != len(names):
+            raise ValueError(f"repeated joint names in {list(names)}")
+        joints = [self._joint(name) for name in names]
+        values = [float(t) for t in torques]
+        for joint, torque in zip(joints, values, strict=True):
+            if not math.isfinite(torque):
+                raise ValueError(f"{joint.name}: non-finite torque {torque!r}")
+        currents = [_float32(j.torque_to_current_ma(t)) for j, t in zip(joints, values, strict=True)]
+        with self._tx_lock:
+            self._prepare_tx()  # first: a reopen forgets the modes, so the MODE CURRENT below is resent
+            switching = [j for j in joints if self._commanded_mode.get(j.device_id) != Mode.CURRENT]
+            frames = b"".join(encode_packet(j.device_id, PacketID.MODE, (Mode.CURRENT,)) for j in switching)
+            frames += b"".join(
+                encode_float_packet(j.device_id, PacketID.CURRENT, c) for j, c in zip(joints, currents, strict=True)
+            )
+            self._write_frames(frames)
+            for joint in switching:
+                self._commanded_mode[joint.device_id] = Mode.CURRENT
+        return currents
+
+    def set_velocity(self, device: int | str, velocity: float) -> None:
+        """A VELOCITY setpoint in rad/s (jaws m/s); the arm clamps it to its limit (D1) and enters velocity mode."""
+        joint = self._joint(device)
+        native = velocity * MM_PER_M if joint.prismatic else velocity
+        with self._tx_lock:
+            self._write_frames(encode_float_packet(joint.device_id, PacketID.VELOCITY, native))
+            self._commanded_mode[joint.device_id] = Mode.VELOCITY
+
+    def set_position(self, device: int | str, position: float) -> None:
+        """A POSITION setpoint in rad (jaws m). Outside the joint's limits it is refused: the arm would ignore it."""
+        joint = self._joint(device)
+        native = position * MM_PER_M if joint.prismatic else position
+        if not (math.isfinite(native) and joint.position_min <= native <= joint.position_max):
+            raise ValueError(
+                f"{joint.name}: position {position!r} outside [{joint.position_min}, {joint.position_max}]"
+                + (" mm" if joint.prismatic else " rad")
+            )
+        with self._tx_lock:
+            self._write_frames(encode_float_packet(joint.device_id, PacketID.POSITION, native))
+            self._commanded_mode[joint.device_id] = Mode.POSITION
+
+    def hold_position(self, names: Sequence[str] | None = None) -> None:
+        """The safe action: VELOCITY 0 to every (or each named) joint, so the arm's velocity loop holds it.
+
+        Why not MODE POSITION_HOLD (0x1D): D1 lists 0x1D as "position hold", but the older vendor SDK (C4) uses 0x1D
+        for DIRECT_CONTROL (bpl-protocol.md §2.3), and no source says what current firmware does with it. A zero
+        VELOCITY setpoint means the same thing in every document revision, switches the mode by itself (D1), and is
+        what libreach and the RKinDLab driver send to stop the arm (§4). It holds against drift only as well as the
+        velocity loop does; the driver keeps polling the position.
+        """
+        joints = self.joints if names is None else tuple(self._joint(n) for n in names)
+        with self._tx_lock:
+            self._write_frames(b"".join(encode_float_packet(j.device_id, PacketID.VELOCITY, 0.0) for j in joints))
+            for joint in joints:
+                self._commanded_mode[joint.device_id] = Mode.VELOCITY
+
+    def disable(self) -> None:
+        """MODE DISABLE to every joint (control packets are then ignored until another mode is set, D1)."""
+        joints = self.joints
+        with self._tx_lock:
+            self._write_frames(b"".join(encode_packet(j.device_id, PacketID.MODE, (Mode.DISABLE,)) for j in joints))
+            for joint in joints:
+                self._commanded_mode[joint.device_id] = Mode.DISABLE
+
+    def commanded_mode(self, device: int | str) -> Mode | None:
+        """The mode this client last commanded (None: not since the link (re)opened)."""
+        return self._commanded_mode.get(self._joint(device).device_id)
+
+    def configure_heartbeat(self, packet_ids: Sequence[int], frequency_hz: int) -> None:
+        """Ask every joint to stream ``packet_ids`` at ``frequency_hz`` (0 = off). Optional; the client never
+        relies on heartbeats. HEARTBEAT_SET then HEARTBEAT_FREQUENCY per device, 50 ms apart (bpl-protocol.md §3.2).
+        """
+        if not 1 <= len(packet_ids) <= 10 or not 0 <= frequency_hz <= 255:
+            raise ValueError("1-10 packet ids and a frequency of 0-255 Hz")
+        if not all(0 < pid <= 0xFF and pid not in FORBIDDEN_PACKET_IDS for pid in packet_ids):
+            raise ValueError(f"heartbeat ids must be ordinary packet ids, got {list(packet_ids)}")
+        padded = bytes(packet_ids) + bytes(10 - len(packet_ids))
+        for joint in self.joints:
+            self._write_frames(encode_packet(joint.device_id, PacketID.HEARTBEAT_SET, padded))
+            time.sleep(CONFIG_WRITE_GAP_S)
+            self._write_frames(encode_packet(joint.device_id, PacketID.HEARTBEAT_FREQUENCY, (frequency_hz,)))
+            time.sleep(CONFIG_WRITE_GAP_S)
+
+    # --- information -------------------------------------------------------------------------------------------
+
+    def info(self, timeout: float = 0.5) -> ArmInfo:
+        """Serial and model numbers, firmware, temperature, voltage, current limits and status flags per device.
+
+        HARDWARE_STATUS is requested too, but a device that does not answer it keeps the last unsolicited one.
+        Raises LinkDownError (an OSError) if the link is down.
+        """
+        with self._rx_lock:
+            self._receive(wait=False)
+            for joint in self.joints:
+                for pid in INFO_PACKETS:
+                    self._info.pop((joint.device_id, pid), None)
+            requested_at = time.time()
+            self._write_frames(
+                b"".join(encode_packet(j.device_id, PacketID.REQUEST, INFO_PACKETS) for j in self.joints),
+                record=False,
+            )
+            pending = {(j.device_id, pid) for j in self.joints for pid in INFO_PACKETS}
+            deadline = time.monotonic() + timeout
+            while pending and time.monotonic() < deadline:
+                for packet in self._receive(wait=True):
+                    pending.discard((packet.device_id, packet.packet_id))
+            return ArmInfo(requested_at, tuple(self._device_info(j) for j in self.joints))
+
+    def _device_info(self, joint: JointSpec) -> DeviceInfo:
+        def floats(pid: int) -> tuple[float, ...]:
+            packet = self._info.get((joint.device_id, pid))
+            return packet.floats() if packet is not None else ()
+
+        def number(pid: int) -> int | None:
+            values = floats(pid)
+            return round(values[0]) if values and math.isfinite(values[0]) else None
+
+        version = self._info.get((joint.device_id, PacketID.SOFTWARE_VERSION))
+        status = self._status.get(joint.device_id)
+        status_bytes = status[1] if status is not None else None
+        limits = floats(PacketID.CURRENT_LIMITS)
+        temperature = floats(PacketID.INTERNAL_TEMPERATURE)
+        voltage = floats(PacketID.VOLTAGE)
+        return DeviceInfo(
+            device_id=joint.device_id,
+            name=joint.name,
+            serial_number=number(PacketID.SERIAL_NUMBER),
+            model_number=number(PacketID.MODEL_NUMBER),
+            software_version=(
+                (version.data[0], version.data[1], version.data[2])
+                if version is not None and len(version.data) >= 3
+                else None
+            ),
+            temperature_c=temperature[0] if temperature else None,
+            voltage_v=voltage[0] if voltage else None,
+            current_limits_ma=(limits[0], limits[1]) if len(limits) >= 2 else None,
+            status_flags=decode_status_flags(status_bytes) if status_bytes is not None else None,
+            status_bytes=status_bytes,
+        )
+
+    def status_flags(self, device: int | str) -> tuple[str, ...] | None:
+        """Flag names of the last HARDWARE_STATUS from a device (None: none seen, i.e. no fault reported)."""
+        status = self._status.get(self._joint(device).device_id)
+        return decode_status_flags(status[1]) if status is not None else None
+
+    # --- diagnostics -------------------------------------------------------------------------------------------
+
+    @property
+    def stats(self) -> dict[str, int]:
+        """Decoder counters (unprefixed), link counters (``link_``), client counters, timeouts per joint."""
+        flat = dict(self.decoder.stats.as_dict())
+        flat.update({f"link_{key}": value for key, value in self.link.stats.as_dict().items()})
+        counters = self._counters
+        flat.update(
+            {
+                "polls": counters.polls,
+                "complete_polls": counters.complete_polls,
+                "empty_polls": counters.empty_polls,
+                "link_down_polls": counters.link_down_polls,
+                "echoes_ignored": counters.echoes_ignored,
+                "status_packets": counters.status_packets,
+                "unexpected_packets": counters.unexpected_packets,
+                "commands_sent": counters.commands_sent,
+                "stream_restarts": counters.stream_restarts,
+                "link_connected": int(self.link.connected),
+            }
+        )
+        for device_id, count in self._timeouts.items():
+            flat[f"timeouts_{self._by_device[device_id].name}"] = count
+        flat["timeouts_total"] = sum(self._timeouts.values())
+        return flat
+
+
+def _float32(value: float) -> float:
+    """The value the arm receives: rounded to float32 as it is encoded."""
+    return float(struct.unpack("<f", struct.pack("<f", value))[0])
