@@ -1,0 +1,42 @@
+"""``reach-nnmpc eval --model MODEL --data BAG``: one-step and 7-step rollout RMSE per joint, beside baselines."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from typing import Any
+
+
+def register(subparsers: Any, name: str) -> None:
+    p = subparsers.add_parser(name, help="evaluate a model file on recorded bags",
+                              description=__doc__.splitlines()[0] if __doc__ else None)
+    p.add_argument("--model", required=True, help="model file (.npz)")
+    p.add_argument("--data", required=True, nargs="+", metavar="BAG", help="bag(s) to evaluate on")
+    p.add_argument("--json", action="store_true", help="print the report as JSON")
+    p.add_argument("--plot", metavar="PNG", help="write a plot")
+    p.add_argument("--horizon", type=int, default=7, help="rollout length (default 7, the MPC horizon)")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from reach_nnmpc.model.dataset import DatasetOptions, TransitionDataset
+    from reach_nnmpc.model.evaluate import evaluate, format_table, plot_report
+    from reach_nnmpc.model.modelfile import load_model
+
+    model = load_model(args.model).fast
+    data = TransitionDataset.from_bags(args.data, joint_names=model.joint_names,
+                                       options=DatasetOptions(dt=model.dt))
+    report = evaluate(model, data, horizon=args.horizon)
+    report["model"] = args.model
+    report["data"] = list(args.data)
+    if args.plot:
+        plot_report(model, data, report, args.plot)
+    if args.json:
+        json.dump(report, sys.stdout, indent=1)
+        print()
+    else:
+        print(format_table(report))
+        if args.plot:
+            print(f"plot: {args.plot}")
+    return 0
