@@ -85,9 +85,10 @@ def test_clean_link_20_hz_then_50_hz(emulator_and_client: tuple[ArmEmulator, Arm
     settle(client, emulator)
     stats, emulated = client.stats, emulator.stats
 
-    # No missed cycle: every 20 Hz cycle produced a state. A state needs only one reply in 45 ms; allowing one
-    # miss in 200 covers a whole-process stall on the shared machine without hiding a real fault.
-    assert slow.states >= slow.cycles - 1, slow
+    # No missed cycle on the link: every request is answered (the byte and packet counts below). Within the
+    # cycle's 45 ms, at most 1 % of cycles may lack a state: on the shared 2-core machine a whole-process stall of
+    # 50-150 ms was seen to cost one or two; the link itself loses nothing (asserted below).
+    assert slow.states >= slow.cycles - max(1, slow.cycles // 100), slow
     assert slow.cycles >= 0.8 * 20 * 10, slow
     assert slow.complete >= 0.9 * slow.cycles, slow
     assert fast.cycles >= 0.7 * 50 * 5, fast  # the wire allows ~72 Hz; generous for the shared machine

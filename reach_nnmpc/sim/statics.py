@@ -1,0 +1,112 @@
+"""Restoring torques g(q) − b(q) and forward kinematics by hand (numpy), independently of MuJoCo.
+
+Used by the physics tests to check the MJCF model (:mod:`reach_nnmpc.sim.mjcf`) and by anyone who wants a
+gravity-and-buoyancy feed-forward. Frames as in ref §2.1: link k's COM and COB are given in the frame that follows
+the ``Rz(θ + offset)`` of DH row k-1 (standard DH, ref §1.2). The payload is a point load at its COM (weight and
+buoyancy), given in the TCP frame of :mod:`reach_nnmpc.sim.payloads`.
+
+Sign convention: :func:`holding_torque` is the torque the joints must apply at rest, τ = g(q) − b(q), the ref §5.3
+table's quantity (positive at r1 for the shoulder D, upright mount).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+
+from reach_nnmpc.sim.params import DH_ROWS, TCP_DISTANCE, ArmParams
+from reach_nnmpc.sim.payloads import Payload
+
+
+def _rz(theta: float) -> np.ndarray:
+    c, s = np.cos(theta), np.sin(theta)
+    t = np.eye(4)
+    t[:2, :2] = [[c, -s], [s, c]]
+    return t
+
+
+def _dh_rest(d: float, a: float, alpha: float) -> np.ndarray:
+    """Tz(d)·Tx(a)·Rx(α)."""
+    c, s = np.cos(alpha), np.sin(alpha)
+    return np.array([[1.0, 0.0, 0.0, a], [0.0, c, -s, 0.0], [0.0, s, c, d], [0.0, 0.0, 0.0, 1.0]])
+
+
+def base_rotation(mount: str) -> np.ndarray:
+    """World-from-base transform of the mount: upright = identity, inverted = Rx(π) (base z points down)."""
+    if mount == "upright":
+        return np.eye(4)
+    if mount == "inverted":
+        return np.diag([1.0, -1.0, -1.0, 1.0])
+    raise ValueError(f"mount must be 'upright' or 'inverted', not {mount!r}")
+
+
+def link_frames(q: Sequence[float] | np.ndarray, mount: str = "upright") -> tuple[list[np.ndarray], np.ndarray]:
+    """World transforms of the four link frames (E, D, C, B; origin on each joint axis, z = the axis) and of the
+    DH end frame (after row 4)."""
+    q = np.asarray(q, dtype=float).reshape(4)
+    t = base_rotation(mount)
+    frames = []
+    for i in range(4):
+        d, offset, a, alpha = DH_ROWS[i]
+        t = t @ _rz(q[i] + offset)
+        frames.append(t)
+        t = t @ _dh_rest(d, a, alpha)
+    end = t @ _rz(DH_ROWS[4][1])
+    return frames, end
+
+
+def forward_kinematics(q: Sequence[float] | np.ndarray, mount: str = "upright") -> np.ndarray:
+    """4×4 world pose of the DH end frame (the TCP point) at joint angles ``q`` [rad]."""
+    return link_frames(q, mount)[1]
+
+
+def _point_loads(
+    q: Sequence[float] | np.ndarray, params: ArmParams, payload: Payload | None, mount: str
+) -> tuple[list[np.ndarray], list[tuple[int, np.ndarray, float]]]:
+    """Frames, and (link index, world point, signed mass: + weight / − buoyancy) of every load."""
+    frames, _ = link_frames(q, mount)
+    loads: list[tuple[int, np.ndarray, float]] = []
+    rho = params.water_density
+    for i, frame in enumerate(frames):
+        rot, origin = frame[:3, :3], frame[:3, 3]
+        loads.append((i, rot @ np.asarray(params.link_com[i]) + origin, params.link_mass[i]))
+        loads.append((i, rot @ np.asarray(params.link_cob[i]) + origin, -rho * params.link_volume[i]))
+    if payload is not None:
+        x, y, z = payload.com_offset
+        local = np.array([x, -y, -TCP_DISTANCE - z])  # TCP frame = Rx(π) at z = −180 mm in link B's frame
+        wrist = frames[3]
+        loads.append((3, wrist[:3, :3] @ local + wrist[:3, 3], payload.mass - rho * payload.volume))
+    return frames, loads
+
+
+def holding_torque(
+    q: Sequence[float] | np.ndarray,
+    params: ArmParams | None = None,
+    payload: Payload | None = None,
+    mount: str | None = None,
+) -> np.ndarray:
+    """τ = g(q) − b(q) [N·m] for E, D, C, B: the static torque that holds the arm (and payload) at rest at ``q``.
+    For the arm in air pass params with ``water_density=0``."""
+    params = params if params is not None else ArmParams.nominal()
+    mount = mount if mount is not None else params.mount
+    frames, loads = _point_loads(q, params, payload, mount)
+    gravity = np.array([0.0, 0.0, -params.gravity])
+    tau = np.zeros(4)
+    for j, frame in enumerate(frames):
+        axis, origin = frame[:3, 2], frame[:3, 3]
+        for link, point, mass in loads:
+            if link >= j:  # a load on link j or beyond acts on joint j
+                tau[j] -= float(np.cross(axis, point - origin) @ (mass * gravity))
+    return tau
+
+
+def potential_energy(
+    q: Sequence[float] | np.ndarray, params: ArmParams | None = None, payload: Payload | None = None,
+    mount: str | None = None,
+) -> float:
+    """Potential energy of gravity minus buoyancy [J] (zero at the base origin height)."""
+    params = params if params is not None else ArmParams.nominal()
+    mount = mount if mount is not None else params.mount
+    _, loads = _point_loads(q, params, payload, mount)
+    return float(sum(mass * params.gravity * point[2] for _, point, mass in loads))

@@ -1,0 +1,108 @@
+"""``reach-nnmpc collect`` in lockstep: a short run gives a readable rosbag2 bag, a summary and a plot."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+if importlib.util.find_spec("reach_nnmpc.recording.writer") is None:  # pragma: no cover - until it is delivered
+    pytest.skip("the recording module (reach_nnmpc.recording.writer) does not exist yet", allow_module_level=True)
+
+from rosbags.highlevel import AnyReader
+from rosbags.typesys import Stores, get_typestore
+
+from reach_nnmpc.cli import main
+from reach_nnmpc.commands.collect import (
+    APPLIED_TOPIC,
+    COMMANDS_TOPIC,
+    EPOCH_NS,
+    JOINT_STATES_TOPIC,
+    PLOT_FILE,
+    SUMMARY_FILE,
+)
+from reach_nnmpc.driver.joints import ALPHA5_JOINTS, CONTROLLED_JOINTS
+
+DURATION = 20.0
+RATE = 20.0
+
+
+def _collect(out: Path, *extra: str) -> int:
+    return main(["collect", "--duration", str(DURATION), "--out", str(out), "--no-progress", *extra])
+
+
+def _messages(bag: Path) -> dict[str, list[tuple[int, object]]]:
+    out: dict[str, list[tuple[int, object]]] = {}
+    with AnyReader([bag], default_typestore=get_typestore(Stores.ROS2_JAZZY)) as reader:
+        for connection, stamp, raw in reader.messages():
+            out.setdefault(connection.topic, []).append((stamp, reader.deserialize(raw, connection.msgtype)))
+    return out
+
+
+@pytest.fixture(scope="module")
+def bag(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    out = tmp_path_factory.mktemp("collect") / "bag"
+    assert _collect(out, "--payload", "wrench", "--seed", "4") == 0  # 0 = no limit violation
+    return out
+
+
+def test_bag_has_the_expected_topics_and_counts(bag: Path) -> None:
+    periods = int(DURATION * RATE)
+    with AnyReader([bag], default_typestore=get_typestore(Stores.ROS2_JAZZY)) as reader:
+        topics = {c.topic: (c.msgtype, c.msgcount) for c in reader.connections}
+        assert reader.start_time == EPOCH_NS  # simulated time from the fixed epoch
+    assert topics == {
+        JOINT_STATES_TOPIC: ("sensor_msgs/msg/JointState", periods),
+        COMMANDS_TOPIC: ("std_msgs/msg/Float64MultiArray", periods),
+        APPLIED_TOPIC: ("std_msgs/msg/Float64MultiArray", periods),
+    }
+
+
+def test_messages_carry_all_joints_in_si_units(bag: Path) -> None:
+    messages = _messages(bag)
+    states = messages[JOINT_STATES_TOPIC]
+    stamps = np.array([stamp for stamp, _ in states])
+    np.testing.assert_array_equal(np.diff(stamps), np.full(len(stamps) - 1, int(1e9 / RATE)))
+    first: object = states[0][1]
+    assert list(first.name) == [j.name for j in ALPHA5_JOINTS]  # type: ignore[attr-defined]
+    positions = np.array([msg.position for _, msg in states])  # type: ignore[attr-defined]
+    for k, joint in enumerate(ALPHA5_JOINTS):
+        scale = 1e-3 if joint.prismatic else 1.0  # jaws in m
+        assert np.all(positions[:, k] >= joint.position_min * scale)
+        assert np.all(positions[:, k] <= joint.position_max * scale)
+    applied = np.array([msg.data for _, msg in messages[APPLIED_TOPIC]])  # type: ignore[attr-defined]
+    requested = np.array([msg.data for _, msg in messages[COMMANDS_TOPIC]])  # type: ignore[attr-defined]
+    assert applied.shape == requested.shape == (len(states), len(CONTROLLED_JOINTS))
+    limits = np.array([j.torque_limit for j in ALPHA5_JOINTS[:4]])
+    assert np.all(np.abs(applied) <= limits + 1e-6)
+    np.testing.assert_allclose(applied, requested, atol=1e-4)  # within limits: only the float32 mA rounding
+    assert np.ptp(positions[:, :4], axis=0).min() > 0.3  # every joint moved
+
+
+def test_summary_and_plot(bag: Path) -> None:
+    summary = json.loads((bag / SUMMARY_FILE).read_text())
+    assert summary["limit_violations"] == 0
+    assert summary["samples"] == int(DURATION * RATE)
+    assert summary["speedup"] > 1.0
+    assert set(summary["joints"]) == set(CONTROLLED_JOINTS)
+    assert all(0.0 < j["coverage"] <= 1.0 for j in summary["joints"].values())
+    assert (bag / PLOT_FILE).stat().st_size > 10_000
+
+
+def test_collect_is_deterministic_for_a_seed(tmp_path: Path) -> None:
+    args = ("--seed", "9", "--no-plot", "--duration", "3")
+    assert main(["collect", "--out", str(tmp_path / "a"), "--no-progress", *args]) == 0
+    assert main(["collect", "--out", str(tmp_path / "b"), "--no-progress", *args]) == 0
+    a, b = _messages(tmp_path / "a"), _messages(tmp_path / "b")
+    assert a.keys() == b.keys()
+    for topic in a:
+        assert [s for s, _ in a[topic]] == [s for s, _ in b[topic]]
+        assert [repr(m) for _, m in a[topic]] == [repr(m) for _, m in b[topic]]
+
+
+def test_collect_refuses_a_bad_payload(tmp_path: Path) -> None:
+    assert _collect(tmp_path / "x", "--payload", "anvil") == 2  # cli: a clear one-line error
+    assert not (tmp_path / "x").exists()
