@@ -84,7 +84,11 @@ class ReplayMismatchError(AssertionError):
 
 @dataclass(frozen=True)
 class SerialCapture:
-    """Recorded serial traffic: (log_time_ns, bytes) per read() (rx) and per write() (tx)."""
+    """Recorded serial traffic: (publish_time_ns, bytes) per read() (rx) and per write() (tx).
+
+    Publish time is the driver's own clock, so rx and tx keep their true order; the logger's receive time can
+    reorder them under load.
+    """
 
     rx: list[tuple[int, bytes]]
     tx: list[tuple[int, bytes]]
@@ -112,7 +116,7 @@ def load_serial_capture(
     tx: list[tuple[int, bytes]] = []
     wanted = [t for t in (rx_topic, tx_topic) if t in topics]
     for msg in reader.messages(wanted):
-        (rx if msg.topic == rx_topic else tx).append((msg.log_time_ns, _array_bytes(reader.decode(msg))))
+        (rx if msg.topic == rx_topic else tx).append((msg.publish_time_ns, _array_bytes(reader.decode(msg))))
     return SerialCapture(rx, tx)
 
 

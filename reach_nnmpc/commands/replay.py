@@ -1,0 +1,56 @@
+"""``reach-nnmpc replay BAG [--check] [--controller] [--json]``: a recorded bag through the real driver (and NNMPC).
+
+The driver replay feeds the bag's serial capture to SerialLink + ArmClient + DriverLoop through the ``replay://``
+port in lockstep and compares every write, state, applied torque and counter with the recording; the controller
+replay (``--controller``) feeds the recorded states and reference to the NNMPC and compares its commands
+(``reach_nnmpc.recording.replay_check`` says how, and with what tolerance). ``--check``: exit 1 when the driver
+replay shows any difference or the controller replay is not within its tolerance.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+from typing import Any
+
+
+def register(subparsers: Any, name: str) -> None:
+    parser = subparsers.add_parser(name, help="replay a recorded bag through the driver (and the NNMPC); report "
+                                   "every difference from the recording")
+    parser.add_argument("bag", type=Path, help="bag directory (metadata.yaml + .mcap) or a .mcap file")
+    parser.add_argument("--check", action="store_true", help="exit 1 on any difference (CI)")
+    parser.add_argument("--controller", action="store_true", help="also replay the NNMPC on the recorded states")
+    parser.add_argument("--model", type=Path, help="model file of the controller replay (default: run.json's, "
+                        "else the packaged default model)")
+    parser.add_argument("--reference", type=float, nargs="+", metavar="Q",
+                        help="reference [rad] when the bag does not record it (default: run.json beside the bag)")
+    parser.add_argument("--json", action="store_true", help="print the reports as JSON")
+    parser.add_argument("--limit", type=int, default=20, help="differences listed per report (text output)")
+    parser.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from reach_nnmpc.recording.replay_check import replay_controller, replay_driver
+
+    if not args.bag.exists():
+        raise FileNotFoundError(f"no bag at {args.bag}")
+    driver = replay_driver(args.bag)
+    controller = None
+    if args.controller:
+        controller = replay_controller(args.bag, args.model, reference=args.reference)
+    ok = driver.ok and (controller is None or controller.ok)
+    if args.json:
+        out: dict[str, Any] = {"ok": ok, "driver": driver.as_dict()}
+        if controller is not None:
+            out["controller"] = controller.as_dict()
+        print(json.dumps(out, default=str))
+    else:
+        print(driver.format(args.limit))
+        if controller is not None:
+            print(controller.format(args.limit))
+    if not ok and args.check:
+        print(f"reach-nnmpc replay: {args.bag} differs from its recording", file=sys.stderr)
+        return 1
+    return 0

@@ -1,0 +1,212 @@
+"""Tier 4: the recorded bags of test/data/ replayed through the real driver and controller code.
+
+The driver runs (SerialLink + ArmClient + DriverLoop) against the bag's serial capture through the ``replay://``
+port in lockstep and must decode every reply as recorded and write exactly the recorded bytes; the NNMPC, fed the
+recorded states, must command as recorded within the stated tolerance. The mutation checks show that these tests
+can fail: a decoder that changes one value, a torque conversion that changes the bytes, a model that is slightly
+different, one edited joint state in a copy of a bag.
+
+Bags: ``tools/make_test_bags.sh`` (see test/data/README.md).
+"""
+
+from __future__ import annotations
+
+import shutil
+import struct
+import subprocess
+import sys
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+from rosbags.typesys import Stores, get_typestore
+
+import reach_nnmpc.driver.decoder as decoder_module
+from reach_nnmpc.driver.joints import JointSpec
+from reach_nnmpc.driver.protocol import Packet, PacketID
+from reach_nnmpc.model.fast import FastMLP
+from reach_nnmpc.model.modelfile import load_model, save_model
+from reach_nnmpc.recording.reader import BagReader
+from reach_nnmpc.recording.replay_check import (
+    RECONSTRUCTED_ATOL,
+    DriverReplayReport,
+    replay_controller,
+    replay_driver,
+)
+from reach_nnmpc.recording.writer import BagWriter
+
+DATA = Path(__file__).resolve().parent / "data"
+BAGS = ("unloaded", "wrench", "faults")
+ROOT = DATA.parent.parent
+TS = get_typestore(Stores.ROS2_JAZZY)
+
+pytestmark = pytest.mark.skipif(not all((DATA / b / "metadata.yaml").is_file() for b in BAGS),
+                                reason="test/data bags missing: run tools/make_test_bags.sh")
+
+_driver_reports: dict[str, DriverReplayReport] = {}
+
+
+def driver_report(name: str) -> DriverReplayReport:
+    """The unmodified replay of a bag (computed once per session: it is deterministic)."""
+    if name not in _driver_reports:
+        _driver_reports[name] = replay_driver(DATA / name)
+    return _driver_reports[name]
+
+
+# --- the bags ------------------------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("name", BAGS)
+def test_bag_is_small_and_complete(name: str) -> None:
+    bag = DATA / name
+    assert sum(p.stat().st_size for p in bag.iterdir()) <= 2_000_000
+    counts = BagReader(bag).message_counts
+    for topic in ("/driver_node/serial/rx", "/driver_node/serial/tx", "/joint_states",
+                  "/driver_node/applied_effort", "/effort_controller/commands", "/nnmpc_node/status",
+                  "/nnmpc_node/predicted"):
+        assert counts.get(topic, 0) > 0, topic
+    assert counts["/joint_states"] >= 60  # a few seconds at 20 Hz
+
+
+# --- driver --------------------------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("name", BAGS)
+def test_driver_decodes_and_writes_exactly_as_recorded(name: str) -> None:
+    report = driver_report(name)
+    assert report.ok, report.format()
+    assert report.writes_made == report.writes_recorded > 150
+    assert report.port_mismatches == 0  # the replay port's own comparison agrees
+    assert report.states_recorded - 2 <= report.states_compared >= 60  # a state before the first write: skipped
+    assert report.max_state_diff == 0.0  # bit-identical, not merely within float32 rounding
+    assert report.values_unverifiable <= 5  # only values whose reply came before the capture began
+    assert report.commands >= 40 and report.applied_compared == report.commands
+    assert report.diagnostics_compared >= 3
+
+
+def test_faults_bag_has_the_recorded_error_counts() -> None:
+    report = driver_report("faults")
+    assert report.ok, report.format()
+    recorded, replayed = report.recorded_decoder_totals, report.replayed_decoder_totals
+    assert recorded == replayed
+    assert recorded["crc_errors"] > 10 and recorded["resyncs"] > 10 and recorded["framing_errors"] > 0
+    clean = driver_report("unloaded").decoder_totals
+    assert clean["crc_errors"] == clean["framing_errors"] == clean["resyncs"] == 0
+
+
+def _perturb_one_position(monkeypatch: pytest.MonkeyPatch, device: int, occurrence: int, delta: float) -> None:
+    """Mutation: the decoder returns the ``occurrence``-th POSITION of ``device`` off by ``delta`` (float32)."""
+    real = decoder_module.decode_frame
+    seen = [0]
+
+    def mutated(frame: bytes) -> Packet:
+        packet = real(frame)
+        if packet.device_id == device and packet.packet_id == PacketID.POSITION:
+            seen[0] += 1
+            if seen[0] == occurrence:
+                value = struct.unpack("<f", packet.data[:4])[0] + delta
+                return Packet(packet.device_id, packet.packet_id, struct.pack("<f", value) + packet.data[4:])
+        return packet
+
+    # decoder.py binds decode_frame at import: patch the name the StreamDecoder calls
+    monkeypatch.setattr(decoder_module, "decode_frame", mutated)
+
+
+def test_mutation_changed_decoder_is_reported(monkeypatch: pytest.MonkeyPatch) -> None:
+    _perturb_one_position(monkeypatch, device=0x03, occurrence=60, delta=1e-3)
+    report = replay_driver(DATA / "unloaded")
+    print(report.format())
+    assert not report.ok
+    states = [d for d in report.differences if d.kind == "state"]
+    assert states and all(d.field == "position[axis_c]" for d in states)
+    assert abs(states[0].got - states[0].expected) == pytest.approx(1e-3, rel=1e-3)
+    # the perturbed reply is the 60th of that device: one state, one value (its cache is overwritten next cycle)
+    assert len(states) == 1
+
+
+def test_mutation_changed_torque_conversion_is_reported(monkeypatch: pytest.MonkeyPatch) -> None:
+    real = JointSpec.torque_to_current_ma
+
+    def mutated(self: JointSpec, torque_nm: float) -> float:
+        return real(self, torque_nm) * 1.001
+
+    monkeypatch.setattr(JointSpec, "torque_to_current_ma", mutated)
+    report = replay_driver(DATA / "wrench")
+    kinds = {d.kind for d in report.differences}
+    assert "write" in kinds and "applied" in kinds, report.format()
+    writes = [d for d in report.differences if d.kind == "write"]
+    assert 0.9 * report.commands <= len(writes) <= report.commands  # command writes differ, no poll does
+
+
+# --- controller ----------------------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("name", BAGS)
+def test_controller_commands_as_recorded(name: str) -> None:
+    report = replay_controller(DATA / name, DATA / "model.npz")
+    assert report.ok, report.format()
+    assert report.solves_compared >= 30
+    assert report.tolerance == RECONSTRUCTED_ATOL or report.mode == "exact"
+    diffs = np.array([s["max_diff"] for s in report.solves[1:]])
+    assert np.median(diffs) < 1e-3, report.format()
+
+
+def test_mutation_changed_model_is_reported(tmp_path: Path) -> None:
+    fast = load_model(DATA / "model.npz").fast
+    weights = [np.array(w) for w in fast.weights]
+    weights[-1] = weights[-1] * 1.01  # a 1 % different output layer
+    changed = FastMLP(weights, fast.biases, fast.input_mean, fast.input_std, fast.output_scale, fast.output_offset,
+                      fast.joint_names, fast.dt, fast.activation)
+    model = save_model(tmp_path / "changed.npz", changed)
+    report = replay_controller(DATA / "wrench", model)
+    print(report.format(5))
+    assert not report.ok
+    assert report.outlier_solves > 0.5 * report.solves_compared
+
+
+# --- the command ---------------------------------------------------------------------------------------------------
+
+
+def _copy_bag(src: Path, dst: Path, edit: Callable[[str, int, bytes], bytes]) -> None:
+    """Rewrite every message of ``src`` into a new bag with BagWriter; ``edit(topic, index, cdr)`` may change one."""
+    reader = BagReader(src)
+    index: dict[str, int] = {}
+    with BagWriter(dst) as writer:
+        for topic, msgtype in reader.topics.items():
+            writer.add_topic(topic, msgtype, reader.qos_profiles.get(topic, ""))
+        for msg in reader.messages():
+            i = index[msg.topic] = index.get(msg.topic, -1) + 1
+            writer.write(msg.topic, edit(msg.topic, i, msg.data), msg.log_time_ns, msg.publish_time_ns)
+    shutil.copy(src / "run.json", dst / "run.json")
+
+
+def _replay_cli(*args: str) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([sys.executable, "-m", "reach_nnmpc.cli", "replay", *args], capture_output=True, text=True,
+                          cwd=ROOT, timeout=120)
+
+
+def test_replay_check_exits_0_on_a_good_bag_and_1_on_a_tampered_copy(tmp_path: Path) -> None:
+    good = _replay_cli(str(DATA / "unloaded"), "--check")
+    assert good.returncode == 0, good.stdout + good.stderr
+    assert "driver replay of" in good.stdout and ": OK" in good.stdout
+
+    def edit(topic: str, index: int, data: bytes) -> bytes:
+        if topic != "/joint_states" or index != 40:
+            return data
+        msg: Any = TS.deserialize_cdr(data, "sensor_msgs/msg/JointState")
+        msg.velocity = msg.velocity.copy()
+        msg.velocity[1] += 0.5
+        return bytes(TS.serialize_cdr(msg, "sensor_msgs/msg/JointState"))
+
+    tampered = tmp_path / "tampered"
+    _copy_bag(DATA / "unloaded", tampered, edit)
+    bad = _replay_cli(str(tampered), "--check")
+    assert bad.returncode == 1, bad.stdout + bad.stderr
+    assert "state #40" in bad.stdout and "velocity[axis_d]" in bad.stdout
+    assert "differs from its recording" in bad.stderr
+
+    unchanged = tmp_path / "unchanged"  # the copy itself is faithful: only the edit makes it fail
+    _copy_bag(DATA / "unloaded", unchanged, lambda topic, index, data: data)
+    assert _replay_cli(str(unchanged), "--check", "--json").returncode == 0
