@@ -182,6 +182,11 @@ class DriverNode(Node):
             level, message = DiagnosticStatus.WARN, f"state rate {rate:.1f} Hz below {self.rate_hz} Hz"
         values = {
             "port": self.port,
+            "command_timeout": str(self.loop.command_timeout),
+            "safe_action": self.loop.safe_action.value,
+            "reply_timeout": str(self.loop.reply_timeout),
+            **{f"{j.name}_torque_per_amp": f"{j.torque_per_amp:.6g}" for j in self.controlled},
+            **{f"{j.name}_current_limit_ma": f"{j.current_limit_ma:.6g}" for j in self.controlled},
             "link_up": str(link_up),
             "state_rate_hz": f"{rate:.2f}",
             "cycles": str(counters.cycles),
