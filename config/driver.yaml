@@ -7,6 +7,7 @@
     joints: [axis_e, axis_d, axis_c, axis_b]   # effort command order; axis_a (jaws) is reported, not controlled
     publish_jaws: true
     command_timeout: 0.25        # s without an effort command -> safe_action
+    command_sync: cycle          # cycle: sent at the next cycle (fixed one-period delay) | immediate: on arrival
     safe_action: hold            # hold | disable | zero_current
     reply_timeout: 0.035         # s to wait for the 15 replies of one cycle
     capture_serial: false        # publish raw bytes on ~/serial/rx, ~/serial/tx (for replay)

@@ -1,8 +1,14 @@
 """The driver's per-cycle logic, kept free of ROS so it can be tested alone.
 
-One cycle (called at ``rate_hz``): poll the arm for position, velocity and current; then make sure the arm is doing
-something safe. Commands are applied as they arrive (lowest latency), after validation; the watchdog in the cycle
-turns a missing command stream into the configured safe action, once, until commands come back.
+One cycle (called at ``rate_hz``): send the command that arrived since the last cycle, poll the arm for position,
+velocity and current, then make sure the arm is doing something safe: the watchdog turns a missing command stream
+into the configured safe action, once, until commands come back.
+
+Why commands wait for the cycle (``submit_command``) by default, as a ros2_control read/update/write loop does: the
+controller solves on the state of cycle k and its command then holds over exactly [t_(k+1), t_(k+2)], one period
+late and always the same, which is how the model was trained (a command held over one period) and what the
+controller can predict. Applied on arrival (``apply_command``) the delay is whatever the solve took (15-40 ms on a
+loaded machine): shorter, but jittery and unmodelled.
 """
 
 from __future__ import annotations
@@ -57,6 +63,7 @@ class DriverCounters:
 class CycleResult:
     state: ArmState | None
     safe_action_taken: bool
+    applied: list[float] | None = None  # torques [N·m] sent this cycle (after clamping), if a command was pending
 
 
 class DriverLoop:
@@ -83,11 +90,19 @@ class DriverLoop:
         self.reply_timeout = reply_timeout
         self.counters = DriverCounters()
         self._last_command_time: float | None = None
+        self._pending: tuple[list[float], float] | None = None
         self._safe = True  # nothing commanded yet: the arm is in whatever mode it was left in
 
+    def submit_command(self, torques: Sequence[float], now: float) -> None:
+        """Validate an effort command [N·m] and keep it for the next cycle (a newer one replaces it)."""
+        self._pending = (self._validate(torques), now)
+
     def apply_command(self, torques: Sequence[float], now: float) -> list[float]:
-        """Validate and send one effort command [N·m]; returns the torques actually applied (after clamping)."""
-        values = list(torques)
+        """Validate and send one effort command [N·m] now; returns the torques actually applied (after clamping)."""
+        return self._send(self._validate(torques), now)
+
+    def _validate(self, torques: Sequence[float]) -> list[float]:
+        values = [float(v) for v in torques]
         if len(values) != len(self.controlled):
             self.counters.reject("wrong_length")
             raise CommandRejectedError(
@@ -96,15 +111,24 @@ class DriverLoop:
         if not all(math.isfinite(v) for v in values):
             self.counters.reject("not_finite")
             raise CommandRejectedError("not_finite", f"command contains NaN or inf: {values}")
+        return values
+
+    def _send(self, values: list[float], received: float) -> list[float]:
         sent_ma = self.client.send_torques(self.names, values)
-        self._last_command_time = now
+        self._last_command_time = received
         self._safe = False
         self.counters.commands_applied += 1
         return [j.current_ma_to_torque(ma) for j, ma in zip(self.controlled, sent_ma, strict=True)]
 
     def cycle(self, now: float) -> CycleResult:
-        """Poll the state once and enforce the command watchdog."""
+        """Send the pending command (if still fresh), poll the state once, enforce the command watchdog."""
         self.counters.cycles += 1
+        applied = None
+        if self._pending is not None:
+            values, received = self._pending
+            self._pending = None
+            if now - received <= self.command_timeout:
+                applied = self._send(values, received)
         state = self.client.poll_state(timeout=self.reply_timeout)
         if state is None:
             self.counters.missed_cycles += 1
@@ -118,7 +142,7 @@ class DriverLoop:
             self.take_safe_action()
             self.counters.watchdog_trips += 1
             took_action = True
-        return CycleResult(state=state, safe_action_taken=took_action)
+        return CycleResult(state=state, safe_action_taken=took_action, applied=applied)
 
     def take_safe_action(self) -> None:
         if self.safe_action is SafeAction.HOLD:

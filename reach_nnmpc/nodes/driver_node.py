@@ -7,6 +7,7 @@ Parameters                          Topics
   joints          [axis_e, d, c, b]   pub  ~/serial/rx, ~/serial/tx      std_msgs/UInt8MultiArray (capture_serial)
   publish_jaws    true                sub  effort_controller/commands    std_msgs/Float64MultiArray (N·m, reliable)
   command_timeout 0.25 s
+  command_sync    cycle (send at the next cycle: fixed one-period delay) | immediate (send on arrival)
   safe_action     hold | disable | zero_current
   reply_timeout   0.035 s
   capture_serial  false
@@ -74,6 +75,7 @@ class DriverNode(Node):
                 "joints": ["axis_e", "axis_d", "axis_c", "axis_b"],
                 "publish_jaws": True,
                 "command_timeout": 0.25,
+                "command_sync": "cycle",
                 "safe_action": "hold",
                 "reply_timeout": 0.035,
                 "capture_serial": False,
@@ -91,6 +93,9 @@ class DriverNode(Node):
             safe_action = SafeAction.parse(p["safe_action"])
         except ValueError as exc:
             raise ParameterError(str(exc)) from None
+        if p["command_sync"] not in ("cycle", "immediate"):
+            raise ParameterError(f"command_sync must be 'cycle' or 'immediate', got {p['command_sync']!r}")
+        self.command_sync = p["command_sync"]
 
         self.state_pub = self.create_publisher(JointState, "/joint_states", 10)
         self.applied_pub = self.create_publisher(Float64MultiArray, "~/applied_effort", 10)
@@ -126,7 +131,13 @@ class DriverNode(Node):
     # --- topics ------------------------------------------------------------------------------------------------
 
     def _on_cycle(self) -> None:
-        result = self.loop.cycle(time.monotonic())
+        try:
+            result = self.loop.cycle(time.monotonic())
+        except OSError as exc:  # link down while sending: the command is lost, the watchdog takes over
+            self.get_logger().error(f"effort command not sent: {exc}", throttle_duration_sec=1.0)
+            return
+        if result.applied is not None:
+            self._publish_applied(result.applied)
         if result.safe_action_taken:
             self.get_logger().warning(
                 f"no effort command for {self.loop.command_timeout} s: safe action '{self.loop.safe_action.value}'"
@@ -138,6 +149,9 @@ class DriverNode(Node):
 
     def _on_command(self, msg: Float64MultiArray) -> None:
         try:
+            if self.command_sync == "cycle":
+                self.loop.submit_command(list(msg.data), time.monotonic())
+                return
             applied = self.loop.apply_command(list(msg.data), time.monotonic())
         except CommandRejectedError as exc:
             self.get_logger().warning(f"effort command rejected ({exc.reason}): {exc}", throttle_duration_sec=1.0)
@@ -145,6 +159,9 @@ class DriverNode(Node):
         except OSError as exc:  # link down: the command is lost, the watchdog takes over once the link is back
             self.get_logger().error(f"effort command not sent: {exc}", throttle_duration_sec=1.0)
             return
+        self._publish_applied(applied)
+
+    def _publish_applied(self, applied: list[float]) -> None:
         if self.loop.counters.commands_applied == 1:
             self.get_logger().info(f"first effort command applied: {applied} N·m")
         self.applied_pub.publish(Float64MultiArray(data=applied))
@@ -183,6 +200,7 @@ class DriverNode(Node):
         values = {
             "port": self.port,
             "command_timeout": str(self.loop.command_timeout),
+            "command_sync": self.command_sync,
             "safe_action": self.loop.safe_action.value,
             "reply_timeout": str(self.loop.reply_timeout),
             **{f"{j.name}_torque_per_amp": f"{j.torque_per_amp:.6g}" for j in self.controlled},
