@@ -208,6 +208,7 @@ class DriverNode(Node):
             "link_up": str(link_up),
             "state_rate_hz": f"{rate:.2f}",
             "cycles": str(counters.cycles),
+            "states_published": str(counters.states_published),
             "missed_cycles": str(counters.missed_cycles),
             "partial_cycles": str(counters.partial_cycles),
             "commands_applied": str(counters.commands_applied),
