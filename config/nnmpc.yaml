@@ -1,0 +1,26 @@
+# nnmpc_node parameters (reach_nnmpc/nodes/nnmpc_node.py). Empty lists keep MPCConfig's tuned defaults
+# (reach_nnmpc/mpc/config.py), which are repeated here for reference.
+/**/nnmpc_node:
+  ros__parameters:
+    model_path: ""                  # "" = the packaged reach_nnmpc/data/default_model.npz
+    joints: [axis_e, axis_d, axis_c, axis_b]
+    horizon: 7
+    dt: 0.05                        # s; must equal the model's dt
+    q1: [370.0, 370.0, 115.0, 300.0]  # position error weight
+    q2: [18.0, 18.0, 3.6, 6.0]      # velocity error weight
+    r: [0.45, 0.45, 1.1, 9.4]       # command change weight
+    p: [190.0, 190.0, 870.0, 500.0] # integral-of-error weight
+    u_min: [-6.0, -6.0, -6.0, -0.55]  # N·m, inside the driver's current clamp (±9.07 / ±0.60 N·m)
+    u_max: [6.0, 6.0, 6.0, 0.55]
+    solver: cobyla                  # cobyla (NLopt LN_COBYLA) | slsqp (exact gradients)
+    max_evals: 90
+    max_solve_ms: 15.0              # wall-time cut-off per solve
+    rhobeg: 0.1                     # COBYLA initial step, scaled units (v = u/u_max)
+    xtol: 0.001
+    blocks: [1, 2, 4]               # move blocking (sum = horizon); [] = MPCConfig default
+    model_correction: 0.3           # offset-free velocity correction, 0 = off (not in the paper)
+    controller: nnmpc               # nnmpc | pid (the baseline, mpc/pid.py; no model needed)
+    adaptation: false               # on-line weight adaptation (reach_nnmpc/mpc/adaptation.py)
+    state_timeout: 0.25             # s; older / later states are not commanded on (driver then holds position)
+    reference: []                   # initial reference [rad]; empty = hold the first measured position
+    diagnostics_period: 1.0

@@ -1,0 +1,208 @@
+"""``reach-nnmpc demo``: the whole stack, end to end, on the simulated arm.
+
+What runs, each in its own process, exactly as on the vehicle:
+
+    reach-nnmpc sim serve  (MuJoCo arm + payload behind a pty speaking BPL)
+    driver_node            (serial ⇄ /joint_states, effort_controller/commands; raw serial captured)
+    nnmpc_node             (or the PID baseline with --controller pid)
+    logger_node            (every topic into a rosbag2 MCAP bag)
+
+A reference step is applied from the start pose; when ``--duration`` seconds have passed since the first command,
+everything is stopped, the bag is read back and the step response is summarised (settling, overshoot, RMSE, solve
+times) and plotted.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import random
+import signal
+import subprocess
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import IO, Any
+
+from reach_nnmpc.commands.demo_report import DemoReport, analyse_bag, plot_report
+
+# The paper's two cases (seed paper, "Controller evaluation"): start poses are those of issue 5.
+CASES = {
+    "wrench": ((1.2, 1.3, 1.1, 1.1), (1.7, 1.8, 1.6, 1.6)),
+    "weights": ((2.0, 1.5, 1.1, 1.7), (2.5, 2.0, 1.6, 2.2)),
+    "none": ((1.2, 1.3, 1.1, 1.1), (1.7, 1.8, 1.6, 1.6)),
+}
+
+
+def register(subparsers: Any, name: str) -> None:
+    parser = subparsers.add_parser(name, help="closed loop on the simulated arm: emulator, driver, NNMPC, logger")
+    parser.add_argument("--payload", default="wrench", help="none, wrench, weights or a payload YAML (unknown to "
+                        "the controller)")
+    parser.add_argument("--start", type=float, nargs=4, metavar="Q", help="start pose [rad] (default: the case's)")
+    parser.add_argument("--target", type=float, nargs=4, metavar="Q", help="reference [rad] (default: the case's)")
+    parser.add_argument("--duration", type=float, default=6.0, help="seconds after the first command")
+    parser.add_argument("--controller", choices=("nnmpc", "pid"), default="nnmpc")
+    parser.add_argument("--solver", default="cobyla", help="NNMPC solver (cobyla, slsqp)")
+    parser.add_argument("--adaptation", choices=("on", "off"), default="on", help="online MPC weight adaptation")
+    parser.add_argument("--model", help="model file (default: the packaged default model)")
+    parser.add_argument("--seed", type=int, default=0, help="simulator randomisation seed (0 = nominal physics)")
+    parser.add_argument("--out", type=Path, help="output directory (default: out/demo_<time>)")
+    parser.add_argument("--json", action="store_true", help="print the summary as JSON")
+    parser.add_argument("--garbage", type=float, default=0.0, help="serial fault: probability of garbage per reply")
+    parser.add_argument("--corrupt", type=float, default=0.0, help="serial fault: probability of a broken CRC")
+    parser.set_defaults(func=run)
+
+
+@dataclass
+class _Process:
+    name: str
+    popen: subprocess.Popen[bytes]
+    log: IO[bytes]
+
+
+class _Stack:
+    """The child processes, started in order and always stopped in reverse, logs in ``out/logs``."""
+
+    def __init__(self, out: Path, env: dict[str, str]) -> None:
+        self.out = out
+        self.env = env
+        self.processes: list[_Process] = []
+        (out / "logs").mkdir(parents=True, exist_ok=True)
+
+    def start(self, name: str, argv: list[str]) -> subprocess.Popen[bytes]:
+        log = (self.out / "logs" / f"{name}.log").open("wb")
+        popen = subprocess.Popen(argv, stdout=log, stderr=subprocess.STDOUT, env=self.env, start_new_session=True)
+        self.processes.append(_Process(name, popen, log))
+        return popen
+
+    def check_alive(self) -> None:
+        for proc in self.processes:
+            code = proc.popen.poll()
+            if code is not None:
+                tail = (self.out / "logs" / f"{proc.name}.log").read_text(errors="replace")[-1500:]
+                raise RuntimeError(f"{proc.name} exited with code {code}:\n{tail}")
+
+    def stop(self, name: str, sig: int = signal.SIGINT, timeout: float = 15.0) -> int | None:
+        for proc in self.processes:
+            if proc.name == name and proc.popen.poll() is None:
+                proc.popen.send_signal(sig)
+                try:
+                    return proc.popen.wait(timeout)
+                except subprocess.TimeoutExpired:
+                    proc.popen.kill()
+                    return proc.popen.wait(5)
+        return None
+
+    def stop_all(self) -> None:
+        for proc in reversed(self.processes):
+            self.stop(proc.name)
+            proc.log.close()
+
+
+def _ros_list(values: Any) -> str:
+    return "[" + ", ".join(f"{float(v):.6f}" for v in values) + "]"
+
+
+def _node(module: str) -> list[str]:
+    return [sys.executable, "-m", f"reach_nnmpc.nodes.{module}"]
+
+
+def run(args: argparse.Namespace) -> int:
+    payload_key = args.payload if args.payload in CASES else "none"
+    start = tuple(args.start or CASES[payload_key][0])
+    target = tuple(args.target or CASES[payload_key][1])
+    if not args.duration > 0:
+        raise ValueError("--duration must be positive")
+    out: Path = args.out or Path("out") / time.strftime("demo_%Y%m%d_%H%M%S")
+    out.mkdir(parents=True, exist_ok=True)
+    env = dict(os.environ)
+    # Fast DDS's default shared-memory transport loses most messages between processes on these machines.
+    env.setdefault("FASTDDS_BUILTIN_TRANSPORTS", "UDPv4")
+    env.setdefault("ROS_DOMAIN_ID", str(random.randint(120, 220)))
+    port = out / "ttyALPHA5"
+    bag = out / "bag"
+    stack = _Stack(out, env)
+    progress = sys.stderr
+    try:
+        stack.start(
+            "sim",
+            [sys.executable, "-m", "reach_nnmpc.cli", "sim", "serve", "--plant", "mujoco", "--payload", args.payload,
+             "--seed", str(args.seed), "--link", str(port), "--start", *map(str, start),
+             "--garbage", str(args.garbage), "--corrupt", str(args.corrupt)],
+        )
+        _wait_for(lambda: port.exists(), 60.0, stack, "the emulator's device path")
+        print(f"[demo] simulated arm on {port} (payload: {args.payload})", file=progress)
+        # Discovery every 0.1 s: the controller starts commanding on its first state, and a topic is recorded only
+        # from the moment the logger has found it.
+        stack.start("logger", [*_node("logger_node"), "--ros-args", "-p", f"output_dir:={bag}",
+                               "-p", "discovery_period_s:=0.1"])
+        stack.start("driver", [*_node("driver_node"), "--ros-args", "-p", f"port:={port}",
+                               "-p", "capture_serial:=true"])
+        controller_args = ["-p", f"reference:={_ros_list(target)}", "-p", f"controller:={args.controller}",
+                           "-p", f"solver:={args.solver}", "-p", f"adaptation:={args.adaptation == 'on'}"]
+        if args.model:
+            controller_args += ["-p", f"model_path:={Path(args.model).resolve()}"]
+        time.sleep(2.0)  # let the logger discover the driver's topics before the step begins
+        stack.check_alive()
+        stack.start("controller", [*_node("nnmpc_node"), "--ros-args", *controller_args])
+        print(f"[demo] {args.controller} controller: step {start} -> {target}, {args.duration} s", file=progress)
+        first_command = _wait_for_first_command(stack, out)
+        while time.monotonic() - first_command < args.duration:
+            stack.check_alive()
+            time.sleep(0.2)
+    finally:
+        stack.stop("controller")
+        time.sleep(0.5)  # the driver's watchdog puts the arm in position hold; the logger records it
+        stack.stop("driver")
+        stack.stop("logger", signal.SIGTERM)
+        stack.stop_all()
+    report = analyse_bag(bag, target=target, duration=args.duration, controller=args.controller,
+                         payload=args.payload)
+    plot_path = plot_report(report, out / "step_response.png")
+    summary = report.summary()
+    summary.update({"bag": str(bag), "plot": str(plot_path)})
+    (out / "summary.json").write_text(json.dumps(summary, indent=2))
+    if args.json:
+        print(json.dumps(summary))
+    else:
+        _print_summary(report, summary)
+    return 0
+
+
+def _wait_for(condition: Any, timeout: float, stack: _Stack, what: str) -> None:
+    deadline = time.monotonic() + timeout
+    while not condition():
+        stack.check_alive()
+        if time.monotonic() > deadline:
+            raise RuntimeError(f"timed out after {timeout} s waiting for {what}")
+        time.sleep(0.1)
+
+
+def _wait_for_first_command(stack: _Stack, out: Path, timeout: float = 60.0) -> float:
+    """Wall time at which the controller's first command reached the arm (the driver logs it once)."""
+    log = out / "logs" / "driver.log"
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        stack.check_alive()
+        if log.exists() and b"first effort command" in log.read_bytes():
+            return time.monotonic()
+        time.sleep(0.05)
+    raise RuntimeError(f"the controller sent no command within {timeout} s; see {log}")
+
+
+def _print_summary(report: DemoReport, summary: dict[str, Any]) -> None:
+    print(f"controller {report.controller}, payload {report.payload}, {report.samples} states")
+    print(f"{'joint':<8}{'rise s':>9}{'settle s':>10}{'overshoot %':>13}{'ss err rad':>12}{'rmse rad':>10}")
+    m = report.metrics
+    for j, name in enumerate(report.joints):
+        rise = "-" if m.rise_time_s[j] is None else f"{m.rise_time_s[j]:.2f}"
+        settle = "never" if m.settling_time_s[j] is None else f"{m.settling_time_s[j]:.2f}"
+        print(f"{name:<8}{rise:>9}{settle:>10}{m.overshoot_pct[j]:>13.1f}{m.steady_state_error[j]:>12.4f}"
+              f"{m.rmse[j]:>10.4f}")
+    if summary.get("solve_ms_p50") is not None:
+        print(f"solve time p50 {summary['solve_ms_p50']:.1f} ms, p99 {summary['solve_ms_p99']:.1f} ms, "
+              f"max {summary['solve_ms_max']:.1f} ms; fallbacks {summary['fallbacks']}")
+    print(f"bag:  {summary['bag']}")
+    print(f"plot: {summary['plot']}")

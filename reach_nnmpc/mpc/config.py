@@ -1,0 +1,195 @@
+"""``MPCConfig``: the NNMPC's horizon, weights, bounds and solver budget, validated once at construction.
+
+Defaults (tuned in the tier-2 closed loop, MuJoCo arm + the shipped model; see ``test/test_closed_loop.py``):
+
+- ``horizon`` N = 7, ``dt`` = 0.05 s: the seed paper's values.
+- Weights are diagonal, one value per joint, constant unless an adaptation law changes them on line:
+  ``q1`` position error [1/rad²], ``q2`` velocity error [s²/rad²], ``r`` command change [1/(N·m)²],
+  ``p`` the integral-of-error term [1/(rad·s)²] (see ``problem.py`` for the exact cost). Tuned defaults
+  Q1 = [370, 370, 115, 300], Q2 = [18, 18, 3.6, 6], R = [0.45, 0.45, 1.1, 9.4], P = [190, 190, 870, 500]: the
+  elbow C (the least damped joint: viscous friction 0.8 against 2.2–2.4 N·m·s/rad for E, D) gets a softer
+  position weight, a stiffer command-change weight and more integral action; B's small torque range (±0.55 N·m)
+  makes its Δu weight ~20× E/D's. Found by sweeps and a random search in the tier-2 loop (MuJoCo arm + the shipped
+  model, COBYLA, 15–20 ms command latency) scored on the paper's two payload cases; higher Q1 / lower R gave limit
+  cycles on C, lower Q1 / higher Q2 slow creeping under payload. The closed loop is sensitive to these values
+  (stiction of dead-band + Coulomb friction against a 0.01 rad band, and a model whose 7-step error is 0.035–0.05
+  rad): re-tune when the model changes.
+- Torque bounds ``u_min`` / ``u_max`` [N·m]: ±6 N·m for E, D, C and ±0.55 N·m for B. The driver clamps at the
+  current limit (``driver/joints.py``: 450 mA → 9.07 N·m for E/D/C, 85 mA → 0.60 N·m for B). The MPC keeps inside
+  that clamp so that what the model is told is applied is what the arm gets (a clamped command is a model error),
+  with headroom for rounding in the mA conversion. ±6 N·m is 1.5× the largest static load in the reference table
+  (the 1 kg block at full shoulder extension needs 3.95 N·m; physics ref §5.3), so holding plus acceleration fits;
+  on B the wrench's off-axis torque (0.2–0.4 N·m) fits inside ±0.55 N·m.
+- Joint position limits ``q_min`` / ``q_max`` [rad]: ``driver/joints.py`` (RDML joint_limits.yaml), tightened by
+  ``limit_margin`` inside the optimisation (the predicted q_k must stay ``limit_margin`` inside the hard limit).
+- Solver: ``"cobyla"`` (NLopt LN_COBYLA, derivative-free, the paper's algorithm) or ``"slsqp"`` (scipy SLSQP with
+  the exact forward-sensitivity gradients). Budget: ``max_evals`` evaluations and ``max_solve_ms`` of wall time per
+  solve (the solver stops there and the best feasible point seen is used). ``rhobeg`` is COBYLA's initial trust
+  radius and ``xtol`` its step tolerance, both in the scaled variables v = u/u_max ∈ [−1, 1].
+- Move blocking ``blocks`` = (1, 2, 4) by default: u_0 free, u_1 = u_2, u_3 = … = u_6 — 12 variables instead of 28.
+  COBYLA spends n+1 evaluations on its first linear model and its step cost grows with n, so at 28 variables a
+  60–120 evaluation budget barely leaves the initial simplex (median cost gap ~80% in our bench); with 12 the same
+  budget converges (see the bench figures in the report). ``blocks=None`` restores the full N·n problem.
+- ``model_correction`` = 0.3: the offset-free velocity correction (controller.py); without it an unknown payload
+  leaves a sag that the integral term, acting through the (wrong) model, removes only slowly.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field, fields, replace
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+from reach_nnmpc.driver.joints import CONTROLLED_JOINTS, joint_by_name
+
+SOLVERS: tuple[str, ...] = ("cobyla", "slsqp")
+
+FloatArray = npt.NDArray[np.float64]
+
+
+def _limits(attr: str) -> tuple[float, ...]:
+    return tuple(float(getattr(joint_by_name(name), attr)) for name in CONTROLLED_JOINTS)
+
+
+class MPCConfigError(ValueError):
+    """A malformed MPC configuration; the message names the field."""
+
+
+@dataclass(frozen=True)
+class MPCConfig:
+    """Everything the NNMPC needs besides the model. Per-joint fields are tuples in ``joints`` order."""
+
+    joints: tuple[str, ...] = CONTROLLED_JOINTS
+    horizon: int = 7
+    dt: float = 0.05
+    q1: tuple[float, ...] = (370.0, 370.0, 115.0, 300.0)
+    q2: tuple[float, ...] = (18.0, 18.0, 3.6, 6.0)
+    r: tuple[float, ...] = (0.45, 0.45, 1.1, 9.4)
+    p: tuple[float, ...] = (190.0, 190.0, 870.0, 500.0)
+    u_min: tuple[float, ...] = (-6.0, -6.0, -6.0, -0.55)
+    u_max: tuple[float, ...] = (6.0, 6.0, 6.0, 0.55)
+    q_min: tuple[float, ...] = field(default_factory=lambda: _limits("position_min"))
+    q_max: tuple[float, ...] = field(default_factory=lambda: _limits("position_max"))
+    limit_margin: float = 0.01
+    integral_limit: float = 0.5
+    """|∫e dt| per joint is clamped here [rad·s] (anti-windup of the P term)."""
+    integral_window: float = 0.1
+    """The measured integral advances only for joints with |r − q| below this [rad] (conditional integration:
+    the error of a large move's transient would otherwise wind the integral up and force an overshoot)."""
+    reset_integral_on_new_reference: bool = True
+    blocks: tuple[int, ...] | None = (1, 2, 4)
+    """Move blocking: lengths of the horizon's blocks of equal commands (sum = horizon), e.g. (1, 2, 4): u_0 free,
+    u_1 = u_2, u_3 = … = u_6, so 3·n variables instead of N·n. None = every step free (N blocks of 1)."""
+    model_correction: float = 0.3
+    """Offset-free correction (not in the paper; 0 = off): each period the one-step prediction error of the last
+    period, filtered with this coefficient in (0, 1], is added to every predicted step (clamped to
+    ``correction_limit`` = (rad, rad/s) per step). It removes the steady bias of a model that does not know the
+    payload; the P term then only has to handle what is left."""
+    correction_limit: tuple[float, float] = (0.0, 0.1)
+    """Per-step limits of the correction on (q, q̇) [rad, rad/s]; 0 switches that part off. By default only the
+    velocity is corrected: the measured velocity lags, the position's one-step error is mostly that lag."""
+    warm_start_candidates: bool = True
+    """Start the solver from the best of a few cheap candidates besides the shifted plan (controller.py)."""
+    solver: str = "cobyla"
+    max_evals: int = 90
+    max_solve_ms: float = 15.0
+    rhobeg: float = 0.1
+    xtol: float = 1e-3
+    slsqp_ftol: float = 1e-6
+    slsqp_maxiter: int = 40
+    constraint_tol: float = 1e-6
+    """A point is feasible when every joint-limit margin is ≥ −constraint_tol [rad]."""
+
+    def __post_init__(self) -> None:
+        n = len(self.joints)
+        if n < 1 or len(set(self.joints)) != n or not all(isinstance(j, str) and j for j in self.joints):
+            raise MPCConfigError(f"joints must be distinct non-empty names, got {self.joints!r}")
+        if not isinstance(self.horizon, int) or isinstance(self.horizon, bool) or not 1 <= self.horizon <= 50:
+            raise MPCConfigError(f"horizon must be an integer in 1..50, got {self.horizon!r}")
+        _positive("dt", self.dt)
+        for name in ("q1", "q2", "r", "p", "u_min", "u_max", "q_min", "q_max"):
+            values = getattr(self, name)
+            if isinstance(values, str | bytes) or not isinstance(values, Sequence):
+                raise MPCConfigError(f"{name} must be a list of {n} numbers, got {values!r}")
+            if len(values) != n:
+                raise MPCConfigError(f"{name} has {len(values)} values for {n} joints {list(self.joints)}")
+            for v in values:
+                if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
+                    raise MPCConfigError(f"{name} must hold finite numbers, got {values!r}")
+            object.__setattr__(self, name, tuple(float(v) for v in values))
+        for name in ("q1", "q2", "r", "p"):
+            if any(v < 0 for v in getattr(self, name)):
+                raise MPCConfigError(f"weights must be >= 0: {name} = {getattr(self, name)}")
+        for j, (lo, hi) in enumerate(zip(self.u_min, self.u_max, strict=True)):
+            if not lo < hi:
+                raise MPCConfigError(f"u_min < u_max needed for {self.joints[j]}: {lo} .. {hi}")
+        for j, (lo, hi) in enumerate(zip(self.q_min, self.q_max, strict=True)):
+            if not lo + 2 * self.limit_margin < hi:
+                raise MPCConfigError(f"q_min + 2·limit_margin < q_max needed for {self.joints[j]}: {lo} .. {hi}")
+        _nonnegative("limit_margin", self.limit_margin)
+        _positive("integral_limit", self.integral_limit)
+        _positive("integral_window", self.integral_window)
+        if not (isinstance(self.model_correction, int | float) and 0.0 <= self.model_correction <= 1.0):
+            raise MPCConfigError(f"model_correction must be in [0, 1], got {self.model_correction!r}")
+        if len(self.correction_limit) != 2 or any(not (math.isfinite(c) and c >= 0) for c in self.correction_limit):
+            raise MPCConfigError(f"correction_limit must be two numbers >= 0, got {self.correction_limit!r}")
+        if self.blocks is not None:
+            blocks = self.blocks
+            if isinstance(blocks, str | bytes) or not isinstance(blocks, Sequence) or not blocks or any(
+                    isinstance(b, bool) or not isinstance(b, int) or b < 1 for b in blocks):
+                raise MPCConfigError(f"blocks must be a list of positive integers, got {blocks!r}")
+            if sum(blocks) != self.horizon:
+                raise MPCConfigError(f"blocks {list(blocks)} sum to {sum(blocks)}, not the horizon {self.horizon}")
+            object.__setattr__(self, "blocks", tuple(int(b) for b in blocks))
+        if self.solver not in SOLVERS:
+            raise MPCConfigError(f"unknown solver {self.solver!r}; choose one of {SOLVERS}")
+        if not isinstance(self.max_evals, int) or isinstance(self.max_evals, bool) or self.max_evals < 1:
+            raise MPCConfigError(f"max_evals must be a positive integer, got {self.max_evals!r}")
+        if not isinstance(self.slsqp_maxiter, int) or self.slsqp_maxiter < 1:
+            raise MPCConfigError(f"slsqp_maxiter must be a positive integer, got {self.slsqp_maxiter!r}")
+        _positive("max_solve_ms", self.max_solve_ms)
+        _positive("rhobeg", self.rhobeg)
+        if self.rhobeg > 2.0:
+            raise MPCConfigError(f"rhobeg is in scaled units (v ∈ [-1, 1]); {self.rhobeg} > 2 makes no sense")
+        _positive("xtol", self.xtol)
+        _positive("slsqp_ftol", self.slsqp_ftol)
+        _nonnegative("constraint_tol", self.constraint_tol)
+
+    # --- derived arrays ------------------------------------------------------------------------------------------
+    @property
+    def n_joints(self) -> int:
+        return len(self.joints)
+
+    @property
+    def block_lengths(self) -> tuple[int, ...]:
+        return self.blocks if self.blocks is not None else (1,) * self.horizon
+
+    @property
+    def n_vars(self) -> int:
+        """Decision variables: one torque vector per block (N·n without move blocking)."""
+        return len(self.block_lengths) * self.n_joints
+
+    def array(self, name: str) -> FloatArray:
+        """A per-joint field as a float64 array."""
+        return np.asarray(getattr(self, name), dtype=np.float64)
+
+    def replace(self, **changes: Any) -> MPCConfig:
+        """A validated copy with some fields changed."""
+        return replace(self, **changes)
+
+    def as_dict(self) -> dict[str, Any]:
+        return {f.name: getattr(self, f.name) for f in fields(self)}
+
+
+def _positive(name: str, value: object) -> None:
+    if isinstance(value, bool) or not isinstance(value, int | float) or not (math.isfinite(value) and value > 0):
+        raise MPCConfigError(f"{name} must be a positive number, got {value!r}")
+
+
+def _nonnegative(name: str, value: object) -> None:
+    if isinstance(value, bool) or not isinstance(value, int | float) or not (math.isfinite(value) and value >= 0):
+        raise MPCConfigError(f"{name} must be a number >= 0, got {value!r}")

@@ -1,0 +1,218 @@
+"""``NNMPC``: one solve per control period, with the integral state, warm start, weights and a safe fallback.
+
+Per ``solve(q, dq, r_q, r_dq=None, now=None)``:
+
+1. Inputs are checked (sizes, finite): a NaN/inf state or reference raises ``ValueError`` and changes nothing.
+2. The integral of the position error I_past += Δt·(r_q − q) is advanced (Δt = now − previous now, clipped to
+   [0, 2·dt], or dt when ``now`` is None), only for joints within ``integral_window`` of the reference and clamped
+   to ±integral_limit (anti-windup), and reset to zero when the reference changes (the paper's sum starts at t0,
+   the time the reference was set).
+3. Weights: the config's (or those set with ``set_weights``), passed through the adaptation law if one is given
+   (``adaptation.py``); the law sees the one-step prediction made in the previous period.
+4. Warm start: the previous plan shifted by one step, its last command repeated (the first solve: the last
+   command held over the horizon). With ``warm_start_candidates`` the solver starts from the best (feasible, then
+   cheapest) of that, the last command held, zero torque and the mirrored shift (a braking plan): four rollouts,
+   ~0.4 ms, which saves the derivative-free solver from crawling out of a stale plan when the arm must brake.
+5. The solver runs within its budgets and returns the best feasible point it saw.
+6. Safe fallback when it returns no feasible point, raises, or produces a non-finite command: the previous plan
+   shifted (if one exists, is younger than the horizon and still satisfies the joint limits from the measured
+   state) — ``fallback="shifted_plan"``; otherwise hold: repeat the last applied command (Δu = 0) —
+   ``fallback="hold"``. Holding the last command rather than zero torque is the safe choice for a torque-driven
+   arm under gravity and payload: zero torque drops the shoulder, while the last command is what was holding it.
+   Fallbacks are counted by reason (the solver status that caused them) in ``fallbacks``.
+"""
+
+from __future__ import annotations
+
+import time
+from collections import Counter
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+
+from reach_nnmpc.mpc.adaptation import AdaptationInput, WeightAdaptation
+from reach_nnmpc.mpc.config import MPCConfig
+from reach_nnmpc.mpc.problem import MPCProblem, StepModel, Weights
+from reach_nnmpc.mpc.solvers import Solver, SolverResult, make_solver
+
+FloatArray = npt.NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class MPCResult:
+    u: FloatArray
+    """The command to apply now (n,) [N·m]."""
+    plan: FloatArray
+    """The planned commands u_0 … u_{N−1} (N × n)."""
+    predicted: FloatArray
+    """Predicted states x_0 … x_N (N+1 × 2n) for the plan, x = [q, q̇]."""
+    cost: float
+    nfev: int
+    solve_ms: float
+    max_violation: float
+    status: str
+    """The solver's status (converged, max_evals, max_time, roundoff, failed, error)."""
+    fallback: str | None = None
+    """None, ``shifted_plan`` or ``hold``."""
+    fallback_reason: str | None = None
+    weights: Weights | None = None
+    integral: FloatArray | None = None
+
+
+class NNMPC:
+    """The paper's NNMPC over a ``FastMLP``-like model (see ``problem.StepModel``)."""
+
+    def __init__(self, model: StepModel, config: MPCConfig | None = None,
+                 adaptation: WeightAdaptation | None = None, solver: Solver | None = None) -> None:
+        self.config = config if config is not None else MPCConfig()
+        model_joints = tuple(getattr(model, "joint_names", self.config.joints))
+        if model_joints != self.config.joints:
+            raise ValueError(f"model joints {list(model_joints)} != controller joints {list(self.config.joints)}")
+        model_dt = float(getattr(model, "dt", self.config.dt))
+        if abs(model_dt - self.config.dt) > 1e-9:
+            raise ValueError(f"model dt {model_dt} s != controller dt {self.config.dt} s")
+        self.model = model
+        self.problem = MPCProblem(model, self.config)
+        self.solver: Solver = solver if solver is not None else make_solver(self.config)
+        self.adaptation = adaptation
+        self.base_weights = Weights.from_config(self.config)
+        self.fallbacks: Counter[str] = Counter()
+        self.solves = 0
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the integral, the plan, the last command, the clock and the adaptation state."""
+        n = self.config.n_joints
+        self.integral: FloatArray = np.zeros(n)
+        self.last_u: FloatArray = np.zeros(n)
+        self._plan: FloatArray | None = None
+        self._plan_age = 0
+        self._last_now: float | None = None
+        self._last_ref: FloatArray | None = None
+        self._last_prediction: FloatArray | None = None
+        self.bias: FloatArray = np.zeros(2 * n)
+        self.last_result: MPCResult | None = None
+        if self.adaptation is not None:
+            self.adaptation.reset()
+
+    def set_weights(self, weights: Weights) -> None:
+        """Replace the base weights (the hook for a time- or state-dependent schedule)."""
+        self.base_weights = weights
+
+    def set_last_command(self, u: npt.ArrayLike) -> None:
+        """Tell the controller what was actually applied (e.g. after clamping), for Δu and the hold fallback."""
+        self.last_u = _finite(u, self.config.n_joints, "last command")
+
+    @property
+    def fallback_count(self) -> int:
+        return int(sum(self.fallbacks.values()))
+
+    def solve(self, q: npt.ArrayLike, dq: npt.ArrayLike, r_q: npt.ArrayLike, r_dq: npt.ArrayLike | None = None,
+              now: float | None = None) -> MPCResult:
+        t_start = time.perf_counter()
+        cfg = self.config
+        n, horizon = cfg.n_joints, cfg.horizon
+        q_arr = _finite(q, n, "q")
+        dq_arr = _finite(dq, n, "dq")
+        r_arr = _finite(r_q, n, "r_q")
+        rdq_arr = np.zeros(n) if r_dq is None else _finite(r_dq, n, "r_dq")
+        if now is not None and not np.isfinite(now):
+            raise ValueError(f"now must be finite, got {now!r}")
+        # clock and integral
+        if now is None or self._last_now is None:
+            dt_eff = cfg.dt
+        else:
+            dt_eff = float(np.clip(now - self._last_now, 0.0, 2.0 * cfg.dt))
+        self._last_now = now
+        if self._last_ref is not None and cfg.reset_integral_on_new_reference and \
+                np.any(np.abs(r_arr - self._last_ref) > 1e-9):
+            self.integral = np.zeros(n)
+        self._last_ref = r_arr
+        err = r_arr - q_arr
+        err = np.where(np.abs(err) < cfg.integral_window, err, 0.0)
+        self.integral = np.clip(self.integral + dt_eff * err, -cfg.integral_limit, cfg.integral_limit)
+        # weights
+        weights = self.base_weights
+        if self.adaptation is not None:
+            weights = self.adaptation.update(weights, AdaptationInput(dt_eff, q_arr, dq_arr, r_arr,
+                                                                      self._last_prediction))
+        x_meas = np.concatenate([q_arr, dq_arr])
+        if cfg.model_correction > 0 and self._last_prediction is not None:
+            lim = np.repeat(np.asarray(cfg.correction_limit, dtype=np.float64), n)
+            self.bias = np.clip(self.bias + cfg.model_correction * (x_meas - self._last_prediction), -lim, lim)
+        problem = self.problem
+        problem.set_state(x_meas, r_arr, rdq_arr, self.last_u, self.integral, weights, self.bias)
+        # warm start
+        if self._plan is not None:
+            shifted = np.vstack([self._plan[1:], self._plan[-1:]])
+        else:
+            shifted = np.tile(self.last_u, (horizon, 1))
+        v0 = problem.to_v(shifted)
+        if cfg.warm_start_candidates:
+            v0 = self.best_start(problem, v0)
+        try:
+            result = self.solver.solve(problem, v0)
+        except Exception as exc:  # a solver or model bug must not stop the arm: fall back
+            result = SolverResult(None, float("inf"), float("inf"), problem.nfev, "error",
+                                  f"{type(exc).__name__}: {exc}")
+        fallback: str | None = None
+        reason: str | None = None
+        plan: FloatArray | None = None
+        if result.v is not None:
+            plan = problem.to_u(result.v)
+            if not np.all(np.isfinite(plan)):
+                plan = None
+        if plan is not None:
+            self._plan_age = 0
+        else:
+            reason = "infeasible" if result.status == "converged" else result.status
+            self.fallbacks[reason] += 1
+            plan, fallback = self._fallback_plan(problem, shifted)
+        evaluation = problem.evaluate(problem.to_v(plan))
+        self._plan = plan
+        u = plan[0].copy()
+        self.last_u = u
+        self._last_prediction = evaluation.states[1].copy()
+        self.solves += 1
+        out = MPCResult(
+            u=u, plan=plan, predicted=evaluation.states, cost=evaluation.cost, nfev=problem.nfev,
+            solve_ms=(time.perf_counter() - t_start) * 1000.0, max_violation=evaluation.max_violation,
+            status=result.status, fallback=fallback, fallback_reason=reason if reason is None else
+            (f"{reason}: {result.message}" if result.message else reason),
+            weights=weights, integral=self.integral.copy())
+        self.last_result = out
+        return out
+
+    def best_start(self, problem: MPCProblem, v_shifted: FloatArray) -> FloatArray:
+        """The best of a few cheap starts (one rollout each): the shifted plan, the last command held, zero torque,
+        and the shifted plan mirrored (a braking plan). Feasible before infeasible, then lowest cost."""
+        candidates = [v_shifted, problem.to_v(np.tile(self.last_u, (self.config.horizon, 1))),
+                      problem.to_v(np.zeros((self.config.horizon, self.config.n_joints))), -v_shifted]
+        tol = self.config.constraint_tol
+
+        def key(v: FloatArray) -> tuple[bool, float]:
+            evaluation = problem.evaluate(v)
+            return evaluation.max_violation > tol, evaluation.cost
+
+        return min(candidates, key=key)
+
+    def _fallback_plan(self, problem: MPCProblem, shifted: FloatArray) -> tuple[FloatArray, str]:
+        cfg = self.config
+        if self._plan is not None and self._plan_age + 1 < cfg.horizon:
+            candidate = np.clip(shifted, cfg.array("u_min"), cfg.array("u_max"))
+            if problem.evaluate(problem.to_v(candidate)).max_violation <= cfg.constraint_tol:
+                self._plan_age += 1
+                return candidate, "shifted_plan"
+        self._plan_age = cfg.horizon
+        hold = np.clip(self.last_u, cfg.array("u_min"), cfg.array("u_max"))
+        return np.tile(hold, (cfg.horizon, 1)), "hold"
+
+
+def _finite(a: npt.ArrayLike, size: int, name: str) -> FloatArray:
+    arr = np.asarray(a, dtype=np.float64).reshape(-1)
+    if arr.shape != (size,):
+        raise ValueError(f"{name}: expected {size} values, got {arr.size}")
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"{name}: contains NaN or inf: {arr.tolist()}")
+    return arr

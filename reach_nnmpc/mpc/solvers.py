@@ -1,0 +1,222 @@
+"""Solvers for ``MPCProblem`` behind one interface: ``solve(problem, v0) -> SolverResult``.
+
+- ``CobylaSolver``: NLopt's compiled LN_COBYLA (the paper's algorithm; scipy ≥ 1.16's COBYLA is pure Python and
+  ~8× slower per evaluation, nnmpc-solvers.md B2). Scaled variables v ∈ [−1, 1] as native bounds, the joint limits
+  as one vectorised inequality function, ``rhobeg`` via ``set_initial_step``, ``xtol_rel``/``xtol_abs``, an
+  evaluation budget (``set_maxeval``) and a wall-time budget (``set_maxtime``).
+- ``SlsqpSolver``: scipy SLSQP with the exact cost gradient and constraint Jacobian (forward sensitivities); the
+  wall-time budget is enforced inside the objective.
+
+Every solver tracks the best *feasible* point it evaluated (margins ≥ −constraint_tol), so the answer is never
+worse than the warm start when the warm start is feasible, and an out-of-budget solve still returns a usable point.
+When no feasible point was seen, ``SolverResult.v`` is None and the controller falls back (controller.py).
+``reference_solve`` is the tightly converged, untimed SLSQP polish from several starts that the bench uses for
+the cost gap.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Protocol
+
+import numpy as np
+import numpy.typing as npt
+
+from reach_nnmpc.mpc.config import MPCConfig
+from reach_nnmpc.mpc.problem import Evaluation, MPCProblem
+
+FloatArray = npt.NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class SolverResult:
+    """The best feasible point found (None if none), its cost and violation, and how the solve ended.
+
+    ``status``: ``converged`` (the solver's own tolerance), ``max_evals``, ``max_time`` (budgets),
+    ``roundoff``, ``failed`` (the solver reported failure) or ``error`` (it raised; ``message`` says what).
+    """
+
+    v: FloatArray | None
+    cost: float
+    max_violation: float
+    nfev: int
+    status: str
+    message: str = ""
+
+    @property
+    def feasible(self) -> bool:
+        return self.v is not None
+
+
+class Solver(Protocol):
+    name: str
+
+    def solve(self, problem: MPCProblem, v0: FloatArray) -> SolverResult: ...
+
+
+class _OutOfTimeError(Exception):
+    pass
+
+
+class _Tracker:
+    """Keeps the best feasible evaluated point and the deadline of one solve."""
+
+    def __init__(self, tol: float, budget_s: float) -> None:
+        self.tol = tol
+        self.deadline = time.perf_counter() + budget_s
+        self.best_v: FloatArray | None = None
+        self.best_cost = float("inf")
+        self.least_violation = float("inf")
+
+    def see(self, v: FloatArray, evaluation: Evaluation) -> None:
+        violation = evaluation.max_violation
+        self.least_violation = min(self.least_violation, violation)
+        if violation <= self.tol and evaluation.cost < self.best_cost:
+            self.best_cost = evaluation.cost
+            self.best_v = np.array(v, dtype=np.float64)
+
+    def result(self, problem: MPCProblem, status: str, message: str = "") -> SolverResult:
+        if self.best_v is None:
+            return SolverResult(None, float("inf"), self.least_violation, problem.nfev, status,
+                                message or "no feasible point evaluated")
+        violation = problem.evaluate(self.best_v).max_violation
+        return SolverResult(self.best_v, self.best_cost, violation, problem.nfev, status, message)
+
+
+_NLOPT_STATUS = {
+    1: "converged",  # SUCCESS
+    2: "converged",  # STOPVAL_REACHED
+    3: "converged",  # FTOL_REACHED
+    4: "converged",  # XTOL_REACHED
+    5: "max_evals",  # MAXEVAL_REACHED
+    6: "max_time",  # MAXTIME_REACHED
+}
+
+
+class CobylaSolver:
+    """NLopt LN_COBYLA with the budget of ``MPCConfig`` (max_evals, max_solve_ms, rhobeg, xtol)."""
+
+    name = "cobyla"
+
+    def __init__(self, config: MPCConfig) -> None:
+        import nlopt  # compiled; imported here so that the module loads without it
+
+        self._nlopt = nlopt
+        self.config = config
+
+    def solve(self, problem: MPCProblem, v0: FloatArray) -> SolverResult:
+        nlopt = self._nlopt
+        cfg = self.config
+        n = problem.n_vars
+        tracker = _Tracker(cfg.constraint_tol, cfg.max_solve_ms / 1000.0)
+        opt = nlopt.opt(nlopt.LN_COBYLA, n)
+        opt.set_lower_bounds(-np.ones(n))
+        opt.set_upper_bounds(np.ones(n))
+
+        def objective(x: FloatArray, grad: FloatArray) -> float:
+            evaluation = problem.evaluate(x)
+            tracker.see(x, evaluation)
+            return evaluation.cost if np.isfinite(evaluation.cost) else 1e30
+
+        def constraints(result: FloatArray, x: FloatArray, grad: FloatArray) -> None:
+            margins = problem.evaluate(x).margins
+            result[:] = np.where(np.isfinite(margins), -margins, 1e30)
+
+        opt.set_min_objective(objective)
+        n_margins = 2 * problem.horizon * problem.n_joints
+        opt.add_inequality_mconstraint(constraints, np.full(n_margins, cfg.constraint_tol))
+        opt.set_initial_step(np.full(n, cfg.rhobeg))
+        opt.set_xtol_rel(cfg.xtol)
+        opt.set_xtol_abs(np.full(n, cfg.xtol))
+        opt.set_maxeval(cfg.max_evals)
+        opt.set_maxtime(cfg.max_solve_ms / 1000.0)
+        x0 = np.clip(np.asarray(v0, dtype=np.float64), -1.0, 1.0)
+        try:
+            opt.optimize(x0)
+            code = int(opt.last_optimize_result())
+        except nlopt.RoundoffLimited:
+            return tracker.result(problem, "roundoff", "nlopt: roundoff limited")
+        except Exception as exc:  # nlopt raises RuntimeError/ValueError/ForcedStop; a model may raise anything
+            return tracker.result(problem, "error", f"{type(exc).__name__}: {exc}")
+        status = _NLOPT_STATUS.get(code, "failed")
+        return tracker.result(problem, status, "" if status != "failed" else f"nlopt result {code}")
+
+
+class SlsqpSolver:
+    """scipy SLSQP with exact gradients; ``slsqp_maxiter`` iterations, ``slsqp_ftol``, ``max_solve_ms``."""
+
+    name = "slsqp"
+
+    def __init__(self, config: MPCConfig, *, ftol: float | None = None, maxiter: int | None = None,
+                 timed: bool = True) -> None:
+        self.config = config
+        self.ftol = config.slsqp_ftol if ftol is None else ftol
+        self.maxiter = config.slsqp_maxiter if maxiter is None else maxiter
+        self.timed = timed
+
+    def solve(self, problem: MPCProblem, v0: FloatArray) -> SolverResult:
+        from scipy.optimize import Bounds, minimize
+
+        cfg = self.config
+        n = problem.n_vars
+        tracker = _Tracker(cfg.constraint_tol, cfg.max_solve_ms / 1000.0 if self.timed else 1e9)
+
+        def fun(v: FloatArray) -> tuple[float, FloatArray]:
+            if self.timed and time.perf_counter() > tracker.deadline:
+                raise _OutOfTimeError
+            evaluation, grad, _ = problem.evaluate_with_derivatives(v)
+            tracker.see(v, evaluation)
+            if not np.isfinite(evaluation.cost):
+                return 1e30, np.zeros(n)
+            return evaluation.cost, grad
+
+        def cons(v: FloatArray) -> FloatArray:
+            margins = problem.evaluate(v).margins
+            return np.where(np.isfinite(margins), margins, -1e30)
+
+        def cons_jac(v: FloatArray) -> FloatArray:
+            return np.nan_to_num(problem.margins_jacobian(v))
+
+        x0 = np.clip(np.asarray(v0, dtype=np.float64), -1.0, 1.0)
+        try:
+            res = minimize(fun, x0, jac=True, method="SLSQP", bounds=Bounds(-np.ones(n), np.ones(n)),
+                           constraints=[{"type": "ineq", "fun": cons, "jac": cons_jac}],
+                           options={"maxiter": self.maxiter, "ftol": self.ftol})
+        except _OutOfTimeError:
+            return tracker.result(problem, "max_time")
+        except Exception as exc:
+            return tracker.result(problem, "error", f"{type(exc).__name__}: {exc}")
+        x = np.clip(np.asarray(res.x, dtype=np.float64), -1.0, 1.0)
+        tracker.see(x, problem.evaluate(x))
+        if res.success:
+            return tracker.result(problem, "converged")
+        status = "max_evals" if res.status == 9 else "failed"  # 9: iteration limit
+        return tracker.result(problem, status, str(res.message))
+
+
+def make_solver(config: MPCConfig) -> Solver:
+    """The solver named by ``config.solver``."""
+    if config.solver == "cobyla":
+        return CobylaSolver(config)
+    if config.solver == "slsqp":
+        return SlsqpSolver(config)
+    raise ValueError(f"unknown solver {config.solver!r}")
+
+
+def reference_solve(problem: MPCProblem, starts: Sequence[npt.ArrayLike], *, ftol: float = 1e-10,
+                    maxiter: int = 500) -> SolverResult:
+    """Tightly converged SLSQP polishes (untimed) from several starts; the best feasible one.
+
+    The problem's state must already be set; its evaluation counter is reset by nothing here (the caller decides).
+    """
+    polisher = SlsqpSolver(problem.config, ftol=ftol, maxiter=maxiter, timed=False)
+    best: SolverResult | None = None
+    for start in starts:
+        result = polisher.solve(problem, np.asarray(start, dtype=np.float64))
+        if result.v is not None and (best is None or result.cost < best.cost):
+            best = result
+    if best is None:
+        return SolverResult(None, float("inf"), float("inf"), problem.nfev, "failed", "no feasible polish")
+    return best

@@ -1,0 +1,334 @@
+"""nnmpc_node: the NNMPC on ROS topics. Everything that computes lives in reach_nnmpc.mpc (no ROS).
+
+Parameters                                     Topics
+  model_path      "" = packaged default_model    sub  /joint_states               sensor_msgs/JointState (sensor QoS)
+  joints          [axis_e, axis_d, axis_c, axis_b] sub  ~/reference              sensor_msgs/JointState (by name)
+  horizon         7                              pub  effort_controller/commands  std_msgs/Float64MultiArray (reliable)
+  dt              0.05 s                         pub  ~/status                    diagnostic_msgs/DiagnosticStatus
+  q1, q2, r, p    per-joint weight lists         pub  ~/predicted                 trajectory_msgs/JointTrajectory
+  u_min, u_max    per-joint torque bounds N·m    pub  /diagnostics                diagnostic_msgs/DiagnosticArray
+  solver          cobyla | slsqp
+  max_evals       90            max_solve_ms  15.0        rhobeg 0.1        xtol 1e-3
+  blocks          [] (= MPCConfig's move blocking, [1, 2, 4])      model_correction 0.3
+  adaptation      false         (the on-line weight law of mpc/adaptation.py)
+  controller      nnmpc | pid   (pid: the baseline mpc/pid.py, same topics and torque bounds, no model)
+  state_timeout   0.25 s        reference  [] (empty: hold the first measured position)
+  diagnostics_period 1.0 s
+
+Empty weight / bound lists keep ``MPCConfig``'s tuned defaults.
+
+Timing: one solve per new /joint_states message (a message with the same stamp as the previous one is not new).
+Stale state: a state older than ``state_timeout`` (by its stamp against this node's clock), or a state that
+arrives after a gap longer than ``state_timeout``, is not commanded on: the node publishes nothing (not zero torque,
+which would drop the arm), so the driver's command watchdog (``command_timeout``) takes its safe action (position
+hold). When fresh states resume, the controller is reset (integral and warm start are stale) before solving.
+A malformed parameter or a missing / bad model file is a clear error and exit code 2.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import rclpy
+from builtin_interfaces.msg import Duration
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray, MultiArrayDimension
+from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+
+from reach_nnmpc.mpc.adaptation import WeightAdaptation
+from reach_nnmpc.mpc.config import MPCConfig, MPCConfigError
+from reach_nnmpc.mpc.controller import NNMPC, MPCResult
+from reach_nnmpc.mpc.pid import JointPID, PIDGains
+from reach_nnmpc.mpc.problem import StepModel
+from reach_nnmpc.nodes.params import ParameterError, declare_and_get
+
+PER_JOINT = ("q1", "q2", "r", "p", "u_min", "u_max")
+
+
+def default_model_path() -> Path:
+    """The packaged default model (reach_nnmpc/data/default_model.*), preferring .npz."""
+    data = Path(__file__).resolve().parent.parent / "data"
+    candidates = sorted(data.glob("default_model.*"), key=lambda p: (p.suffix != ".npz", p.name))
+    if not candidates:
+        raise ParameterError(f"no model_path given and no packaged default model in {data}")
+    return candidates[0]
+
+
+def build_config(p: dict[str, Any]) -> MPCConfig:
+    """MPCConfig from node parameters (empty per-joint lists keep the defaults)."""
+    changes: dict[str, Any] = {
+        "joints": tuple(p["joints"]), "horizon": p["horizon"], "dt": p["dt"], "solver": p["solver"],
+        "max_evals": p["max_evals"], "max_solve_ms": p["max_solve_ms"], "rhobeg": p["rhobeg"], "xtol": p["xtol"],
+        "model_correction": p["model_correction"],
+    }
+    if p["blocks"]:
+        changes["blocks"] = tuple(p["blocks"])
+    defaults = MPCConfig()
+    n = len(p["joints"])
+    for key in PER_JOINT:
+        if p[key]:
+            changes[key] = tuple(p[key])
+        elif n != defaults.n_joints:
+            raise ParameterError(f"parameter {key!r} must be given for {n} joints (defaults are for 4)")
+    if n != defaults.n_joints:
+        from reach_nnmpc.driver.joints import joint_by_name
+
+        try:
+            specs = [joint_by_name(j) for j in p["joints"]]
+        except KeyError as exc:
+            raise ParameterError(str(exc)) from None
+        changes["q_min"] = tuple(s.position_min for s in specs)
+        changes["q_max"] = tuple(s.position_max for s in specs)
+    try:
+        return MPCConfig(**changes)
+    except (MPCConfigError, TypeError) as exc:
+        raise ParameterError(f"bad MPC parameters: {exc}") from None
+
+
+class NNMPCNode(Node):
+    def __init__(self, **node_kwargs: Any) -> None:
+        """``node_kwargs`` go to ``rclpy.node.Node`` (tests pass ``context`` and ``parameter_overrides``)."""
+        super().__init__("nnmpc_node", **node_kwargs)
+        p = declare_and_get(self, {
+            "model_path": "",
+            "joints": ["axis_e", "axis_d", "axis_c", "axis_b"],
+            "horizon": 7,
+            "dt": 0.05,
+            **{key: Parameter.Type.DOUBLE_ARRAY for key in PER_JOINT},
+            "solver": "cobyla",
+            "max_evals": MPCConfig().max_evals,
+            "max_solve_ms": MPCConfig().max_solve_ms,
+            "rhobeg": MPCConfig().rhobeg,
+            "xtol": MPCConfig().xtol,
+            "blocks": Parameter.Type.INTEGER_ARRAY,
+            "model_correction": MPCConfig().model_correction,
+            "adaptation": False,
+            "controller": "nnmpc",
+            "state_timeout": 0.25,
+            "reference": Parameter.Type.DOUBLE_ARRAY,
+            "diagnostics_period": 1.0,
+        })
+        if not p["state_timeout"] > 0:
+            raise ParameterError(f"parameter 'state_timeout' must be > 0, got {p['state_timeout']}")
+        if not p["diagnostics_period"] > 0:
+            raise ParameterError(f"parameter 'diagnostics_period' must be > 0, got {p['diagnostics_period']}")
+        self.config = build_config(p)
+        self.joints: tuple[str, ...] = self.config.joints
+        n = len(self.joints)
+        if p["reference"] and len(p["reference"]) != n:
+            raise ParameterError(f"parameter 'reference' has {len(p['reference'])} values for {n} joints")
+        self.reference: np.ndarray | None = np.asarray(p["reference"], dtype=float) if p["reference"] else None
+        self.reference_velocity: np.ndarray | None = None
+        if p["controller"] not in ("nnmpc", "pid"):
+            raise ParameterError(f"parameter 'controller' must be 'nnmpc' or 'pid', got {p['controller']!r}")
+        self.kind: str = p["controller"]
+        self.pid: JointPID | None = None
+        self._pid_last_now: float | None = None
+        if self.kind == "pid":  # the baseline: same topics, same bounds, no model
+            self.pid = JointPID(PIDGains.default(self.config))
+            model_path: Path | str = "(none: PID baseline)"
+            model: StepModel = _NoModel(self.joints, self.config.dt)
+        else:
+            model_path = Path(p["model_path"]) if p["model_path"] else default_model_path()
+            from reach_nnmpc.model.modelfile import ModelFileError, load_model
+
+            try:
+                model = load_model(model_path, expect_joints=self.joints, expect_dt=self.config.dt).fast
+            except ModelFileError as exc:
+                raise ParameterError(f"model_path: {exc}") from None
+        self.controller = NNMPC(model, self.config, WeightAdaptation() if p["adaptation"] else None)
+        self.state_timeout = float(p["state_timeout"])
+        self._last_stamp: tuple[int, int] | None = None
+        self._last_rx: float | None = None
+        self._stale_skipped = 0
+        self._rejected = 0
+        self._window: list[MPCResult] = []
+        self.last_result: MPCResult | None = None
+
+        self.cmd_pub = self.create_publisher(Float64MultiArray, "effort_controller/commands",
+                                             QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE))
+        self.status_pub = self.create_publisher(DiagnosticStatus, "~/status", 10)
+        self.pred_pub = self.create_publisher(JointTrajectory, "~/predicted", 10)
+        self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        self.create_subscription(JointState, "/joint_states", self._on_state, qos_profile_sensor_data)
+        self.create_subscription(JointState, "~/reference", self._on_reference, 10)
+        self.create_timer(float(p["diagnostics_period"]), self._publish_diagnostics)
+        self.get_logger().info(f"model {model_path}, solver {self.config.solver}, joints {list(self.joints)}, "
+                               f"N={self.config.horizon}, dt={self.config.dt}")
+
+    # --- inputs --------------------------------------------------------------------------------------------------
+    def _pick(self, msg: JointState, values: Sequence[float]) -> np.ndarray | None:
+        index = {name: i for i, name in enumerate(msg.name)}
+        if any(j not in index for j in self.joints) or len(values) != len(msg.name):
+            return None
+        return np.asarray([values[index[j]] for j in self.joints], dtype=float)
+
+    def _on_reference(self, msg: JointState) -> None:
+        position = self._pick(msg, msg.position)
+        if position is None or not np.all(np.isfinite(position)):
+            self.get_logger().warning(f"reference rejected: needs finite positions for {list(self.joints)}")
+            return
+        velocity = self._pick(msg, msg.velocity) if len(msg.velocity) else None
+        self.reference = position
+        self.reference_velocity = velocity if velocity is not None and np.all(np.isfinite(velocity)) else None
+
+    def _on_state(self, msg: JointState) -> None:
+        rx = time.monotonic()
+        stamp = (int(msg.header.stamp.sec), int(msg.header.stamp.nanosec))
+        if stamp == self._last_stamp and stamp != (0, 0):
+            return  # not a new state
+        self._last_stamp = stamp
+        gap = None if self._last_rx is None else rx - self._last_rx
+        self._last_rx = rx
+        if stamp != (0, 0):
+            age = self.get_clock().now().nanoseconds * 1e-9 - (stamp[0] + stamp[1] * 1e-9)
+            if age > self.state_timeout:
+                self._stale_skipped += 1
+                return
+        q = self._pick(msg, msg.position)
+        dq = self._pick(msg, msg.velocity)
+        if q is None or dq is None or not (np.all(np.isfinite(q)) and np.all(np.isfinite(dq))):
+            self._rejected += 1
+            return
+        if gap is not None and gap > self.state_timeout:
+            self.controller.reset()  # resuming after a stale period: integral and warm start are out of date
+            if self.pid is not None:
+                self.pid.reset()
+                self._pid_last_now = None
+        if self.reference is None:
+            self.reference = q.copy()  # no reference yet: hold where the arm is
+        try:
+            result = self._solve(q, dq, rx)
+        except ValueError as exc:
+            self._rejected += 1
+            self.get_logger().warning(f"state rejected: {exc}", throttle_duration_sec=1.0)
+            return
+        self.cmd_pub.publish(Float64MultiArray(
+            layout=_layout(len(self.joints)), data=[float(x) for x in result.u]))
+        self.last_result = result
+        self._window.append(result)
+        self._publish_status(result)
+        if self.pid is None:
+            self._publish_predicted(result, msg)
+
+    def _solve(self, q: np.ndarray, dq: np.ndarray, now: float) -> MPCResult:
+        assert self.reference is not None
+        if self.pid is None:
+            return self.controller.solve(q, dq, self.reference, self.reference_velocity, now=now)
+        start = time.perf_counter()
+        last = self._pid_last_now
+        dt = self.config.dt if last is None else float(np.clip(now - last, 1e-3, 2 * self.config.dt))
+        self._pid_last_now = now
+        u = self.pid.step(q, dq, self.reference, dt)
+        x = np.concatenate([q, dq])[None, :]
+        return MPCResult(u=u, plan=u[None, :], predicted=x, cost=float("nan"), nfev=0,
+                         solve_ms=(time.perf_counter() - start) * 1000.0, max_violation=0.0, status="pid")
+
+    # --- outputs -------------------------------------------------------------------------------------------------
+    def _publish_status(self, res: MPCResult) -> None:
+        level = DiagnosticStatus.OK if res.fallback is None else DiagnosticStatus.WARN
+        values = {
+            "solve_ms": f"{res.solve_ms:.3f}", "nfev": str(res.nfev), "cost": f"{res.cost:.6g}",
+            "max_violation": f"{res.max_violation:.3g}", "fallbacks": str(self.controller.fallback_count),
+            "solver": self.config.solver if self.pid is None else "pid", "status": res.status,
+            "fallback": res.fallback or "",
+        }
+        if self.controller.adaptation is not None and self.controller.adaptation.gain.size:
+            values["adaptation_gain"] = ",".join(f"{g:.3f}" for g in self.controller.adaptation.gain)
+        self.status_pub.publish(DiagnosticStatus(
+            level=level, name="nnmpc_node: solver", hardware_id="nnmpc",
+            message=res.status if res.fallback is None else f"fallback {res.fallback}: {res.fallback_reason}",
+            values=[KeyValue(key=k, value=v) for k, v in values.items()]))
+
+    def _publish_predicted(self, res: MPCResult, state: JointState) -> None:
+        n = len(self.joints)
+        traj = JointTrajectory(joint_names=list(self.joints))
+        traj.header.stamp = state.header.stamp
+        for k, x in enumerate(res.predicted):
+            t = k * self.config.dt
+            point = JointTrajectoryPoint(positions=[float(v) for v in x[:n]], velocities=[float(v) for v in x[n:]],
+                                         time_from_start=Duration(sec=int(t), nanosec=round((t % 1) * 1e9)))
+            if k < len(res.plan):
+                point.effort = [float(v) for v in res.plan[k]]
+            traj.points.append(point)
+        self.pred_pub.publish(traj)
+
+    def _publish_diagnostics(self) -> None:
+        window, self._window = self._window, []
+        stale = self._last_rx is None or time.monotonic() - self._last_rx > self.state_timeout
+        values = {"solves": str(len(window)), "fallbacks_total": str(self.controller.fallback_count),
+                  "stale_states_skipped": str(self._stale_skipped), "states_rejected": str(self._rejected),
+                  "solver": self.config.solver, "commanding": str(not stale).lower()}
+        if window:
+            ms = np.array([r.solve_ms for r in window])
+            values.update({"solve_ms_p50": f"{np.median(ms):.3f}", "solve_ms_max": f"{ms.max():.3f}",
+                           "nfev_p50": f"{np.median([r.nfev for r in window]):.1f}",
+                           "cost": f"{window[-1].cost:.6g}", "max_violation": f"{window[-1].max_violation:.3g}"})
+        for reason, count in sorted(self.controller.fallbacks.items()):
+            values[f"fallback[{reason}]"] = str(count)
+        if stale:
+            level, message = DiagnosticStatus.WARN, "no fresh joint state: not commanding"
+        elif any(r.fallback for r in window):
+            level, message = DiagnosticStatus.WARN, "solver fallbacks in the last period"
+        else:
+            level, message = DiagnosticStatus.OK, "ok"
+        status = DiagnosticStatus(level=level, name="nnmpc_node: controller", hardware_id="nnmpc",
+                                  message=message, values=[KeyValue(key=k, value=v) for k, v in values.items()])
+        array = DiagnosticArray(status=[status])
+        array.header.stamp = self.get_clock().now().to_msg()
+        self.diag_pub.publish(array)
+
+
+class _NoModel:
+    """Stands in for the model when the node runs the PID baseline (never stepped)."""
+
+    def __init__(self, joints: tuple[str, ...], dt: float) -> None:
+        self.joint_names = joints
+        self.dt = dt
+
+    def step(self, x: Any, u: Any) -> np.ndarray:
+        raise RuntimeError("the PID baseline has no model")
+
+    def step_jacobian(self, x: Any, u: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        raise RuntimeError("the PID baseline has no model")
+
+
+def _layout(n: int) -> Any:
+    from std_msgs.msg import MultiArrayLayout
+
+    return MultiArrayLayout(dim=[MultiArrayDimension(label="joints", size=n, stride=n)], data_offset=0)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    rclpy.init(args=list(argv) if argv is not None else None)
+    node: NNMPCNode | None = None
+    try:
+        node = NNMPCNode()
+        rclpy.spin(node)
+    except ParameterError as exc:
+        print(f"nnmpc_node: bad parameter: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        pass
+    except Exception as exc:  # the ExternalShutdownException of a SIGTERM, among others
+        if type(exc).__name__ != "ExternalShutdownException":
+            raise
+    finally:
+        if node is not None:
+            node.destroy_node()
+        if rclpy.ok():
+            rclpy.shutdown()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

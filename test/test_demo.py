@@ -1,0 +1,96 @@
+"""The README's main job, end to end in several processes (emulator, driver_node, nnmpc_node, logger_node), and
+the bag it leaves read back by two independent readers (rosbags with the Jazzy typestore, and the mcap library)."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+pytest.importorskip("rclpy")
+rosbags_highlevel = pytest.importorskip("rosbags.highlevel")
+rosbags_typesys = pytest.importorskip("rosbags.typesys")
+
+pytestmark = [pytest.mark.ros, pytest.mark.slow]
+
+DEMO_KEYS = {"settling_time_s", "overshoot_pct", "steady_state_error", "rmse", "solve_ms_p50", "solve_ms_p99",
+             "fallbacks"}
+
+
+@pytest.fixture(scope="module")
+def demo_run(tmp_path_factory: pytest.TempPathFactory) -> tuple[dict, Path]:
+    out = tmp_path_factory.mktemp("demo")
+    env = dict(os.environ, FASTDDS_BUILTIN_TRANSPORTS="UDPv4", MPLBACKEND="Agg")
+    env["ROS_DOMAIN_ID"] = str(60 + os.getpid() % 40)
+    result = subprocess.run(
+        [sys.executable, "-m", "reach_nnmpc.cli", "demo", "--payload", "wrench", "--duration", "4",
+         "--out", str(out), "--json"],
+        capture_output=True, text=True, timeout=240, env=env,
+    )
+    assert result.returncode == 0, result.stdout[-2000:] + result.stderr[-4000:]
+    summary = json.loads(result.stdout.strip().splitlines()[-1])
+    return summary, out
+
+
+def test_demo_prints_the_summary_with_its_keys(demo_run: tuple[dict, Path]) -> None:
+    summary, out = demo_run
+    assert summary.keys() >= DEMO_KEYS
+    for key in ("settling_time_s", "overshoot_pct", "steady_state_error", "rmse"):
+        assert len(summary[key]) == 4, key
+    assert summary["solves"] > 40  # ~20 Hz for 4 s
+    assert (out / "step_response.png").stat().st_size > 10_000
+    assert json.loads((out / "summary.json").read_text())["bag"] == summary["bag"]
+
+
+def test_demo_bag_opens_with_rosbags_and_every_message_decodes(demo_run: tuple[dict, Path]) -> None:
+    summary, _ = demo_run
+    bag = Path(summary["bag"])
+    typestore = rosbags_typesys.get_typestore(rosbags_typesys.Stores.ROS2_JAZZY)
+    counts: dict[str, int] = {}
+    last = 0
+    with rosbags_highlevel.AnyReader([bag], default_typestore=typestore) as reader:
+        for connection, log_time, raw in reader.messages():
+            reader.deserialize(raw, connection.msgtype)
+            counts[connection.topic] = counts.get(connection.topic, 0) + 1
+            assert log_time >= last, "log times out of order"
+            last = log_time
+        by_topic = {c.topic: c.msgtype for c in reader.connections}
+    assert by_topic["/joint_states"] == "sensor_msgs/msg/JointState"
+    assert by_topic["/effort_controller/commands"] == "std_msgs/msg/Float64MultiArray"
+    assert by_topic["/driver_node/serial/rx"] == "std_msgs/msg/UInt8MultiArray"
+    assert by_topic["/diagnostics"] == "diagnostic_msgs/msg/DiagnosticArray"
+    assert counts == {k: v for k, v in summary["message_counts"].items() if v}
+
+
+def test_demo_bag_counts_match_what_was_published(demo_run: tuple[dict, Path]) -> None:
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+
+    summary, _ = demo_run
+    bag = Path(summary["bag"])
+    (mcap_file,) = bag.glob("*.mcap")
+    driver_counters: dict[str, int] = {}
+    states = applied = 0
+    with mcap_file.open("rb") as stream:
+        reader = make_reader(stream, decoder_factories=[DecoderFactory()])
+        assert reader.get_header().profile == "ros2"
+        statistics = reader.get_summary().statistics
+        for _schema, channel, _message, decoded in reader.iter_decoded_messages():
+            if channel.topic == "/joint_states":
+                states += 1
+            elif channel.topic == "/driver_node/applied_effort":
+                applied += 1
+            elif channel.topic == "/diagnostics":
+                for status in decoded.status:
+                    if status.name == "reach_nnmpc/driver":
+                        driver_counters = {kv.key: int(kv.value) for kv in status.values if kv.value.isdigit()}
+    assert statistics.message_count == sum(summary["message_counts"].values())
+    # The driver counts what it published; its last /diagnostics came at most ~1 s before the end of the bag.
+    published = driver_counters["states_published"]
+    assert published <= states <= published + 25, (published, states)
+    sent = driver_counters["commands_applied"]
+    assert sent <= applied <= sent + 25, (sent, applied)

@@ -1,0 +1,374 @@
+"""Tier 1: the NNMPC's cost, derivatives, constraints, solvers, fallback, adaptation, PID and metrics."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from reach_nnmpc.model.fast import FastMLP
+from reach_nnmpc.mpc.adaptation import AdaptationConfig, AdaptationInput, WeightAdaptation
+from reach_nnmpc.mpc.config import MPCConfig, MPCConfigError
+from reach_nnmpc.mpc.controller import NNMPC
+from reach_nnmpc.mpc.metrics import percentiles, step_metrics
+from reach_nnmpc.mpc.pid import JointPID, PIDGains
+from reach_nnmpc.mpc.problem import MPCProblem, Weights
+from reach_nnmpc.mpc.solvers import CobylaSolver, SlsqpSolver, SolverResult, reference_solve
+
+JOINTS = ("axis_e", "axis_d", "axis_c", "axis_b")
+X0 = np.array([1.2, 1.3, 1.1, 1.1, 0.1, 0.0, -0.05, 0.1])
+R1 = np.array([1.7, 1.8, 1.6, 1.6])
+UNIT_WEIGHTS = {"q1": (60.0,) * 4, "q2": (1.0,) * 4, "r": (0.05, 0.05, 0.05, 5.0), "p": (40.0,) * 4}
+"""Fixed weights for the solver-accuracy checks on the random model (independent of the tuned defaults)."""
+
+
+def make_model(seed: int = 0, activation: str = "relu") -> FastMLP:
+    """A random but well-scaled delta-state MLP: Δq of a few 0.01 rad, Δq̇ of a few 0.1 rad/s per step."""
+    rng = np.random.default_rng(seed)
+    weights = [rng.normal(0, 0.5, (25, 12)), rng.normal(0, 0.3, (25, 25)), rng.normal(0, 0.3, (8, 25))]
+    biases = [rng.normal(0, 0.1, 25), rng.normal(0, 0.1, 25), rng.normal(0, 0.1, 8)]
+    mean = np.r_[np.full(4, 1.5), np.zeros(8)]
+    std = np.r_[np.ones(4), np.full(4, 0.3), np.array([3.0, 3.0, 3.0, 0.3])]
+    return FastMLP(weights, biases, mean, std, np.r_[np.full(4, 0.03), np.full(4, 0.3)], np.zeros(8), JOINTS, 0.05,
+                   activation=activation)
+
+
+def loaded_problem(model: FastMLP, config: MPCConfig | None = None) -> MPCProblem:
+    problem = MPCProblem(model, config or MPCConfig(blocks=None))
+    problem.set_state(X0, R1, [0.1, 0.0, 0.0, -0.1], u_prev=[0.5, 1.0, 0.0, 0.1], integral=[0.1, 0.2, -0.1, 0.05])
+    return problem
+
+
+# --- config ----------------------------------------------------------------------------------------------------------
+def test_config_defaults() -> None:
+    cfg = MPCConfig()
+    assert cfg.horizon == 7 and cfg.dt == 0.05 and cfg.solver == "cobyla"
+    assert cfg.n_vars == len(cfg.block_lengths) * 4 and MPCConfig(blocks=None).n_vars == 28
+    assert cfg.q_max == (6.10, 3.49, 3.22, 3.22) and cfg.q_min == (0.0, 0.0, 0.0, 0.0)
+    assert all(abs(u) <= 9.0 for u in cfg.u_max[:3]) and abs(cfg.u_max[3]) <= 0.6
+    assert 60 <= cfg.max_evals <= 120 and cfg.max_solve_ms <= 25
+
+
+@pytest.mark.parametrize(("changes", "match"), [
+    ({"horizon": 0}, "horizon"),
+    ({"dt": -0.05}, "dt"),
+    ({"q1": (1.0, 2.0)}, "q1 has 2 values"),
+    ({"r": (1.0, float("nan"), 1.0, 1.0)}, "finite"),
+    ({"p": (1.0, -1.0, 1.0, 1.0)}, "weights must be >= 0"),
+    ({"u_min": (1.0, -1.0, -1.0, -1.0), "u_max": (1.0, 1.0, 1.0, 1.0)}, "u_min < u_max"),
+    ({"solver": "ipopt"}, "unknown solver"),
+    ({"max_evals": 0}, "max_evals"),
+    ({"max_solve_ms": 0.0}, "max_solve_ms"),
+    ({"rhobeg": 5.0}, "rhobeg"),
+])
+def test_config_validation(changes: dict[str, object], match: str) -> None:
+    with pytest.raises(MPCConfigError, match=match):
+        MPCConfig(**changes)  # type: ignore[arg-type]
+
+
+# --- cost, derivatives, constraints ---------------------------------------------------------------------------------
+def test_cost_matches_the_written_formula() -> None:
+    model = make_model()
+    problem = loaded_problem(model)
+    rng = np.random.default_rng(1)
+    v = rng.uniform(-0.6, 0.6, problem.n_vars)
+    u = problem.to_u(v)
+    w = Weights.from_config(problem.config)
+    x = X0.copy()
+    integral = problem.integral.copy()
+    u_prev = problem.u_prev.copy()
+    expected = 0.0
+    for k in range(problem.horizon):
+        expected += float(np.sum(w.r * (u[k] - u_prev) ** 2))
+        u_prev = u[k]
+        x = model.step(x, u[k])
+        e = R1 - x[:4]
+        integral = integral + 0.05 * e
+        expected += float(np.sum(w.p * integral**2) + np.sum(w.q1 * e**2) + np.sum(w.q2 * (problem.r_dq - x[4:]) ** 2))
+    evaluation = problem.evaluate(v)
+    assert evaluation.cost == pytest.approx(expected, rel=1e-12)
+    assert evaluation.states.shape == (8, 8)
+    assert evaluation.margins.shape == (56,)
+    np.testing.assert_allclose(evaluation.margins[:28], (evaluation.states[1:, :4] - problem.q_lo).ravel())
+
+
+@pytest.mark.parametrize(("activation", "blocks"), [("relu", None), ("tanh", None), ("relu", (1, 2, 4))])
+def test_gradient_and_jacobian_match_finite_differences(activation: str, blocks: tuple[int, ...] | None) -> None:
+    problem = loaded_problem(make_model(3, activation), MPCConfig(blocks=blocks))
+    rng = np.random.default_rng(2)
+    for _ in range(3):
+        v = rng.uniform(-0.7, 0.7, problem.n_vars)
+        cost, grad = problem.cost_and_gradient(v)
+        jac = problem.margins_jacobian(v)
+        eps = 1e-6
+        grad_fd = np.zeros_like(grad)
+        jac_fd = np.zeros_like(jac)
+        for i in range(problem.n_vars):
+            d = np.zeros(problem.n_vars)
+            d[i] = eps
+            grad_fd[i] = (problem.cost(v + d) - problem.cost(v - d)) / (2 * eps)
+            jac_fd[:, i] = (problem.margins(v + d) - problem.margins(v - d)) / (2 * eps)
+        assert cost == pytest.approx(problem.cost(v), rel=1e-14)
+        np.testing.assert_allclose(grad, grad_fd, rtol=1e-5, atol=1e-6 * np.abs(grad).max())
+        np.testing.assert_allclose(jac, jac_fd, atol=1e-7)
+
+
+def test_one_rollout_per_point_is_cached() -> None:
+    problem = loaded_problem(make_model())
+    v = np.zeros(problem.n_vars)
+    problem.cost(v)
+    problem.margins(v)
+    problem.cost(v)
+    assert problem.nfev == 1
+    problem.cost_and_gradient(v)
+    problem.margins_jacobian(v)
+    problem.margins(v)
+    assert problem.nfev == 2 and problem.ngev == 1
+
+
+def test_scaling_round_trip_and_box() -> None:
+    cfg = MPCConfig(u_min=(-2.0, -6.0, -6.0, -0.5), u_max=(4.0, 6.0, 6.0, 0.5), blocks=None)
+    problem = MPCProblem(make_model(), cfg)
+    u = np.tile([1.0, -3.0, 2.0, 0.25], (7, 1))
+    np.testing.assert_allclose(problem.to_u(problem.to_v(u)), u)
+    np.testing.assert_allclose(problem.to_u(-np.ones(28))[0], cfg.u_min)
+    np.testing.assert_allclose(problem.to_u(np.ones(28))[0], cfg.u_max)
+
+
+def test_joint_limit_margins_flag_violation() -> None:
+    problem = MPCProblem(make_model(), MPCConfig())
+    problem.set_state(np.r_[0.005, 1.0, 1.0, 1.0, -0.5, 0.0, 0.0, 0.0], R1)  # joint E inside the 0.01 rad margin
+    evaluation = problem.evaluate(np.zeros(problem.n_vars))
+    assert evaluation.max_violation > 0
+
+
+# --- solvers and controller -----------------------------------------------------------------------------------------
+@pytest.mark.parametrize("solver", ["cobyla", "slsqp"])
+def test_solvers_respect_bounds_and_limits_and_improve_on_the_warm_start(solver: str) -> None:
+    cfg = MPCConfig(solver=solver, max_solve_ms=200.0)
+    ctl = NNMPC(make_model(), cfg)
+    v0 = ctl.problem.to_v(np.zeros((7, 4)))
+    res = ctl.solve(X0[:4], X0[4:], R1)
+    assert res.fallback is None
+    assert res.plan.shape == (7, 4) and res.predicted.shape == (8, 8) and res.u.shape == (4,)
+    assert np.all(res.plan >= np.array(cfg.u_min) - 1e-12) and np.all(res.plan <= np.array(cfg.u_max) + 1e-12)
+    assert res.max_violation <= cfg.constraint_tol
+    assert res.cost <= ctl.problem.evaluate(v0).cost + 1e-9
+    assert res.nfev >= 1 and res.solve_ms > 0
+
+
+def test_cobyla_near_the_tight_reference_solution() -> None:
+    cfg = MPCConfig(max_evals=1000, max_solve_ms=5000.0, xtol=1e-6, rhobeg=0.3, blocks=None, **UNIT_WEIGHTS)
+    problem = loaded_problem(make_model(5), cfg)
+    v0 = np.zeros(28)
+    res = CobylaSolver(cfg).solve(problem, v0)
+    ref = reference_solve(problem, [v0, res.v if res.v is not None else v0])
+    assert res.v is not None and ref.v is not None
+    assert (res.cost - ref.cost) / ref.cost < 0.05  # cold start, non-convex: a loose check
+
+
+def test_slsqp_converges_to_the_reference() -> None:
+    cfg = MPCConfig(solver="slsqp", max_solve_ms=2000.0, blocks=None, **UNIT_WEIGHTS)
+    problem = loaded_problem(make_model(5), cfg)
+    res = SlsqpSolver(cfg).solve(problem, np.zeros(28))
+    ref = reference_solve(problem, [np.zeros(28)])
+    assert res.v is not None and (res.cost - ref.cost) / ref.cost < 1e-2
+
+
+class _SpySolver:
+    name = "spy"
+
+    def __init__(self, fail_after: int | None = None) -> None:
+        self.starts: list[np.ndarray] = []
+        self.fail_after = fail_after
+        self.inner = SlsqpSolver(MPCConfig(solver="slsqp", max_solve_ms=500.0))
+
+    def solve(self, problem: MPCProblem, v0: np.ndarray) -> SolverResult:
+        self.starts.append(v0.copy())
+        if self.fail_after is not None and len(self.starts) > self.fail_after:
+            raise RuntimeError("forced failure")
+        return self.inner.solve(problem, v0)
+
+
+def test_warm_start_is_the_shifted_previous_plan() -> None:
+    spy = _SpySolver()
+    ctl = NNMPC(make_model(), MPCConfig(warm_start_candidates=False, blocks=None), solver=spy)
+    ctl.set_last_command([0.5, 1.0, 0.0, 0.1])
+    first = ctl.solve(X0[:4], X0[4:], R1)
+    np.testing.assert_allclose(ctl.problem.to_u(spy.starts[0]), np.tile([0.5, 1.0, 0.0, 0.1], (7, 1)))
+    x1 = first.predicted[1]
+    ctl.solve(x1[:4], x1[4:], R1)
+    shifted = np.vstack([first.plan[1:], first.plan[-1:]])
+    np.testing.assert_allclose(ctl.problem.to_u(spy.starts[1]), shifted, atol=1e-12)
+
+
+def test_warm_start_candidates_never_worse_than_the_shift() -> None:
+    spy = _SpySolver()
+    ctl = NNMPC(make_model(), MPCConfig(), solver=spy)
+    first = ctl.solve(X0[:4], X0[4:], R1)
+    x1 = first.predicted[1]
+    ctl.solve(x1[:4], x1[4:], R1)
+    shifted = ctl.problem.to_v(np.vstack([first.plan[1:], first.plan[-1:]]))
+    assert ctl.problem.evaluate(spy.starts[1]).cost <= ctl.problem.evaluate(shifted).cost
+
+
+def test_fallback_shifted_plan_then_hold_and_counted() -> None:
+    spy = _SpySolver(fail_after=1)
+    ctl = NNMPC(make_model(), MPCConfig(), solver=spy)
+    good = ctl.solve(X0[:4], X0[4:], R1)
+    assert good.fallback is None
+    x = good.predicted[1]
+    actions = []
+    for _ in range(8):
+        res = ctl.solve(x[:4], x[4:], R1)
+        actions.append(res.fallback)
+        assert res.status == "error" and res.fallback_reason is not None and "forced failure" in res.fallback_reason
+        assert np.all(np.isfinite(res.u))
+    assert actions[0] == "shifted_plan"
+    assert ctl.last_result is not None
+    np.testing.assert_allclose(ctl.last_result.u, ctl.last_u)
+    assert actions[-1] == "hold" and "hold" in actions
+    assert ctl.fallbacks["error"] == 8 and ctl.fallback_count == 8
+
+
+def test_fallback_hold_when_the_first_solve_fails() -> None:
+    ctl = NNMPC(make_model(), MPCConfig(), solver=_SpySolver(fail_after=0))
+    ctl.set_last_command([0.1, 0.9, 0.2, 0.0])
+    res = ctl.solve(X0[:4], X0[4:], R1)
+    assert res.fallback == "hold"
+    np.testing.assert_allclose(res.u, [0.1, 0.9, 0.2, 0.0])
+
+
+def test_cobyla_out_of_budget_without_feasible_point_falls_back() -> None:
+    """maxeval = 1 from a state outside the joint limits: no feasible point can be seen, so the solve falls back."""
+    ctl = NNMPC(make_model(), MPCConfig(max_evals=1))
+    res = ctl.solve([-0.3, 1.0, 1.0, 1.0], [-0.5, 0.0, 0.0, 0.0], R1)
+    assert res.status == "max_evals" and res.fallback == "hold"
+    assert ctl.fallbacks["max_evals"] == 1
+
+
+@pytest.mark.parametrize("bad", [
+    {"q": [np.nan, 1.0, 1.0, 1.0]}, {"dq": [0.0, np.inf, 0.0, 0.0]}, {"r_q": [1.0, 1.0, np.nan, 1.0]},
+    {"q": [1.0, 1.0, 1.0]},
+])
+def test_bad_state_rejected_and_nothing_changes(bad: dict[str, list[float]]) -> None:
+    ctl = NNMPC(make_model(), MPCConfig(solver="slsqp"))
+    args = {"q": X0[:4], "dq": X0[4:], "r_q": R1}
+    ctl.solve(**args)
+    integral, last_u = ctl.integral.copy(), ctl.last_u.copy()
+    with pytest.raises(ValueError):
+        ctl.solve(**{**args, **bad})
+    np.testing.assert_array_equal(ctl.integral, integral)
+    np.testing.assert_array_equal(ctl.last_u, last_u)
+
+
+def test_integral_state_accumulates_resets_and_is_clamped() -> None:
+    cfg = MPCConfig(solver="slsqp", integral_limit=0.05, integral_window=1.0)
+    ctl = NNMPC(make_model(), cfg)
+    q, dq = X0[:4], np.zeros(4)
+    ctl.solve(q, dq, R1, now=0.0)
+    np.testing.assert_allclose(ctl.integral, 0.05 * (R1 - q))
+    for k in range(1, 5):
+        ctl.solve(q, dq, R1, now=0.05 * k)
+    assert np.all(np.abs(ctl.integral) <= 0.05 + 1e-12) and np.all(ctl.integral == 0.05)
+    ctl.solve(q, dq, R1 + 0.1, now=0.25)  # new reference: the paper's sum restarts at t0
+    np.testing.assert_allclose(ctl.integral, 0.05 * (R1 + 0.1 - q))
+    ctl.reset()
+    assert np.all(ctl.integral == 0) and ctl.last_result is None
+
+
+def test_model_joint_and_dt_mismatch_rejected() -> None:
+    with pytest.raises(ValueError, match="joints"):
+        NNMPC(make_model(), MPCConfig(joints=("a", "b", "c", "d")))
+    with pytest.raises(ValueError, match="dt"):
+        NNMPC(make_model(), MPCConfig(dt=0.1))
+
+
+# --- adaptation -----------------------------------------------------------------------------------------------------
+def test_adaptation_grows_under_persistent_error_is_bounded_and_decays() -> None:
+    law = WeightAdaptation(AdaptationConfig(max_gain=4.0))
+    base = Weights.from_config(MPCConfig())
+    q = np.array([1.7, 1.75, 1.6, 1.6])  # joint D sags 0.05 rad at rest
+    r = R1
+    weights = base
+    gains = []
+    for _ in range(400):
+        weights = law.update(base, AdaptationInput(0.05, q, np.zeros(4), r, np.r_[q, np.zeros(4)]))
+        gains.append(law.gain.copy())
+    g = np.array(gains)
+    assert g[-1, 1] == pytest.approx(4.0) and np.all(g <= 4.0 + 1e-12) and np.all(g >= 1.0)
+    assert np.all(np.diff(g[:, 1]) >= -1e-12)  # monotone growth while the error persists
+    np.testing.assert_allclose(g[-1, [0, 2, 3]], 1.0)  # joints without error keep their weights
+    assert weights.p[1] == pytest.approx(4.0 * base.p[1]) and weights.q1[1] == pytest.approx(2.0 * base.q1[1])
+    np.testing.assert_allclose(weights.r, base.r)
+    for _ in range(400):  # the payload is gone: error vanishes, the gain leaks back to 1
+        law.update(base, AdaptationInput(0.05, r, np.zeros(4), r, np.r_[r, np.zeros(4)]))
+    np.testing.assert_allclose(law.gain, 1.0)
+
+
+def test_adaptation_reacts_to_prediction_error_and_ignores_motion() -> None:
+    law = WeightAdaptation()
+    base = Weights.from_config(MPCConfig())
+    q = np.array([1.0, 1.0, 1.0, 1.0])
+    dq = np.array([0.3, 0.3, 0.3, 0.3])  # moving: the tracking error does not count
+    predicted = np.r_[q, dq + np.array([0.0, 0.3, 0.0, 0.0])]  # but the model mispredicts joint D's velocity
+    for _ in range(40):
+        law.update(base, AdaptationInput(0.05, q, dq, q + 0.5, predicted))
+    assert law.gain[1] > 1.5 and np.allclose(law.gain[[0, 2, 3]], 1.0)
+
+
+def test_controller_uses_adapted_weights() -> None:
+    ctl = NNMPC(make_model(), MPCConfig(solver="slsqp"), adaptation=WeightAdaptation())
+    q = np.array([1.7, 1.7, 1.6, 1.6])
+    res = None
+    for k in range(30):
+        res = ctl.solve(q, np.zeros(4), R1, now=0.05 * k)
+    assert res is not None and res.weights is not None and res.weights.p[1] > ctl.base_weights.p[1]
+
+
+# --- PID ------------------------------------------------------------------------------------------------------------
+def test_pid_clamps_and_does_not_wind_up() -> None:
+    cfg = MPCConfig()
+    pid = JointPID(PIDGains.default(cfg))
+    u = np.zeros(4)
+    for _ in range(200):
+        u = pid.step([0.0, 0.0, 0.0, 0.0], np.zeros(4), [3.0, 3.0, 3.0, 3.0], 0.05)
+    np.testing.assert_allclose(u, cfg.u_max)
+    assert np.all(np.abs(pid.integral) < 0.05)  # saturated all along: conditional integration kept it small
+    u = pid.step([1.0, 1.0, 1.0, 1.0], [0.0, 0.0, 0.0, 0.0], [1.0, 1.0, 1.0, 1.0], 0.05)
+    assert np.all(np.abs(u) < 0.2)
+    with pytest.raises(ValueError):
+        pid.step([np.nan, 0, 0, 0], np.zeros(4), np.zeros(4), 0.05)
+
+
+def test_pid_gravity_feedforward() -> None:
+    pid = JointPID(PIDGains.default(), gravity=lambda q: np.array([0.0, 1.0, 0.2, 0.0]))
+    np.testing.assert_allclose(pid.step(np.ones(4), np.zeros(4), np.ones(4), 0.05), [0.0, 1.0, 0.2, 0.0])
+
+
+# --- metrics --------------------------------------------------------------------------------------------------------
+def test_step_metrics_first_order_response() -> None:
+    t = np.arange(0, 5.0001, 0.01)
+    tau = 0.5
+    q = 1.0 + 0.5 * (1 - np.exp(-t / tau))
+    m = step_metrics(t, np.c_[q, q], [1.5, 1.5])
+    expected_settle = -tau * np.log(0.02)  # 1.956 s
+    assert m.settling_time_s[0] == pytest.approx(expected_settle, abs=0.011)
+    assert m.rise_time_s[0] == pytest.approx(tau * np.log(9), abs=0.02)
+    assert m.overshoot_pct[0] == 0.0 and m.steady_state_error[0] < 1e-3
+    assert m.all_settled and m.max_settling_time() == m.settling_time_s[0]
+
+
+def test_step_metrics_overshoot_and_never_settling() -> None:
+    t = np.arange(0, 3.0001, 0.05)
+    q_over = 1.0 + 0.5 * (1 - np.exp(-t / 0.2) * np.cos(6 * t))
+    q_stuck = 1.0 + 0.4 * (1 - np.exp(-t / 0.2))  # stops at 80 % of the step
+    m = step_metrics(t, np.c_[q_over, q_stuck], [1.5, 1.5])
+    assert m.overshoot_pct[0] > 5
+    assert m.settling_time_s[1] is None and m.rise_time_s[1] is None
+    assert m.steady_state_error[1] == pytest.approx(0.1, abs=1e-3)
+    assert m.as_json()["settling_time_s"][1] is None and m.max_settling_time() is None
+
+
+def test_percentiles() -> None:
+    p = percentiles(np.arange(101.0))
+    assert p["p50"] == 50 and p["p99"] == 99 and p["max"] == 100

@@ -1,0 +1,180 @@
+"""Tier 3: nnmpc_node with the real rclpy, in one process (a single executor spins the node and a test peer)."""
+
+from __future__ import annotations
+
+import os
+import time
+from collections.abc import Callable, Iterator
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+os.environ.setdefault("FASTDDS_BUILTIN_TRANSPORTS", "UDPv4")
+os.environ["ROS_DOMAIN_ID"] = str(150 + os.getpid() % 80)
+
+rclpy = pytest.importorskip("rclpy")
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus  # noqa: E402
+from rclpy.executors import SingleThreadedExecutor  # noqa: E402
+from rclpy.parameter import Parameter  # noqa: E402
+from sensor_msgs.msg import JointState  # noqa: E402
+from std_msgs.msg import Float64MultiArray  # noqa: E402
+from trajectory_msgs.msg import JointTrajectory  # noqa: E402
+
+from reach_nnmpc.model.modelfile import save_model  # noqa: E402
+from reach_nnmpc.nodes import nnmpc_node  # noqa: E402
+from reach_nnmpc.nodes.nnmpc_node import NNMPCNode  # noqa: E402
+from reach_nnmpc.nodes.params import ParameterError  # noqa: E402
+
+pytestmark = pytest.mark.ros
+
+NAMES = ["axis_e", "axis_d", "axis_c", "axis_b", "axis_a"]
+
+
+@pytest.fixture(scope="module")
+def model_file(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    from test_mpc import make_model
+
+    return save_model(tmp_path_factory.mktemp("model") / "m.npz", make_model())
+
+
+@pytest.fixture
+def context() -> Iterator[object]:
+    ctx = rclpy.context.Context()
+    rclpy.init(context=ctx)
+    yield ctx
+    ctx.try_shutdown()
+
+
+def make_node(context: object, model_file: Path, **params: object) -> NNMPCNode:
+    values = {"model_path": str(model_file), "solver": "slsqp", "reference": [1.7, 1.8, 1.6, 1.6], **params}
+    return NNMPCNode(context=context, parameter_overrides=[Parameter(k, value=v) for k, v in values.items()])
+
+
+class Peer:
+    def __init__(self, context: object) -> None:
+        self.node = rclpy.create_node("nnmpc_test_peer", context=context)
+        self.commands: list[list[float]] = []
+        self.status: list[DiagnosticStatus] = []
+        self.predicted: list[JointTrajectory] = []
+        self.diagnostics: list[DiagnosticArray] = []
+        self.node.create_subscription(Float64MultiArray, "effort_controller/commands",
+                                      lambda m: self.commands.append(list(m.data)), 10)
+        self.node.create_subscription(DiagnosticStatus, "/nnmpc_node/status", self.status.append, 10)
+        self.node.create_subscription(JointTrajectory, "/nnmpc_node/predicted", self.predicted.append, 10)
+        self.node.create_subscription(DiagnosticArray, "/diagnostics", self.diagnostics.append, 10)
+        self.states = self.node.create_publisher(JointState, "/joint_states", 10)
+
+    def publish_state(self, age_s: float = 0.0, position: list[float] | None = None) -> None:
+        msg = JointState(name=NAMES, position=position or [1.2, 1.3, 1.1, 1.1, 0.007],
+                         velocity=[0.0] * 5, effort=[0.0] * 5)
+        now = self.node.get_clock().now().nanoseconds - int(age_s * 1e9)
+        msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(now, 1_000_000_000)
+        self.states.publish(msg)
+
+
+def spin_until(executor: SingleThreadedExecutor, done: Callable[[], bool], timeout: float) -> bool:
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        executor.spin_once(timeout_sec=0.02)
+        if done():
+            return True
+    return done()
+
+
+def wait_for_connection(executor: SingleThreadedExecutor, peer: Peer, node: NNMPCNode) -> None:
+    assert spin_until(executor, lambda: peer.states.get_subscription_count() > 0
+                      and node.cmd_pub.get_subscription_count() > 0, 5.0), "discovery did not complete"
+
+
+def test_node_commands_on_a_state(context: object, model_file: Path) -> None:
+    node = make_node(context, model_file)
+    peer = Peer(context)
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(node)
+    executor.add_node(peer.node)
+    try:
+        wait_for_connection(executor, peer, node)
+        peer.publish_state()
+        assert spin_until(executor, lambda: bool(peer.commands) and bool(peer.status) and bool(peer.predicted), 5.0)
+        command = peer.commands[0]
+        assert len(command) == 4 and all(np.isfinite(command))
+        assert all(-6.0 <= u <= 6.0 for u in command[:3]) and -0.55 <= command[3] <= 0.55
+        keys = {kv.key for kv in peer.status[0].values}
+        assert {"solve_ms", "nfev", "cost", "max_violation", "fallbacks", "solver"} <= keys
+        traj = peer.predicted[0]
+        assert traj.joint_names == NAMES[:4] and len(traj.points) == 8
+        assert spin_until(executor, lambda: bool(peer.diagnostics), 3.0)
+    finally:
+        executor.shutdown()
+        node.destroy_node()
+        peer.node.destroy_node()
+
+
+def test_stale_state_stops_commands(context: object, model_file: Path) -> None:
+    node = make_node(context, model_file, state_timeout=0.2, diagnostics_period=0.2)
+    peer = Peer(context)
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(node)
+    executor.add_node(peer.node)
+    try:
+        wait_for_connection(executor, peer, node)
+        peer.publish_state(age_s=1.0)  # a state from a second ago: stale, not commanded on
+        spin_until(executor, lambda: False, 0.5)
+        assert peer.commands == [] and node._stale_skipped == 1
+        peer.publish_state()
+        assert spin_until(executor, lambda: len(peer.commands) == 1, 5.0)
+        peer.diagnostics.clear()
+        spin_until(executor, lambda: False, 0.6)  # no new states: no new commands, diagnostics say so
+        assert len(peer.commands) == 1
+        last = peer.diagnostics[-1].status[0]
+        assert {kv.key: kv.value for kv in last.values}["commanding"] == "false"
+        assert last.level == DiagnosticStatus.WARN
+        peer.publish_state(position=[float("nan"), 1.3, 1.1, 1.1, 0.0])  # a NaN state is rejected
+        spin_until(executor, lambda: False, 0.3)
+        assert len(peer.commands) == 1 and node._rejected == 1
+    finally:
+        executor.shutdown()
+        node.destroy_node()
+        peer.node.destroy_node()
+
+
+def test_pid_baseline_mode_commands_without_a_model(context: object, model_file: Path) -> None:
+    node = make_node(context, model_file, controller="pid", model_path="/nonexistent/not-needed.npz")
+    peer = Peer(context)
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(node)
+    executor.add_node(peer.node)
+    try:
+        wait_for_connection(executor, peer, node)
+        peer.publish_state()
+        assert spin_until(executor, lambda: bool(peer.commands) and bool(peer.status), 5.0)
+        assert len(peer.commands[0]) == 4 and peer.commands[0][1] > 0  # pushes D up towards its target
+        assert {kv.key: kv.value for kv in peer.status[0].values}["solver"] == "pid"
+    finally:
+        executor.shutdown()
+        node.destroy_node()
+        peer.node.destroy_node()
+
+
+@pytest.mark.parametrize(("params", "match"), [
+    ({"controller": "lqr"}, "controller"),
+    ({"q1": [1.0, 2.0]}, "q1 has 2 values"),
+    ({"solver": "ipopt"}, "unknown solver"),
+    ({"horizon": 0}, "horizon"),
+    ({"reference": [1.0, 2.0]}, "reference"),
+    ({"state_timeout": -1.0}, "state_timeout"),
+    ({"max_evals": "many"}, "max_evals"),
+    ({"model_path": "/nonexistent/model.npz"}, "does not exist"),
+    ({"dt": 0.1}, "dt"),
+])
+def test_bad_parameter_is_a_clear_error(context: object, model_file: Path, params: dict[str, object],
+                                        match: str) -> None:
+    with pytest.raises(ParameterError, match=match):
+        make_node(context, model_file, **params)
+
+
+def test_main_exits_non_zero_on_a_bad_parameter(model_file: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    code = nnmpc_node.main(["--ros-args", "-p", f"model_path:={model_file}", "-p", "q1:=[1.0]"])
+    assert code == 2
+    assert "bad parameter" in capsys.readouterr().err
