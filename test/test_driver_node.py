@@ -121,7 +121,8 @@ def test_nan_inf_and_wrong_length_commands_are_rejected(harness: Harness, bad: l
     pub = harness.probe.create_publisher(Float64MultiArray, "effort_controller/commands", 10)
     harness.spin_until(lambda: pub.get_subscription_count() > 0, 5.0)
     pub.publish(Float64MultiArray(data=bad))
-    harness.spin_for(0.5)
+    assert harness.spin_until(lambda: sum(harness.driver.loop.counters.rejected.values()) == 1, 3.0)
+    harness.spin_for(0.2)  # a cycle or more: a wrongly accepted command would be sent by now
     assert harness.emulator.received(PacketID.CURRENT) == []
     assert harness.applied == []
     assert sum(harness.driver.loop.counters.rejected.values()) == 1
@@ -155,5 +156,94 @@ def test_malformed_parameters_are_clear_errors() -> None:
             _start(context, "/dev/null", safe_action="panic")
         with pytest.raises(ParameterError, match="unknown joint"):
             _start(context, "/dev/null", joints=["axis_e", "elbow"])
+        with pytest.raises(ParameterError, match="command_timeout"):
+            _start(context, "/dev/null", command_timeout=0.0)
+        with pytest.raises(ParameterError, match="baud"):
+            _start(context, "/dev/null", baud=0)
+        with pytest.raises(ParameterError, match="unique"):
+            _start(context, "/dev/null", joints=["axis_e", "axis_e"])
+        with pytest.raises(ParameterError, match="ceiling"):
+            _start(context, "/dev/null", current_limit_ma=[450.0, 450.0, 45000.0, 85.0])
+        with pytest.raises(ParameterError, match="command_sync"):
+            _start(context, "/dev/null", command_sync="later")
     finally:
         rclpy.shutdown(context=context)
+
+
+def _diagnostics(harness: Harness) -> list[Any]:
+    from diagnostic_msgs.msg import DiagnosticArray
+
+    received: list[Any] = []
+    harness.probe.create_subscription(DiagnosticArray, "/diagnostics", lambda m: received.extend(m.status), 10)
+    return received
+
+
+def test_shutdown_leaves_the_arm_holding_not_in_current_mode(harness: Harness) -> None:
+    pub = harness.probe.create_publisher(Float64MultiArray, "effort_controller/commands", 10)
+    harness.spin_until(lambda: pub.get_subscription_count() > 0, 5.0)
+    pub.publish(Float64MultiArray(data=[0.5, 0.5, 0.5, 0.1]))
+    assert harness.spin_until(lambda: len(harness.applied) == 1, 3.0)
+    before = len(harness.emulator.received(PacketID.VELOCITY))
+    harness.executor.remove_node(harness.driver)
+    harness.driver.destroy_node()  # what SIGINT / ros2 launch shutdown does
+    deadline = time.monotonic() + 2.0
+    while time.monotonic() < deadline and len(harness.emulator.received(PacketID.VELOCITY)) < before + 4:
+        time.sleep(0.02)
+    for name in CONTROLLED:
+        velocity = harness.emulator.received(PacketID.VELOCITY, joint_by_name(name).device_id)
+        assert velocity and velocity[-1].float() == 0.0, name
+
+
+def test_a_joint_that_stops_answering_refuses_commands_and_reports_error() -> None:
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    emulator = ArmEmulator(SimplePlant(), device_ids=(0x01, 0x02, 0x03, 0x05))  # the shoulder (0x04) is dead
+    port = emulator.start()
+    driver = _start(context, port, command_timeout=0.3, diagnostics_period=0.5)
+    probe = Node("driver_probe", context=context)
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(driver)
+    executor.add_node(probe)
+    h = Harness(emulator, driver, probe, executor)
+    probe.create_subscription(JointState, "/joint_states", lambda m: h.states.append((time.monotonic(), m)), 50)
+    statuses = _diagnostics(h)
+    pub = probe.create_publisher(Float64MultiArray, "effort_controller/commands", 10)
+    try:
+        assert h.spin_until(lambda: driver.loop.state_stale, 3.0)
+        pub.publish(Float64MultiArray(data=[0.5, 0.5, 0.5, 0.1]))
+        assert h.spin_until(lambda: driver.loop.counters.rejected.get("stale_state", 0) >= 1, 3.0)
+        h.spin_until(lambda: any(s.level == b"\x02" or s.level == 2 for s in statuses), 3.0)
+        assert emulator.received(PacketID.CURRENT) == []
+        assert h.states == []  # never NaN on /joint_states: nothing is published for a joint never read
+        errors = [s for s in statuses if s.name == "reach_nnmpc/driver" and s.level in (2, b"\x02")]
+        assert errors and "not answering" in errors[-1].message
+    finally:
+        executor.shutdown()
+        driver.destroy_node()
+        probe.destroy_node()
+        emulator.stop()
+        rclpy.shutdown(context=context)
+
+
+def test_hardware_fault_flags_reach_diagnostics(harness: Harness) -> None:
+    statuses = _diagnostics(harness)
+    harness.emulator.set_hardware_status(0x04, bytes([0x20, 0x00, 0x00, 0x00]))  # A: over-temperature
+
+    def fault_reported() -> bool:
+        return any(s.level in (2, b"\x02") and "axis_d" in s.message for s in statuses)
+
+    assert harness.spin_until(fault_reported, 4.0), [s.message for s in statuses]
+    values = {kv.key: kv.value for kv in statuses[-1].values}
+    assert "temperature" in values["axis_d_status"]
+    assert values["axis_e_temperature_c"] != "unknown"  # one device a second is asked for temperature/voltage
+
+
+def test_unplugged_cable_is_survived_and_states_resume(harness: Harness) -> None:
+    harness.spin_until(lambda: len(harness.states) > 5, 3.0)
+    harness.emulator.unplug()
+    harness.spin_for(0.6)
+    assert not harness.driver.link.connected
+    count = len(harness.states)
+    harness.emulator.replug()
+    assert harness.spin_until(lambda: len(harness.states) > count + 10, 5.0)
+    assert harness.driver.link.connected

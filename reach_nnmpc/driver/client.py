@@ -46,6 +46,8 @@ INFO_PACKETS: tuple[int, ...] = (
     PacketID.CURRENT_LIMITS,
     PacketID.HARDWARE_STATUS,
 )
+HEALTH_PACKETS: tuple[int, ...] = (PacketID.INTERNAL_TEMPERATURE, PacketID.VOLTAGE)
+"""Asked of one device per poll now and then (``poll_state(health=...)``) for the driver's diagnostics."""
 MM_PER_M = 1000.0
 CONFIG_WRITE_GAP_S = 0.05  # the vendor examples leave 50 ms between configuration writes (bpl-protocol.md §5.10)
 _ECHO_WINDOW_S = 0.5  # an adapter echo comes back within a few byte times; older sent frames cannot be echoes
@@ -216,7 +218,7 @@ class ArmClient:
 
     # --- state -------------------------------------------------------------------------------------------------
 
-    def poll_state(self, timeout: float = 0.04) -> ArmState | None:
+    def poll_state(self, timeout: float = 0.04, health: str | None = None) -> ArmState | None:
         """Request POSITION, VELOCITY, CURRENT from every device and gather the replies for up to ``timeout`` s.
 
         Returns None only when none of the requested replies arrived, and at once (without waiting) while the link
@@ -228,8 +230,13 @@ class ArmClient:
             pending = {(j.device_id, pid) for j in self.joints for pid in STATE_PACKETS}
             got: set[tuple[int, int]] = set()
             last_reply_wall = 0.0
+            frames = self._request_frames
+            if health is not None:
+                # Temperature and voltage of one device ride on the cycle's write; their replies come after the
+                # 15 state replies and are taken in by this poll or the next (2 frames, ~2 ms of wire time).
+                frames += encode_packet(self._joint(health).device_id, PacketID.REQUEST, HEALTH_PACKETS)
             try:
-                self._write_frames(self._request_frames, record=False)
+                self._write_frames(frames, record=False)
             except LinkDownError:
                 self._counters.link_down_polls += 1
                 self._counters.empty_polls += 1
@@ -544,6 +551,20 @@ class ArmClient:
             status_flags=decode_status_flags(status_bytes) if status_bytes is not None else None,
             status_bytes=status_bytes,
         )
+
+    def joint_name(self, device_id: int) -> str:
+        """The configured joint of a device id."""
+        return self._joint(device_id).name
+
+    def health(self, device: int | str) -> tuple[float | None, float | None]:
+        """The last temperature [°C] and voltage [V] a device reported (None: not yet)."""
+        joint = self._joint(device)
+
+        def value(pid: int) -> float | None:
+            packet = self._info.get((joint.device_id, pid))
+            return packet.float() if packet is not None and len(packet.data) >= 4 else None
+
+        return value(PacketID.INTERNAL_TEMPERATURE), value(PacketID.VOLTAGE)
 
     def status_flags(self, device: int | str) -> tuple[str, ...] | None:
         """Flag names of the last HARDWARE_STATUS from a device (None: none seen, i.e. no fault reported)."""

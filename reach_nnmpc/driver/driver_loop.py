@@ -1,8 +1,12 @@
 """The driver's per-cycle logic, kept free of ROS so it can be tested alone.
 
 One cycle (called at ``rate_hz``): send the command that arrived since the last cycle, poll the arm for position,
-velocity and current, then make sure the arm is doing something safe: the watchdog turns a missing command stream
-into the configured safe action, once, until commands come back.
+velocity and current, then make sure the arm is doing something safe:
+
+- no command for ``command_timeout`` → the configured safe action, once, until commands come back;
+- a controlled joint without a fresh reply for ``command_timeout`` (a dead joint, a pulled cable) → the safe action
+  too, and commands are refused (``stale_state``) until every controlled joint answers again: torque computed from
+  a position nobody measured is not sent.
 
 Why commands wait for the cycle (``submit_command``) by default, as a ros2_control read/update/write loop does: the
 controller solves on the state of cycle k and its command then holds over exactly [t_(k+1), t_(k+2)], one period
@@ -52,7 +56,10 @@ class DriverCounters:
     missed_cycles: int = 0  # no reply at all within the cycle
     partial_cycles: int = 0  # some joints did not answer
     commands_applied: int = 0
-    watchdog_trips: int = 0
+    commands_clamped: int = 0  # applied, but at least one joint limited to its current limit
+    stale_commands_dropped: int = 0  # pending for longer than command_timeout when the cycle came
+    watchdog_trips: int = 0  # safe actions for a missing command stream
+    stale_state_trips: int = 0  # safe actions for a joint that stopped answering
     rejected: dict[str, int] = field(default_factory=dict)
 
     def reject(self, reason: str) -> None:
@@ -77,6 +84,7 @@ class DriverLoop:
         command_timeout: float,
         safe_action: SafeAction = SafeAction.HOLD,
         reply_timeout: float = 0.035,
+        health_every: int = 20,
     ) -> None:
         if not controlled:
             raise ValueError("at least one controlled joint is needed")
@@ -87,11 +95,26 @@ class DriverLoop:
         self.names = tuple(j.name for j in controlled)
         self.command_timeout = command_timeout
         self.safe_action = safe_action
+        if reply_timeout < 0 or health_every < 1:
+            raise ValueError("reply_timeout must be >= 0 and health_every >= 1")
         self.reply_timeout = reply_timeout
+        self.health_every = health_every  # cycles between temperature/voltage requests (one device each time)
         self.counters = DriverCounters()
+        self._last_fresh: dict[str, float] = {}  # controlled joint -> time of its last complete reply
+        self._state_stale = False
         self._last_command_time: float | None = None
         self._pending: tuple[list[float], float] | None = None
         self._safe = True  # nothing commanded yet: the arm is in whatever mode it was left in
+
+    @property
+    def state_stale(self) -> bool:
+        """True while some controlled joint has not answered for ``command_timeout``: commands are refused."""
+        return self._state_stale
+
+    @property
+    def in_safe_state(self) -> bool:
+        """True when no effort command is in force (never commanded, or after the safe action)."""
+        return self._safe
 
     def submit_command(self, torques: Sequence[float], now: float) -> None:
         """Validate an effort command [N·m] and keep it for the next cycle (a newer one replaces it)."""
@@ -102,6 +125,9 @@ class DriverLoop:
         return self._send(self._validate(torques), now)
 
     def _validate(self, torques: Sequence[float]) -> list[float]:
+        if self._state_stale:
+            self.counters.reject("stale_state")
+            raise CommandRejectedError("stale_state", "a controlled joint is not answering: commands are refused")
         values = [float(v) for v in torques]
         if len(values) != len(self.controlled):
             self.counters.reject("wrong_length")
@@ -115,21 +141,35 @@ class DriverLoop:
 
     def _send(self, values: list[float], received: float) -> list[float]:
         sent_ma = self.client.send_torques(self.names, values)
+        if any(abs(ma) >= j.current_limit_ma for j, ma in zip(self.controlled, sent_ma, strict=True)):
+            self.counters.commands_clamped += 1
         self._last_command_time = received
         self._safe = False
         self.counters.commands_applied += 1
         return [j.current_ma_to_torque(ma) for j, ma in zip(self.controlled, sent_ma, strict=True)]
 
-    def cycle(self, now: float) -> CycleResult:
-        """Send the pending command (if still fresh), poll the state once, enforce the command watchdog."""
+    def cycle(self, now: float, health: str | bool | None = True) -> CycleResult:
+        """Send the pending command (if still fresh), poll the state once, enforce the command watchdog.
+
+        ``health``: True follows the schedule (one device's temperature and voltage every ``health_every``
+        cycles); a joint name or None overrides it for this cycle (replay of a recording).
+        """
         self.counters.cycles += 1
         applied = None
         if self._pending is not None:
             values, received = self._pending
             self._pending = None
-            if now - received <= self.command_timeout:
+            if self._state_stale:
+                self.counters.reject("stale_state")
+            elif now - received <= self.command_timeout:
                 applied = self._send(values, received)
-        state = self.client.poll_state(timeout=self.reply_timeout)
+            else:
+                self.counters.stale_commands_dropped += 1
+        if health is True:
+            names = self.client.names
+            index = self.counters.cycles - 1  # 0 on the first cycle: the first device is asked at once
+            health = names[(index // self.health_every) % len(names)] if index % self.health_every == 0 else None
+        state = self.client.poll_state(timeout=self.reply_timeout, health=health or None)
         if state is None:
             self.counters.missed_cycles += 1
         else:
@@ -137,12 +177,30 @@ class DriverLoop:
             if not all(state.fresh):
                 self.counters.partial_cycles += 1
         took_action = False
+        if self._update_state_staleness(state, now) and not self._safe:
+            self.take_safe_action()
+            self.counters.stale_state_trips += 1
+            took_action = True
         stale = self._last_command_time is None or now - self._last_command_time > self.command_timeout
         if stale and not self._safe and self._last_command_time is not None:
             self.take_safe_action()
             self.counters.watchdog_trips += 1
             took_action = True
         return CycleResult(state=state, safe_action_taken=took_action, applied=applied)
+
+    def _update_state_staleness(self, state: ArmState | None, now: float) -> bool:
+        """Track each controlled joint's last fresh reply; True when the state has just become stale."""
+        if state is not None:
+            fresh = dict(zip(state.names, state.fresh, strict=True))
+            for name in self.names:
+                if fresh.get(name, False):
+                    self._last_fresh[name] = now
+        for name in self.names:
+            self._last_fresh.setdefault(name, now)  # the grace period starts with the first cycle
+        stale = any(now - t > self.command_timeout for t in self._last_fresh.values())
+        became_stale = stale and not self._state_stale
+        self._state_stale = stale
+        return became_stale
 
     def take_safe_action(self) -> None:
         if self.safe_action is SafeAction.HOLD:

@@ -60,6 +60,10 @@ ALPHA5_JOINTS: tuple[JointSpec, ...] = (
     JointSpec("axis_a", 0x01, 0.0271, 348.7, 0.77, 100.0, 0.0, 15.0, 3.0, prismatic=True),
 )
 
+MAX_CURRENT_LIMIT_MA = 2000.0
+"""No configured current limit may exceed this: the factory limits are unpublished (physics ref., open gap 1), and
+2 A is above every clamp used with the Alpha (200-600 mA) — a typo like 45000 must not switch the clamp off."""
+
 CONTROLLED_JOINTS: tuple[str, ...] = ("axis_e", "axis_d", "axis_c", "axis_b")
 """The seed paper's joints 1-4 (base, shoulder, elbow, wrist rotate); the jaws are not controlled."""
 
@@ -78,6 +82,10 @@ def with_overrides(joint: JointSpec, **changes: float) -> JointSpec:
         value = getattr(updated, key)
         if not (math.isfinite(value) and value > 0):
             raise ValueError(f"{joint.name}.{key} must be a positive number, got {value!r}")
+    if updated.current_limit_ma > MAX_CURRENT_LIMIT_MA:
+        raise ValueError(
+            f"{joint.name}.current_limit_ma {updated.current_limit_ma} exceeds the {MAX_CURRENT_LIMIT_MA} mA ceiling"
+        )
     if updated.efficiency > 1.0:
         raise ValueError(f"{joint.name}.efficiency must be <= 1, got {updated.efficiency}")
     return updated

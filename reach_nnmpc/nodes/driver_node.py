@@ -18,6 +18,8 @@ Everything that computes lives in reach_nnmpc.driver (no ROS); this file only wi
 
 from __future__ import annotations
 
+import contextlib
+import math
 import sys
 import time
 from collections.abc import Sequence
@@ -105,18 +107,25 @@ class DriverNode(Node):
             self.rx_pub = self.create_publisher(UInt8MultiArray, "~/serial/rx", 100)
             self.tx_pub = self.create_publisher(UInt8MultiArray, "~/serial/tx", 100)
 
-        self.link = SerialLink(p["port"], baud=p["baud"], on_rx=self._capture_rx, on_tx=self._capture_tx)
-        self.client = ArmClient(self.link, joints=reported)
-        self.loop = DriverLoop(
-            self.client,
-            self.controlled,
-            command_timeout=p["command_timeout"],
-            safe_action=safe_action,
-            reply_timeout=min(p["reply_timeout"], 0.9 / p["rate_hz"]),
-        )
+        if not p["diagnostics_period"] > 0:
+            raise ParameterError(f"diagnostics_period must be positive, got {p['diagnostics_period']}")
+        try:
+            self.link = SerialLink(p["port"], baud=p["baud"], on_rx=self._capture_rx, on_tx=self._capture_tx)
+            self.client = ArmClient(self.link, joints=reported)
+            self.loop = DriverLoop(
+                self.client,
+                self.controlled,
+                command_timeout=p["command_timeout"],
+                safe_action=safe_action,
+                reply_timeout=min(p["reply_timeout"], 0.9 / p["rate_hz"]),
+                health_every=max(1, round(p["rate_hz"])),  # one device's temperature and voltage per second
+            )
+        except ValueError as exc:  # baud, timeouts, repeated joints: the parameters' fault, said as such
+            raise ParameterError(str(exc)) from None
         self.port = p["port"]
         self.rate_hz = p["rate_hz"]
         self._last_state: ArmState | None = None
+        self._partial_at_last_diagnostics = 0
         self._rate_window: list[float] = []
         self.link.open_or_retry()
 
@@ -143,6 +152,8 @@ class DriverNode(Node):
                 f"no effort command for {self.loop.command_timeout} s: safe action '{self.loop.safe_action.value}'"
             )
         if result.state is not None:
+            if not all(math.isfinite(v) for v in result.state.position):
+                return  # a joint that never answered: publish nothing rather than NaN (diagnostics say which)
             self._last_state = result.state
             self._rate_window.append(time.monotonic())
             self.state_pub.publish(self._joint_state_msg(result.state))
@@ -190,13 +201,29 @@ class DriverNode(Node):
         self._rate_window = [t for t in self._rate_window if now - t <= 5.0]
         rate = len(self._rate_window) / 5.0
         counters = self.loop.counters
-        link_up = self.link.connected
-        level = DiagnosticStatus.OK
-        message = "ok"
-        if not link_up:
+        partial = counters.partial_cycles - self._partial_at_last_diagnostics
+        self._partial_at_last_diagnostics = counters.partial_cycles
+        joints: dict[str, str] = {}
+        faults = []
+        for name in self.client.names:
+            flags = self.client.status_flags(name)
+            temperature, voltage = self.client.health(name)
+            joints[f"{name}_status"] = "none reported" if not flags else ",".join(flags)
+            joints[f"{name}_temperature_c"] = "unknown" if temperature is None else f"{temperature:.1f}"
+            joints[f"{name}_voltage_v"] = "unknown" if voltage is None else f"{voltage:.2f}"
+            if flags:
+                faults.append(f"{name}: {','.join(flags)}")
+        level, message = DiagnosticStatus.OK, "ok"
+        if not self.link.connected:
             level, message = DiagnosticStatus.ERROR, f"serial link down ({self.port})"
+        elif self.loop.state_stale:
+            level, message = DiagnosticStatus.ERROR, "a controlled joint is not answering: commands refused"
+        elif faults:
+            level, message = DiagnosticStatus.ERROR, "hardware fault: " + "; ".join(faults)
         elif rate < 0.8 * self.rate_hz:
             level, message = DiagnosticStatus.WARN, f"state rate {rate:.1f} Hz below {self.rate_hz} Hz"
+        elif partial:
+            level, message = DiagnosticStatus.WARN, f"{partial} cycles with missing replies"
         values = {
             "port": self.port,
             "command_timeout": str(self.loop.command_timeout),
@@ -205,16 +232,20 @@ class DriverNode(Node):
             "reply_timeout": str(self.loop.reply_timeout),
             **{f"{j.name}_torque_per_amp": f"{j.torque_per_amp:.6g}" for j in self.controlled},
             **{f"{j.name}_current_limit_ma": f"{j.current_limit_ma:.6g}" for j in self.controlled},
-            "link_up": str(link_up),
+            "link_up": str(self.link.connected),
             "state_rate_hz": f"{rate:.2f}",
             "cycles": str(counters.cycles),
             "states_published": str(counters.states_published),
             "missed_cycles": str(counters.missed_cycles),
             "partial_cycles": str(counters.partial_cycles),
             "commands_applied": str(counters.commands_applied),
+            "commands_clamped": str(counters.commands_clamped),
+            "stale_commands_dropped": str(counters.stale_commands_dropped),
             "watchdog_trips": str(counters.watchdog_trips),
+            "stale_state_trips": str(counters.stale_state_trips),
             **{f"rejected_{k}": str(v) for k, v in counters.rejected.items()},
             **{k: str(v) for k, v in self.client.stats.items()},
+            **joints,
         }
         status = DiagnosticStatus(
             level=level,
@@ -228,6 +259,12 @@ class DriverNode(Node):
         self.diag_pub.publish(array)
 
     def destroy_node(self) -> None:
+        # Stopping the driver must not leave the arm in current mode at the last setpoint: the arm has no command
+        # timeout of its own (bpl-protocol.md), so a shut-down driver leaves it holding instead.
+        if not self.loop.in_safe_state:
+            with contextlib.suppress(OSError):
+                self.loop.take_safe_action()
+                self.get_logger().info(f"shutting down: safe action '{self.loop.safe_action.value}' sent")
         self.link.close()
         super().destroy_node()
 

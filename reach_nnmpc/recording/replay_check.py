@@ -45,7 +45,7 @@ from typing import Any
 
 import numpy as np
 
-from reach_nnmpc.driver.client import ArmClient, ArmState
+from reach_nnmpc.driver.client import HEALTH_PACKETS, ArmClient, ArmState
 from reach_nnmpc.driver.decoder import StreamDecoder
 from reach_nnmpc.driver.driver_loop import CommandRejectedError, DriverLoop, SafeAction
 from reach_nnmpc.driver.joints import JointSpec, joint_by_name
@@ -231,6 +231,15 @@ class _Step:
     tx_index: int
     t: int
     safe_follows: bool = False  # poll: the recorded cycle ended with the watchdog's safe-action write
+    health_device: int | None = None  # poll: the device asked for temperature/voltage on this cycle's write
+
+
+def _health_device(frames: bytes) -> int | None:
+    """The device a poll write asks for temperature and voltage (client.HEALTH_PACKETS), if any."""
+    for packet in StreamDecoder().feed(frames):
+        if packet.packet_id == PacketID.REQUEST and tuple(packet.data) == HEALTH_PACKETS:
+            return packet.device_id
+    return None
 
 
 DRAIN_WINDOW_NS = 2_000_000
@@ -325,7 +334,8 @@ def replay_driver(
     kinds = [_classify(b) for b in tx_bytes]
     for i, (kind, msg) in enumerate(zip(kinds, tx, strict=True)):
         if kind in ("poll", "command"):
-            steps.append(_Step(kind, i, msg.t, kind == "poll" and i + 1 < len(kinds) and kinds[i + 1] == "safe"))
+            steps.append(_Step(kind, i, msg.t, kind == "poll" and i + 1 < len(kinds) and kinds[i + 1] == "safe",
+                               _health_device(tx_bytes[i]) if kind == "poll" else None))
         elif kind == "safe":
             if not steps or steps[-1].kind != "poll":
                 report.differences.append(Difference("schedule", i, rel(msg.t), "write", "a poll before a safe "
@@ -429,7 +439,10 @@ def replay_driver(
             now = step.t / 1e9
             if step.kind == "poll":
                 now = _cycle_now(now, last_command_now, command_timeout, step.safe_follows, report)
-                result = loop.cycle(now)
+                # Which device is asked for its temperature depends on how long the driver had been running before
+                # the capture began: an input taken from the recording, like the commands.
+                health = None if step.health_device is None else client.joint_name(step.health_device)
+                result = loop.cycle(now, health=health)
                 _compare_state(report, poll_i, result.state, state_of_poll.get(poll_i), step, first_state_t,
                                last_state_t, prefix_missing, seen, rel)
                 poll_i += 1
