@@ -64,7 +64,8 @@ def random_module(seed: int = 0, **kw: object) -> DeltaStateMLP:
 
 def write_bag(path: Path, t: npt.ArrayLike, q: np.ndarray, dq: np.ndarray, u: np.ndarray, *,
               names: tuple[str, ...] = ALL_JOINTS, command_topic: str = "/driver_node/applied_effort",
-              with_commands: bool = True, with_states: bool = True, command_delay: float = 0.005) -> Path:
+              with_commands: bool = True, with_states: bool = True, command_delay: float = 0.005,
+              command_sync: str | None = None) -> Path:
     """A small bag as the logger would write it: JointState (all five joints) + held commands."""
     pytest.importorskip("rclpy")
     from rclpy.serialization import serialize_message
@@ -75,6 +76,13 @@ def write_bag(path: Path, t: npt.ArrayLike, q: np.ndarray, dq: np.ndarray, u: np
 
     times = np.asarray(t, dtype=float)
     with BagWriter(path) as bag:
+        if command_sync is not None:  # the driver's /diagnostics, which tells how commands were timed
+            from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+
+            bag.add_topic("/diagnostics", "diagnostic_msgs/msg/DiagnosticArray")
+            status = DiagnosticStatus(name="reach_nnmpc/driver", values=[KeyValue(key="command_sync",
+                                                                                    value=command_sync)])
+            bag.write("/diagnostics", serialize_message(DiagnosticArray(status=[status])), round(1000.0 * 1e9))
         if with_states:
             bag.add_topic("/joint_states", "sensor_msgs/msg/JointState")
         if with_commands:
@@ -396,10 +404,23 @@ def test_train_and_eval_commands(tmp_path: Path, capsys: pytest.CaptureFixture[s
     assert main(["eval", "--model", str(tmp_path / "nope.npz"), "--data", str(test_bag)]) == 2
 
 
+def test_command_alignment_follows_the_drivers_command_sync(tmp_path: Path) -> None:
+    # In command_sync "cycle" the command for t_k -> t_k+1 is sent (and logged) just before state k is read; in
+    # "immediate" it is sent after state k. The same bag bytes pair differently, so the bag must say which.
+    t = np.arange(40) * DT
+    q = np.zeros((40, 4))
+    u = np.arange(40, dtype=float)[:, None].repeat(4, axis=1)  # command k is worth k
+    cycle = write_bag(tmp_path / "cycle", t, q, q, u, command_delay=-0.01, command_sync="cycle")
+    ds = TransitionDataset.from_bags([cycle])
+    assert np.allclose(ds.u[:, 0], np.arange(len(ds)))  # pair k got command k (logged 10 ms before state k)
+    immediate = write_bag(tmp_path / "immediate", t, q, q, u, command_delay=0.02, command_sync="immediate")
+    ds = TransitionDataset.from_bags([immediate])
+    assert np.allclose(ds.u[:, 0], np.arange(len(ds)))  # pair k got command k (logged 20 ms after state k)
+
+
 def test_packaged_default_model_loads() -> None:
     path = Path(__file__).resolve().parents[1] / "reach_nnmpc" / "data" / "default_model.npz"
-    if not path.exists():
-        pytest.skip("no packaged default model")
+    assert path.exists(), "the package must ship its default model (tools/make_default_model.sh)"
     mf = load_model(path, expect_joints=CONTROLLED_JOINTS, expect_dt=DT)
     assert mf.fast.hidden == (25, 25) and mf.fast.activation == "relu"
     assert mf.metadata["training_data"]["fingerprint"].startswith("sha256:")

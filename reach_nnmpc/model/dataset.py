@@ -23,7 +23,7 @@ from __future__ import annotations
 
 import os
 from collections.abc import Iterable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, Literal
 
@@ -40,7 +40,9 @@ JOINT_STATES_TOPIC = "/joint_states"
 COMMAND_TOPICS: tuple[str, ...] = ("/driver_node/applied_effort", "/effort_controller/commands")
 DEFAULT_DT = 0.05
 
-Hold = Literal["interval", "state"]
+Hold = Literal["auto", "interval", "state"]
+DIAGNOSTICS_TOPIC = "/diagnostics"
+DRIVER_STATUS = "reach_nnmpc/driver"
 
 
 class DatasetError(ValueError):
@@ -56,10 +58,13 @@ class DatasetOptions:
     max_gap: float = 1.0  # a larger hole in /joint_states rejects the bag [s]
     min_usable_fraction: float = 0.5  # samples / control periods spanned by the states
     max_command_age: float = 3 * DEFAULT_DT  # an older command means the arm was not under torque control [s]
-    hold: Hold = "interval"
+    hold: Hold = "auto"
     """Which command a pair (t_k → t_{k+1}) gets: ``"interval"`` = the latest command logged before t_{k+1} (the
-    one the driver sent after reading state k, i.e. in force over the interval: right for the driver's
-    read-then-send cycle); ``"state"`` = the latest command logged at or before t_k (the one in force at t_k)."""
+    one the driver sent after reading state k: right for ``command_sync: immediate``, which sends on arrival);
+    ``"state"`` = the latest command logged at or before t_k (right for ``command_sync: cycle``, where the command
+    for the interval t_k → t_{k+1} goes out at the start of cycle k, just before state k is read); ``"auto"`` =
+    from the driver's ``command_sync`` in the bag's /diagnostics, ``"interval"`` when the bag has none (collect
+    bags stamp state and command alike, so both rules agree there)."""
 
 
 @dataclass
@@ -362,8 +367,23 @@ def read_bag(
     ct = np.asarray(cmd_t)
     corder = np.argsort(ct, kind="stable")
     ct, cu = ct[corder], np.asarray(cmd_u, dtype=np.float64)[corder]
+    if opts.hold == "auto":
+        opts = replace(opts, hold="state" if _driver_command_sync(reader, topics) == "cycle" else "interval")
     u = hold_commands(ts, ct, cu, options=opts)
     return ts, q, dq, u
+
+
+def _driver_command_sync(reader: Any, topics: dict[str, str]) -> str | None:
+    """The driver's ``command_sync`` as its /diagnostics recorded it (None: not recorded)."""
+    if DIAGNOSTICS_TOPIC not in topics:
+        return None
+    for msg in reader.messages(topics=[DIAGNOSTICS_TOPIC]):
+        for status in reader.decode(msg).status:
+            if status.name == DRIVER_STATUS:
+                for kv in status.values:
+                    if kv.key == "command_sync":
+                        return str(kv.value)
+    return None
 
 
 def hold_commands(t_states: FloatArray, t_cmd: FloatArray, u_cmd: FloatArray,
@@ -372,7 +392,7 @@ def hold_commands(t_states: FloatArray, t_cmd: FloatArray, u_cmd: FloatArray,
     command is known or the command is older than ``max_command_age`` at the reference instant."""
     opts = options or DatasetOptions()
     m = len(t_states)
-    if opts.hold == "interval":
+    if opts.hold in ("auto", "interval"):  # "auto" with no bag to ask: the documented fallback
         # the latest command before the next state (the last state: dt after it)
         ref = np.empty(m)
         ref[:-1] = t_states[1:]
