@@ -73,24 +73,29 @@ def test_demo_bag_counts_match_what_was_published(demo_run: tuple[dict, Path]) -
     summary, _ = demo_run
     bag = Path(summary["bag"])
     (mcap_file,) = bag.glob("*.mcap")
-    driver_counters: dict[str, int] = {}
-    states = applied = 0
+    diagnostics: list[tuple[int, dict[str, int]]] = []  # (log time, driver counters)
+    state_times: list[int] = []
+    applied_times: list[int] = []
     with mcap_file.open("rb") as stream:
         reader = make_reader(stream, decoder_factories=[DecoderFactory()])
         assert reader.get_header().profile == "ros2"
         statistics = reader.get_summary().statistics
-        for _schema, channel, _message, decoded in reader.iter_decoded_messages():
+        for _schema, channel, message, decoded in reader.iter_decoded_messages():
             if channel.topic == "/joint_states":
-                states += 1
+                state_times.append(message.log_time)
             elif channel.topic == "/driver_node/applied_effort":
-                applied += 1
+                applied_times.append(message.log_time)
             elif channel.topic == "/diagnostics":
                 for status in decoded.status:
                     if status.name == "reach_nnmpc/driver":
-                        driver_counters = {kv.key: int(kv.value) for kv in status.values if kv.value.isdigit()}
+                        counters = {kv.key: int(kv.value) for kv in status.values if kv.value.isdigit()}
+                        diagnostics.append((message.log_time, counters))
     assert statistics.message_count == sum(summary["message_counts"].values())
-    # The driver counts what it published; its last /diagnostics came at most ~1 s before the end of the bag.
-    published = driver_counters["states_published"]
-    assert published <= states <= published + 25, (published, states)
-    sent = driver_counters["commands_applied"]
-    assert sent <= applied <= sent + 25, (sent, applied)
+    # What the driver says it published between two of its /diagnostics is what the bag holds between them (the
+    # logger may have found a topic late, so the comparison starts at the first diagnostics, not at 0). One message
+    # either way: a state published just before a diagnostics message may be logged just after it.
+    assert len(diagnostics) >= 2
+    (t_first, first), (t_last, last) = diagnostics[0], diagnostics[-1]
+    for times, key in ((state_times, "states_published"), (applied_times, "commands_applied")):
+        logged = sum(t_first < t <= t_last for t in times)
+        assert abs(logged - (last[key] - first[key])) <= 1, (key, logged, last[key] - first[key])

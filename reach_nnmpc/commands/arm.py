@@ -60,6 +60,11 @@ def run_info(args: argparse.Namespace) -> int:
     return 0
 
 
+def _json_values(values: tuple[float, ...]) -> list[float | None]:
+    """Rounded values; null for a joint that never answered (NaN is not JSON)."""
+    return [round(v, 6) if math.isfinite(v) else None for v in values]
+
+
 def run_watch(args: argparse.Namespace) -> int:
     if not args.rate > 0:
         raise ValueError("--rate must be positive")
@@ -78,9 +83,9 @@ def run_watch(args: argparse.Namespace) -> int:
                         {
                             "t": round(state.stamp, 6),
                             "name": list(state.names),
-                            "position": [round(v, 6) for v in state.position],
-                            "velocity": [round(v, 6) for v in state.velocity],
-                            "effort": [round(v, 6) for v in state.effort],
+                            "position": _json_values(state.position),
+                            "velocity": _json_values(state.velocity),
+                            "effort": _json_values(state.effort),
                         }
                     ),
                     flush=True,

@@ -15,6 +15,7 @@ times) and plotted.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import random
@@ -73,7 +74,12 @@ class _Stack:
 
     def start(self, name: str, argv: list[str]) -> subprocess.Popen[bytes]:
         log = (self.out / "logs" / f"{name}.log").open("wb")
-        popen = subprocess.Popen(argv, stdout=log, stderr=subprocess.STDOUT, env=self.env, start_new_session=True)
+        try:
+            popen = subprocess.Popen(argv, stdout=log, stderr=subprocess.STDOUT, env=self.env,
+                                     start_new_session=True)
+        except OSError:
+            log.close()
+            raise
         self.processes.append(_Process(name, popen, log))
         return popen
 
@@ -85,20 +91,26 @@ class _Stack:
                 raise RuntimeError(f"{proc.name} exited with code {code}:\n{tail}")
 
     def stop(self, name: str, sig: int = signal.SIGINT, timeout: float = 15.0) -> int | None:
+        """Signal one process and wait; kill it (its whole session) if it does not stop."""
         for proc in self.processes:
             if proc.name == name and proc.popen.poll() is None:
                 proc.popen.send_signal(sig)
                 try:
                     return proc.popen.wait(timeout)
                 except subprocess.TimeoutExpired:
-                    proc.popen.kill()
-                    return proc.popen.wait(5)
+                    with contextlib.suppress(ProcessLookupError):
+                        os.killpg(proc.popen.pid, signal.SIGKILL)
+                    with contextlib.suppress(subprocess.TimeoutExpired):
+                        return proc.popen.wait(5)
         return None
 
     def stop_all(self) -> None:
+        """Every process stopped and every log closed, whatever one of them does."""
         for proc in reversed(self.processes):
-            self.stop(proc.name)
-            proc.log.close()
+            try:
+                self.stop(proc.name)
+            finally:
+                proc.log.close()
 
 
 def _ros_list(values: Any) -> str:
@@ -153,11 +165,13 @@ def run(args: argparse.Namespace) -> int:
             stack.check_alive()
             time.sleep(0.2)
     finally:
-        stack.stop("controller")
-        time.sleep(0.5)  # the driver's watchdog puts the arm in position hold; the logger records it
-        stack.stop("driver")
-        stack.stop("logger", signal.SIGTERM)
-        stack.stop_all()
+        try:
+            stack.stop("controller")
+            time.sleep(0.5)  # the driver's watchdog puts the arm in position hold; the logger records it
+            stack.stop("driver")
+            stack.stop("logger", signal.SIGTERM)
+        finally:
+            stack.stop_all()
     report = analyse_bag(bag, target=target, duration=args.duration, controller=args.controller,
                          payload=args.payload)
     plot_path = plot_report(report, out / "step_response.png")
