@@ -204,3 +204,38 @@ def test_topic_selection() -> None:
     assert not wanted("/driver_node/serial/rx", [], ["/driver_node/serial/*"])
     assert wanted("/a", ["/a"], []) and not wanted("/b", ["/a"], [])
     assert not wanted("/a", ["/a"], ["/a"])
+
+
+def test_sigkill_loses_at_most_the_open_chunk(ros: Ros, tmp_path: Path) -> None:
+    """A logger killed hard (SIGKILL: no handler runs) leaves no summary, but every complete chunk is kept: the
+    reader recovers them by scanning (rosbags and ros2 bag play need `ros2 bag reindex` / `mcap recover` first)."""
+    bag = tmp_path / "killed"
+    proc = start_logger(f"output_dir:={bag}", "discovery_period_s:=0.2", "diagnostics_period_s:=0.3",
+                        "exclude_topics:=[/rosout, /parameter_events, /diagnostics]")
+    try:
+        js = ros.node.create_publisher(JointState, "/joint_states", QoSProfile(
+            depth=10, reliability=ReliabilityPolicy.RELIABLE))
+        ros.wait_for(lambda: js.get_subscription_count() >= 1 and ros.recorded("/joint_states") == 0, 30.0,
+                     "the logger to subscribe")
+        sent = 0
+        # Enough data for several 256 KiB chunks: big messages so the test stays short.
+        big = joint_state(0)
+        big.name = [f"joint_{k}" for k in range(2000)]
+        big.position = big.velocity = big.effort = [0.5] * 2000
+        while ros.recorded("/joint_states") < 40:
+            js.publish(big)
+            sent += 1
+            ros.spin(0.01)
+            assert sent < 2000, "the logger did not record"
+        proc.kill()
+        proc.communicate(timeout=20)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+    reader = BagReader(bag)
+    assert reader.recovered  # no summary: it was scanned
+    kept = reader.message_counts.get("/joint_states", 0)
+    assert 0 < kept <= sent
+    for message in reader.messages(["/joint_states"]):
+        assert len(reader.decode(message).name) == 2000  # what was kept decodes whole

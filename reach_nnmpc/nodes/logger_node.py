@@ -42,10 +42,9 @@ from rclpy.topic_endpoint_info import TopicEndpointInfo
 
 from reach_nnmpc.nodes.params import ParameterError, declare_and_get
 from reach_nnmpc.recording.schemas import SchemaNotFoundError
-from reach_nnmpc.recording.writer import BagWriteError, BagWriter, qos_profiles_yaml
+from reach_nnmpc.recording.writer import INFINITE_DURATION, BagWriteError, BagWriter, qos_profiles_yaml
 
 _INFINITE_NS = 2147483647 * 10**9  # rmw durations at or beyond this are "infinite"
-_INFINITE = {"sec": 9223372036, "nsec": 854775807}
 
 
 def default_output_dir() -> str:
@@ -59,7 +58,7 @@ def message_class(msgtype: str) -> Any:
 
 
 def _duration(ns: int) -> dict[str, int]:
-    return dict(_INFINITE) if ns >= _INFINITE_NS or ns < 0 else {"sec": ns // 10**9, "nsec": ns % 10**9}
+    return dict(INFINITE_DURATION) if ns >= _INFINITE_NS or ns < 0 else {"sec": ns // 10**9, "nsec": ns % 10**9}
 
 
 def offered_qos(publishers: Sequence[TopicEndpointInfo]) -> list[dict[str, Any]]:

@@ -48,7 +48,7 @@ _LIBRARY = "reach_nnmpc"
 _COMPRESSION = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4, "none": CompressionType.NONE,
                 "": CompressionType.NONE}
 # rclpy's "infinite" duration as rosbag2 writes it
-_INFINITE = {"sec": 9223372036, "nsec": 854775807}
+INFINITE_DURATION = {"sec": 9223372036, "nsec": 854775807}  # how rosbag2 writes an infinite QoS duration
 
 
 class BagWriteError(OSError):
@@ -70,10 +70,10 @@ def qos_profiles_yaml(profiles: Iterable[Mapping[str, Any]]) -> str:
             "depth": 10,
             "reliability": "reliable",
             "durability": "volatile",
-            "deadline": dict(_INFINITE),
-            "lifespan": dict(_INFINITE),
+            "deadline": dict(INFINITE_DURATION),
+            "lifespan": dict(INFINITE_DURATION),
             "liveliness": "automatic",
-            "liveliness_lease_duration": dict(_INFINITE),
+            "liveliness_lease_duration": dict(INFINITE_DURATION),
             "avoid_ros_namespace_conventions": False,
         }
         full.update(profile)
