@@ -19,6 +19,8 @@
     xtol: 0.001
     blocks: [1, 2, 4]               # move blocking (sum = horizon); [] = MPCConfig default
     model_correction: 0.3           # offset-free velocity correction, 0 = off (not in the paper)
+    delay_steps: 1                  # command delay compensated [periods]: 1 = driver command_sync: cycle (default),
+                                    # 0 = command_sync: immediate
     controller: nnmpc               # nnmpc | pid (the baseline, mpc/pid.py; no model needed)
     adaptation: false               # on-line weight adaptation (reach_nnmpc/mpc/adaptation.py)
     state_timeout: 0.25             # s; older / later states are not commanded on (driver then holds position)

@@ -46,6 +46,7 @@ def test_config_defaults() -> None:
     assert cfg.q_max == (6.10, 3.49, 3.22, 3.22) and cfg.q_min == (0.0, 0.0, 0.0, 0.0)
     assert all(abs(u) <= 9.0 for u in cfg.u_max[:3]) and abs(cfg.u_max[3]) <= 0.6
     assert 60 <= cfg.max_evals <= 120 and cfg.max_solve_ms <= 25
+    assert cfg.delay_steps == 1  # the driver's default command_sync: cycle
 
 
 @pytest.mark.parametrize(("changes", "match"), [
@@ -59,6 +60,8 @@ def test_config_defaults() -> None:
     ({"max_evals": 0}, "max_evals"),
     ({"max_solve_ms": 0.0}, "max_solve_ms"),
     ({"rhobeg": 5.0}, "rhobeg"),
+    ({"delay_steps": -1}, "delay_steps"),
+    ({"delay_steps": 1.5}, "delay_steps"),
 ])
 def test_config_validation(changes: dict[str, object], match: str) -> None:
     with pytest.raises(MPCConfigError, match=match):
@@ -209,6 +212,58 @@ def test_warm_start_candidates_never_worse_than_the_shift() -> None:
     ctl.solve(x1[:4], x1[4:], R1)
     shifted = ctl.problem.to_v(np.vstack([first.plan[1:], first.plan[-1:]]))
     assert ctl.problem.evaluate(spy.starts[1]).cost <= ctl.problem.evaluate(shifted).cost
+
+
+# --- delay compensation ---------------------------------------------------------------------------------------------
+def test_delay_compensation_plans_from_the_state_after_the_committed_command() -> None:
+    """delay_steps = 1: x_0 of the plan = model.step(measured, last command); Δu_0 against that command; the
+    integral continued with the predicted error of the delay step; the next one-step prediction is x̂_(k+1)."""
+    model = make_model()
+    cfg = MPCConfig(solver="slsqp", model_correction=0.0, integral_window=1.0)
+    ctl = NNMPC(model, cfg)
+    committed = np.array([0.5, 1.0, 0.0, 0.1])
+    ctl.set_last_command(committed)
+    res = ctl.solve(X0[:4], X0[4:], R1, now=0.0)
+    x1 = model.step(X0, committed)
+    np.testing.assert_allclose(ctl.problem.x0, x1, atol=1e-12)
+    np.testing.assert_allclose(ctl.problem.u_prev, committed)
+    np.testing.assert_allclose(ctl.problem.integral, ctl.integral + 0.05 * (R1 - x1[:4]), atol=1e-12)
+    np.testing.assert_allclose(ctl.integral, 0.05 * (R1 - X0[:4]))  # the measured integral is unchanged by it
+    assert res.delay_states is not None and res.committed is not None
+    np.testing.assert_allclose(res.delay_states, np.vstack([X0, x1]), atol=1e-12)
+    np.testing.assert_allclose(res.committed, [committed])
+    np.testing.assert_allclose(res.predicted[0], x1, atol=1e-12)  # the plan starts where u_0 takes effect
+    np.testing.assert_allclose(ctl._last_prediction, x1, atol=1e-12)  # compared with the next measurement
+    # next period: the command just returned is the committed one
+    ctl.solve(x1[:4], x1[4:], R1, now=0.05)
+    np.testing.assert_allclose(ctl.problem.x0, model.step(x1, res.u), atol=1e-12)
+    np.testing.assert_allclose(ctl.problem.u_prev, res.u)
+
+
+def test_no_delay_plans_from_the_measured_state() -> None:
+    ctl = NNMPC(make_model(), MPCConfig(solver="slsqp", delay_steps=0))
+    ctl.set_last_command([0.5, 1.0, 0.0, 0.1])
+    res = ctl.solve(X0[:4], X0[4:], R1)
+    np.testing.assert_allclose(ctl.problem.x0, X0)
+    np.testing.assert_allclose(ctl.problem.u_prev, [0.5, 1.0, 0.0, 0.1])
+    assert res.committed is not None and res.committed.shape == (0, 4)
+    np.testing.assert_allclose(res.predicted[0], X0)
+
+
+def test_two_step_delay_rolls_through_both_committed_commands_oldest_first() -> None:
+    model = make_model()
+    ctl = NNMPC(model, MPCConfig(solver="slsqp", delay_steps=2, model_correction=0.0))
+    first = ctl.solve(X0[:4], X0[4:], R1)
+    assert first.committed is not None and np.all(first.committed == 0.0)  # nothing sent yet: zero held
+    x = first.predicted[0]
+    second = ctl.solve(x[:4], x[4:], R1)
+    assert second.committed is not None
+    np.testing.assert_allclose(second.committed, [first.u, first.u])  # one known command stands in for both
+    third = ctl.solve(x[:4], x[4:], R1)
+    assert third.committed is not None
+    np.testing.assert_allclose(third.committed, [first.u, second.u])
+    expected = model.step(model.step(np.r_[x[:4], x[4:]], first.u), second.u)
+    np.testing.assert_allclose(ctl.problem.x0, expected, atol=1e-12)
 
 
 def test_fallback_shifted_plan_then_hold_and_counted() -> None:
@@ -372,3 +427,63 @@ def test_step_metrics_overshoot_and_never_settling() -> None:
 def test_percentiles() -> None:
     p = percentiles(np.arange(101.0))
     assert p["p50"] == 50 and p["p99"] == 99 and p["max"] == 100
+
+
+# --- closed-loop timing (tier-2 loop, stub plant) -------------------------------------------------------------------
+class _StubPlant:
+    """Records when each current setpoint arrives; joint positions count the periods."""
+
+    def __init__(self) -> None:
+        self.time = 0.0
+        self.setpoints: list[tuple[float, int, float]] = []
+
+    def set_mode(self, device_id: int, mode: object) -> None:
+        pass
+
+    def mode(self, device_id: int) -> object:
+        return None
+
+    def set_setpoint(self, device_id: int, mode: object, value: float) -> None:
+        self.setpoints.append((round(self.time, 9), device_id, value))
+
+    def advance(self, dt: float) -> None:
+        self.time += dt
+
+    def read(self, device_id: int) -> object:
+        from reach_nnmpc.sim.plant import DeviceReading
+
+        return DeviceReading(1.0, 0.0, 0.0)
+
+
+class _CountingPolicy:
+    name = "count"
+
+    def __init__(self) -> None:
+        self.k = 0
+
+    def reset(self) -> None:
+        self.k = 0
+
+    def __call__(self, t: float, q: np.ndarray, dq: np.ndarray, r: np.ndarray) -> tuple[np.ndarray, object]:
+        from reach_nnmpc.mpc.closed_loop import StepInfo
+
+        self.k += 1
+        return np.full(4, 0.1 * self.k), StepInfo()
+
+
+@pytest.mark.parametrize(("latency", "first_apply"), [("period", 0.05), (0.0, 0.0), (0.02, 0.02)])
+def test_closed_loop_default_timing_is_the_ros_loops(latency: object, first_apply: float) -> None:
+    """Default ("period"): the command from the state at t_k starts at t_(k+1) (driver command_sync: cycle)."""
+    from reach_nnmpc.driver.joints import joint_by_name
+    from reach_nnmpc.mpc.closed_loop import run_closed_loop
+
+    plant = _StubPlant()
+    kwargs = {} if latency == "period" else {"latency": latency}
+    run_closed_loop(plant, _CountingPolicy(), np.ones(4), 0.2, **kwargs)  # type: ignore[arg-type]
+    e = joint_by_name("axis_e")
+    sent = [(t, v) for t, dev, v in plant.setpoints if dev == e.device_id and v != 0.0]
+    assert sent[0][0] == pytest.approx(first_apply)
+    assert e.current_ma_to_torque(sent[0][1]) == pytest.approx(0.1, rel=1e-3)  # the first command computed
+    if latency == "period":
+        assert all(v != 0.0 for t, dev, v in plant.setpoints)  # nothing forced to zero current at the start
+        assert [t for t, _ in sent] == pytest.approx([0.05 * k for k in range(1, 5)])

@@ -103,8 +103,33 @@ def test_node_commands_on_a_state(context: object, model_file: Path) -> None:
         keys = {kv.key for kv in peer.status[0].values}
         assert {"solve_ms", "nfev", "cost", "max_violation", "fallbacks", "solver"} <= keys
         traj = peer.predicted[0]
-        assert traj.joint_names == NAMES[:4] and len(traj.points) == 8
+        # from the measured state: 1 delay step (the committed command, by default) + the plan's 7 steps + its start
+        assert node.config.delay_steps == 1
+        assert traj.joint_names == NAMES[:4] and len(traj.points) == 9
+        np.testing.assert_allclose(traj.points[0].positions, [1.2, 1.3, 1.1, 1.1])
+        times = [p.time_from_start.sec + p.time_from_start.nanosec * 1e-9 for p in traj.points]
+        np.testing.assert_allclose(times, 0.05 * np.arange(9), atol=1e-9)
+        np.testing.assert_allclose(traj.points[0].effort, [0.0] * 4)  # nothing committed before the first solve
+        np.testing.assert_allclose(traj.points[1].effort, command)  # the plan's u_0 takes effect one period later
         assert spin_until(executor, lambda: bool(peer.diagnostics), 3.0)
+    finally:
+        executor.shutdown()
+        node.destroy_node()
+        peer.node.destroy_node()
+
+
+def test_delay_steps_parameter(context: object, model_file: Path) -> None:
+    node = make_node(context, model_file, delay_steps=0)
+    peer = Peer(context)
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(node)
+    executor.add_node(peer.node)
+    try:
+        assert node.config.delay_steps == 0
+        wait_for_connection(executor, peer, node)
+        peer.publish_state()
+        assert spin_until(executor, lambda: bool(peer.predicted), 5.0)
+        assert len(peer.predicted[0].points) == 8  # no delay steps: the plan from the measured state
     finally:
         executor.shutdown()
         node.destroy_node()
@@ -167,6 +192,7 @@ def test_pid_baseline_mode_commands_without_a_model(context: object, model_file:
     ({"max_evals": "many"}, "max_evals"),
     ({"model_path": "/nonexistent/model.npz"}, "does not exist"),
     ({"dt": 0.1}, "dt"),
+    ({"delay_steps": -1}, "delay_steps"),
 ])
 def test_bad_parameter_is_a_clear_error(context: object, model_file: Path, params: dict[str, object],
                                         match: str) -> None:

@@ -60,6 +60,7 @@ class Recorded:
     integral: np.ndarray
     weights: Any
     plan: np.ndarray
+    bias: np.ndarray
 
 
 def default_model_file() -> Path:
@@ -84,12 +85,12 @@ def record_states(model: Any, steps: int) -> list[Recorded]:
 
         class _Recorder(MPCPolicy):
             def __call__(self, t: float, q: np.ndarray, dq: np.ndarray, r: np.ndarray) -> Any:
-                u_prev = self.controller.last_u.copy()
                 result = super().__call__(t, q, dq, r)
                 res = self.controller.last_result
-                assert res is not None and res.weights is not None and res.integral is not None
-                out.append(Recorded(np.r_[q, dq], r.copy(), u_prev, res.integral.copy(), res.weights,
-                                    res.plan.copy()))
+                problem = self.controller.problem  # the problem as solved: after the delay steps
+                assert res is not None and res.weights is not None
+                out.append(Recorded(problem.x0.copy(), r.copy(), problem.u_prev.copy(), problem.integral.copy(),
+                                    res.weights, res.plan.copy(), problem.bias.copy()))
                 return result
 
         run_closed_loop(mujoco_plant(payload, start), _Recorder(ctl), target, (per_case - 1) * 0.05)
@@ -115,7 +116,7 @@ def bench_solver(model: Any, name: str, recorded: list[Recorded]) -> dict[str, A
         if prev_case_ref is not None and np.any(np.abs(rec.r_q - prev_case_ref) > 1e-9):
             prev_plan = None  # a new case: no warm start across it
         prev_case_ref = rec.r_q
-        problem.set_state(rec.x0, rec.r_q, None, rec.u_prev, rec.integral, rec.weights)
+        problem.set_state(rec.x0, rec.r_q, None, rec.u_prev, rec.integral, rec.weights, rec.bias)
         ctl.last_u = rec.u_prev
         start = time.perf_counter()
         shifted = (np.vstack([prev_plan[1:], prev_plan[-1:]]) if prev_plan is not None

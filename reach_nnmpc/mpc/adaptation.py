@@ -5,13 +5,18 @@ The law, per joint j, once per control period of length dt:
 
 1. Evidence of unmodelled dynamics, filtered with a first-order low-pass of time constant ``tau`` (α = dt/tau):
 
-   - one-step prediction error of the model, in velocity: ē_j ← ē_j + α(|q̇_j − q̂̇_j| − ē_j), where q̂̇ is what the
-     controller predicted one period ago for now (the payload's gravity shows up first as a velocity error);
+   - one-step prediction error of the model, in velocity, filtered *signed*: ē_j ← ē_j + α((q̇_j − q̂̇_j) − ē_j),
+     used as |ē_j|, where q̂̇ is what the controller predicted one period ago for now (the payload's gravity shows
+     up first as a velocity error, always of the same sign; the model's errors during a fast transient change sign
+     from period to period and average out — filtering |error| instead made every joint's gain saturate during
+     every large move, payload or not, and the stiffer loop rang against the one-period command delay);
    - steady tracking error: s̄_j ← s̄_j + α(σ_j − s̄_j), with σ_j = |r_j − q_j| while the joint is nearly still
-     (|q̇_j| < ``still_velocity``) and 0 while it moves (an error that persists at rest is what integral action is
-     for; a transient error while moving is not).
+     (|q̇_j| < ``still_velocity``) and near its reference (|r_j − q_j| < ``steady_window``), else 0 (an error that
+     persists at rest is what integral action is for; a transient error while moving is not, nor is the start of a
+     step: the arm is at rest then, a whole step away, and with the one-period command delay it stays at rest for
+     the first period — counted, that saturated every joint's gain at every step).
 
-2. Normalised indicator z_j = max(ē_j / ``pred_error_threshold``_j, s̄_j / ``steady_error_threshold``_j).
+2. Normalised indicator z_j = max(|ē_j| / ``pred_error_threshold``_j, s̄_j / ``steady_error_threshold``_j).
 
 3. A log-gain ℓ_j (a_j = exp ℓ_j ≥ 1) integrates the excess and leaks back when the evidence vanishes:
 
@@ -51,6 +56,8 @@ class AdaptationConfig:
     """Steady tracking error that counts as normal [rad]."""
     still_velocity: float = 0.05
     """|q̇| below which a joint counts as at rest [rad/s]."""
+    steady_window: float = 0.1
+    """|r − q| below which an error at rest counts as a steady error [rad] (the MPC's integral_window)."""
     gamma_up: float = 1.0
     """Growth rate of ln(gain) per unit of excess indicator [1/s]."""
     gamma_down: float = 0.2
@@ -60,7 +67,7 @@ class AdaptationConfig:
     q1_exponent: float = 0.5
 
     def __post_init__(self) -> None:
-        for name in ("tau", "still_velocity", "gamma_up", "gamma_down", "z_cap"):
+        for name in ("tau", "still_velocity", "steady_window", "gamma_up", "gamma_down", "z_cap"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
                 raise ValueError(f"adaptation {name} must be a positive number, got {value!r}")
@@ -128,11 +135,12 @@ class WeightAdaptation:
         alpha = min(1.0, dt / cfg.tau)
         if obs.predicted is not None:
             pred_dq = np.asarray(obs.predicted, dtype=np.float64)[n:2 * n]
-            self._pred_err += alpha * (np.abs(obs.dq - pred_dq) - self._pred_err)
-        still = np.abs(obs.dq) < cfg.still_velocity
-        sigma = np.where(still, np.abs(obs.r_q - obs.q), 0.0)
+            self._pred_err += alpha * ((obs.dq - pred_dq) - self._pred_err)
+        err = np.abs(obs.r_q - obs.q)
+        still = (np.abs(obs.dq) < cfg.still_velocity) & (err < cfg.steady_window)
+        sigma = np.where(still, err, 0.0)
         self._steady_err += alpha * (sigma - self._steady_err)
-        z = np.maximum(self._pred_err / self._thresholds(cfg.pred_error_threshold, n),
+        z = np.maximum(np.abs(self._pred_err) / self._thresholds(cfg.pred_error_threshold, n),
                        self._steady_err / self._thresholds(cfg.steady_error_threshold, n))
         grow = dt * cfg.gamma_up * np.minimum(z - 1.0, cfg.z_cap)
         self._log_gain = np.where(z > 1.0, self._log_gain + grow, self._log_gain - dt * cfg.gamma_down)

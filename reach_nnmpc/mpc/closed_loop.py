@@ -2,9 +2,20 @@
 
 Each period: read [q, q̇] of the controlled joints from the plant (device ids from ``driver.joints``), ask the policy
 for a torque, convert N·m → mA with ``JointSpec.torque_to_current_ma`` exactly as the driver does (clamped to the
-current limit), send CURRENT setpoints, advance the plant's clock by dt. Optionally the command takes effect after
-a latency (a fixed time, or the measured solve time with ``latency="solve"``), as it would on the vehicle.
-It runs as fast as the solver allows, far faster than real time.
+current limit), send CURRENT setpoints, advance the plant's clock by dt. When the command takes effect
+(``latency``):
+
+- ``"period"`` (default): the ROS loop's timing with the driver's default ``command_sync: cycle`` — the command
+  computed from the state read at t_k is sent at the start of the next cycle and holds over [t_(k+1), t_(k+2)]
+  (a fixed one-period delay, what ``MPCConfig.delay_steps`` = 1 compensates). Over the first period nothing has
+  been commanded yet and the plant stays in its initial mode (the simulated arm starts in STANDBY, holding), as
+  the arm does in the demo before the driver's first command.
+- a number of seconds in [0, dt]: applied that long after the state was read, over [t_k + latency, t_(k+1)]
+  (0: at once, ``command_sync: immediate`` on an ideal link; pair with ``delay_steps=0``);
+- ``"solve"``: after the measured solve time (capped at dt).
+
+``ClosedLoopResult.u`` row k is the torque computed from the state at t_k (after the driver's mA conversion),
+whenever it takes effect. It runs as fast as the solver allows, far faster than real time.
 
 ``run_closed_loop`` returns a ``ClosedLoopResult``: the trajectory (t, q, q̇, u, r, solve times, evaluations,
 fallbacks, adaptation gains) and the step metrics per joint (``metrics.step_metrics``).
@@ -142,7 +153,7 @@ def apply_torque(plant: Plant, specs: Sequence[JointSpec], u: npt.ArrayLike) -> 
 
 
 def run_closed_loop(plant: Plant, policy: Policy, reference: npt.ArrayLike, duration: float, dt: float = 0.05,
-                    joints: Sequence[str] = CONTROLLED_JOINTS, latency: float | str = 0.0,
+                    joints: Sequence[str] = CONTROLLED_JOINTS, latency: float | str = "period",
                     reset_policy: bool = True) -> ClosedLoopResult:
     """Step ``policy`` against ``plant`` for ``duration`` s towards the constant ``reference`` (n,) [rad]."""
     specs = _specs(joints)
@@ -150,12 +161,15 @@ def run_closed_loop(plant: Plant, policy: Policy, reference: npt.ArrayLike, dura
     r = np.asarray(reference, dtype=np.float64).reshape(n)
     if not (np.isfinite(duration) and duration > 0 and np.isfinite(dt) and dt > 0):
         raise ValueError("duration and dt must be positive")
-    if isinstance(latency, str) and latency != "solve":
-        raise ValueError(f"latency must be a number of seconds or 'solve', got {latency!r}")
+    if isinstance(latency, str) and latency not in ("solve", "period"):
+        raise ValueError(f"latency must be a number of seconds, 'period' or 'solve', got {latency!r}")
+    one_period = latency == "period"
     if reset_policy:
         policy.reset()
-    for spec in specs:
-        plant.set_setpoint(spec.device_id, Mode.CURRENT, 0.0)
+    if not one_period:
+        for spec in specs:
+            plant.set_setpoint(spec.device_id, Mode.CURRENT, 0.0)
+    pending: FloatArray | None = None
     steps = round(duration / dt)
     t0 = plant.time
     ts, qs, dqs, us, solve, nfev, cost, falls, gains = [], [], [], [], [], [], [], [], []
@@ -178,7 +192,15 @@ def run_closed_loop(plant: Plant, policy: Policy, reference: npt.ArrayLike, dura
         falls.append(info.fallback)
         if info.gain is not None:
             gains.append(info.gain)
-        delay = min(dt, info.solve_ms / 1000.0) if latency == "solve" else float(latency)
+        if one_period:
+            if pending is not None:  # the previous period's command starts now, at t_k
+                apply_torque(plant, specs, pending)
+            pending = np.asarray(u, dtype=np.float64).copy()
+            us.append(np.array([spec.current_ma_to_torque(spec.torque_to_current_ma(float(tau)))
+                                for spec, tau in zip(specs, pending, strict=True)]))
+            plant.advance(dt)
+            continue
+        delay = min(dt, info.solve_ms / 1000.0) if latency == "solve" else float(latency)  # type: ignore[arg-type]
         delay = min(max(delay, 0.0), dt)
         if delay > 0:
             plant.advance(delay)

@@ -30,6 +30,9 @@ Defaults (tuned in the tier-2 closed loop, MuJoCo arm + the shipped model; see `
   COBYLA spends n+1 evaluations on its first linear model and its step cost grows with n, so at 28 variables a
   60–120 evaluation budget barely leaves the initial simplex (median cost gap ~80% in our bench); with 12 the same
   budget converges (see the bench figures in the report). ``blocks=None`` restores the full N·n problem.
+- ``delay_steps`` = 1: the one-period command delay of the driver's default ``command_sync: cycle`` (the command
+  computed at t_k holds over [t_(k+1), t_(k+2)]); the controller rolls the measured state forward through the
+  command already committed before it plans (controller.py). 0 for ``command_sync: immediate``.
 - ``model_correction`` = 0.3: the offset-free velocity correction (controller.py); without it an unknown payload
   leaves a sag that the integral term, acting through the (wrong) model, removes only slowly.
 """
@@ -92,6 +95,10 @@ class MPCConfig:
     correction_limit: tuple[float, float] = (0.0, 0.1)
     """Per-step limits of the correction on (q, q̇) [rad, rad/s]; 0 switches that part off. By default only the
     velocity is corrected: the measured velocity lags, the position's one-step error is mostly that lag."""
+    delay_steps: int = 1
+    """Command delay in control periods that the controller compensates (controller.py). 1 = the driver's default
+    ``command_sync: cycle``: the command computed from the state of cycle k is sent at the start of cycle k+1 and
+    holds over [t_(k+1), t_(k+2)]; 0 = ``command_sync: immediate`` (applied on arrival, over roughly [t_k, t_(k+1)])."""
     warm_start_candidates: bool = True
     """Start the solver from the best of a few cheap candidates besides the shifted plan (controller.py)."""
     solver: str = "cobyla"
@@ -137,6 +144,9 @@ class MPCConfig:
             raise MPCConfigError(f"model_correction must be in [0, 1], got {self.model_correction!r}")
         if len(self.correction_limit) != 2 or any(not (math.isfinite(c) and c >= 0) for c in self.correction_limit):
             raise MPCConfigError(f"correction_limit must be two numbers >= 0, got {self.correction_limit!r}")
+        if isinstance(self.delay_steps, bool) or not isinstance(self.delay_steps, int) or \
+                not 0 <= self.delay_steps <= 10:
+            raise MPCConfigError(f"delay_steps must be an integer in 0..10, got {self.delay_steps!r}")
         if self.blocks is not None:
             blocks = self.blocks
             if isinstance(blocks, str | bytes) or not isinstance(blocks, Sequence) or not blocks or any(

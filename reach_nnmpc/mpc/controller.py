@@ -7,14 +7,25 @@ Per ``solve(q, dq, r_q, r_dq=None, now=None)``:
    [0, 2·dt], or dt when ``now`` is None), only for joints within ``integral_window`` of the reference and clamped
    to ±integral_limit (anti-windup), and reset to zero when the reference changes (the paper's sum starts at t0,
    the time the reference was set).
-3. Weights: the config's (or those set with ``set_weights``), passed through the adaptation law if one is given
+3. Delay compensation (``delay_steps`` = d, 1 by default: the driver's ``command_sync: cycle`` applies the command
+   computed from the state of cycle k over [t_(k+1), t_(k+2)]): the commands already committed — the last d
+   commands sent, oldest first; for d = 1 the last command, which the arm applies during the coming period — are
+   rolled through the model (with the model correction) from the measured state x_k, x̂_(k+i) = f(x̂_(k+i−1),
+   c_i) + bias, and the plan u_0 … u_(N−1) is optimised from x̂_(k+d), where the arm will be when u_0 takes
+   effect. Δu_0 is taken against the newest committed command (the one u_0 follows on the arm), and the
+   integral term continues the measured integral with the predicted errors of the delay steps,
+   I = I_past + dt·Σ_(i=1..d) (r_q − q̂_(k+i)), exactly as the horizon continues it. The one-step prediction
+   the model correction and the adaptation law compare with the next measurement is x̂_(k+1) (the committed
+   command's), not the plan's first step. d = 0 plans from the measured state (the command applied at once).
+   ``MPCResult.predicted`` is the plan's rollout from x̂_(k+d) (``delay_states`` holds x_k … x̂_(k+d)).
+4. Weights: the config's (or those set with ``set_weights``), passed through the adaptation law if one is given
    (``adaptation.py``); the law sees the one-step prediction made in the previous period.
-4. Warm start: the previous plan shifted by one step, its last command repeated (the first solve: the last
+5. Warm start: the previous plan shifted by one step, its last command repeated (the first solve: the last
    command held over the horizon). With ``warm_start_candidates`` the solver starts from the best (feasible, then
    cheapest) of that, the last command held, zero torque and the mirrored shift (a braking plan): four rollouts,
    ~0.4 ms, which saves the derivative-free solver from crawling out of a stale plan when the arm must brake.
-5. The solver runs within its budgets and returns the best feasible point it saw.
-6. Safe fallback when it returns no feasible point, raises, or produces a non-finite command: the previous plan
+6. The solver runs within its budgets and returns the best feasible point it saw.
+7. Safe fallback when it returns no feasible point, raises, or produces a non-finite command: the previous plan
    shifted (if one exists, is younger than the horizon and still satisfies the joint limits from the measured
    state) — ``fallback="shifted_plan"``; otherwise hold: repeat the last applied command (Δu = 0) —
    ``fallback="hold"``. Holding the last command rather than zero torque is the safe choice for a torque-driven
@@ -58,6 +69,10 @@ class MPCResult:
     fallback_reason: str | None = None
     weights: Weights | None = None
     integral: FloatArray | None = None
+    delay_states: FloatArray | None = None
+    """x_k (measured) … x̂_(k+d): the states through the committed commands ((d+1) × 2n; one row when d = 0)."""
+    committed: FloatArray | None = None
+    """The committed commands rolled through before the plan (d × n), oldest first."""
 
 
 class NNMPC:
@@ -86,6 +101,7 @@ class NNMPC:
         n = self.config.n_joints
         self.integral: FloatArray = np.zeros(n)
         self.last_u: FloatArray = np.zeros(n)
+        self._sent: list[FloatArray] = []  # the last delay_steps commands returned, oldest first
         self._plan: FloatArray | None = None
         self._plan_age = 0
         self._last_now: float | None = None
@@ -103,6 +119,20 @@ class NNMPC:
     def set_last_command(self, u: npt.ArrayLike) -> None:
         """Tell the controller what was actually applied (e.g. after clamping), for Δu and the hold fallback."""
         self.last_u = _finite(u, self.config.n_joints, "last command")
+        if self._sent:
+            self._sent[-1] = self.last_u.copy()
+
+    def committed(self) -> FloatArray:
+        """The commands the arm applies before the next plan's u_0 takes effect (delay_steps × n), oldest first;
+        before enough solves, the oldest known command (or ``last_u``) stands in for the missing ones."""
+        d = self.config.delay_steps
+        if d == 0:
+            return np.zeros((0, self.config.n_joints))
+        sent = self._sent[-d:]
+        if not sent:
+            sent = [self.last_u]
+        pad = [sent[0]] * (d - len(sent))
+        return np.asarray(pad + sent, dtype=np.float64).reshape(d, self.config.n_joints)
 
     @property
     def fallback_count(self) -> int:
@@ -141,8 +171,20 @@ class NNMPC:
         if cfg.model_correction > 0 and self._last_prediction is not None:
             lim = np.repeat(np.asarray(cfg.correction_limit, dtype=np.float64), n)
             self.bias = np.clip(self.bias + cfg.model_correction * (x_meas - self._last_prediction), -lim, lim)
+        # delay compensation: roll through the committed commands to where the arm will be when u_0 acts
+        committed = self.committed()
+        delay_states = np.empty((cfg.delay_steps + 1, 2 * n))
+        delay_states[0] = x = x_meas
+        integral = self.integral.copy()
+        for i, c in enumerate(committed):
+            x = np.asarray(self.model.step(x, c), dtype=np.float64) + self.bias
+            if not np.all(np.isfinite(x)):
+                x = delay_states[i].copy()  # a broken model must not poison the problem; the solver falls back
+            delay_states[i + 1] = x
+            integral = integral + cfg.dt * (r_arr - x[:n])
+        u_prev = committed[-1] if cfg.delay_steps else self.last_u
         problem = self.problem
-        problem.set_state(x_meas, r_arr, rdq_arr, self.last_u, self.integral, weights, self.bias)
+        problem.set_state(delay_states[-1], r_arr, rdq_arr, u_prev, integral, weights, self.bias)
         # warm start
         if self._plan is not None:
             shifted = np.vstack([self._plan[1:], self._plan[-1:]])
@@ -173,14 +215,18 @@ class NNMPC:
         self._plan = plan
         u = plan[0].copy()
         self.last_u = u
-        self._last_prediction = evaluation.states[1].copy()
+        if cfg.delay_steps:
+            self._sent = [*self._sent[-(cfg.delay_steps - 1):], u.copy()] if cfg.delay_steps > 1 else [u.copy()]
+            self._last_prediction = delay_states[1].copy()
+        else:
+            self._last_prediction = evaluation.states[1].copy()
         self.solves += 1
         out = MPCResult(
             u=u, plan=plan, predicted=evaluation.states, cost=evaluation.cost, nfev=problem.nfev,
             solve_ms=(time.perf_counter() - t_start) * 1000.0, max_violation=evaluation.max_violation,
             status=result.status, fallback=fallback, fallback_reason=reason if reason is None else
             (f"{reason}: {result.message}" if result.message else reason),
-            weights=weights, integral=self.integral.copy())
+            weights=weights, integral=self.integral.copy(), delay_states=delay_states, committed=committed)
         self.last_result = out
         return out
 

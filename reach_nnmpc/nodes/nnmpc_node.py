@@ -10,12 +10,21 @@ Parameters                                     Topics
   solver          cobyla | slsqp
   max_evals       90            max_solve_ms  15.0        rhobeg 0.1        xtol 1e-3
   blocks          [] (= MPCConfig's move blocking, [1, 2, 4])      model_correction 0.3
+  delay_steps     1             command delay compensated, in periods: 1 = the driver's ``command_sync: cycle``
+                                (the default), 0 = ``command_sync: immediate``
   adaptation      false         (the on-line weight law of mpc/adaptation.py)
   controller      nnmpc | pid   (pid: the baseline mpc/pid.py, same topics and torque bounds, no model)
   state_timeout   0.25 s        reference  [] (empty: hold the first measured position)
   diagnostics_period 1.0 s
 
 Empty weight / bound lists keep ``MPCConfig``'s tuned defaults.
+
+Delay: with the driver's default ``command_sync: cycle`` the command published for the state of cycle k is sent at
+the start of cycle k+1 and holds over [t_(k+1), t_(k+2)]. ``delay_steps`` tells the controller so: it predicts
+where the arm will be when its command takes effect through the command already committed (mpc/controller.py).
+Set it to 0 when the driver runs ``command_sync: immediate``; a mismatch costs damping (the loop rings).
+``~/predicted`` starts at the measured state: the first ``delay_steps`` points carry the committed commands, the
+rest the plan.
 
 Timing: one solve per new /joint_states message (a message with the same stamp as the previous one is not new).
 Stale state: a state older than ``state_timeout`` (by its stamp against this node's clock), or a state that
@@ -68,7 +77,7 @@ def build_config(p: dict[str, Any]) -> MPCConfig:
     changes: dict[str, Any] = {
         "joints": tuple(p["joints"]), "horizon": p["horizon"], "dt": p["dt"], "solver": p["solver"],
         "max_evals": p["max_evals"], "max_solve_ms": p["max_solve_ms"], "rhobeg": p["rhobeg"], "xtol": p["xtol"],
-        "model_correction": p["model_correction"],
+        "model_correction": p["model_correction"], "delay_steps": p["delay_steps"],
     }
     if p["blocks"]:
         changes["blocks"] = tuple(p["blocks"])
@@ -111,6 +120,7 @@ class NNMPCNode(Node):
             "xtol": MPCConfig().xtol,
             "blocks": Parameter.Type.INTEGER_ARRAY,
             "model_correction": MPCConfig().model_correction,
+            "delay_steps": MPCConfig().delay_steps,
             "adaptation": False,
             "controller": "nnmpc",
             "state_timeout": 0.25,
@@ -253,12 +263,20 @@ class NNMPCNode(Node):
         n = len(self.joints)
         traj = JointTrajectory(joint_names=list(self.joints))
         traj.header.stamp = state.header.stamp
-        for k, x in enumerate(res.predicted):
+        # from the measured state: the delay steps (committed commands), then the plan's rollout
+        if res.delay_states is not None and res.committed is not None and len(res.committed):
+            states = np.vstack([res.delay_states[:-1], res.predicted])
+            efforts = np.vstack([res.committed, res.plan])
+        else:
+            states, efforts = res.predicted, res.plan
+        for k, x in enumerate(states):
             t = k * self.config.dt
+            sec = int(t)
             point = JointTrajectoryPoint(positions=[float(v) for v in x[:n]], velocities=[float(v) for v in x[n:]],
-                                         time_from_start=Duration(sec=int(t), nanosec=round((t % 1) * 1e9)))
-            if k < len(res.plan):
-                point.effort = [float(v) for v in res.plan[k]]
+                                         time_from_start=Duration(sec=sec, nanosec=min(round((t - sec) * 1e9),
+                                                                                        999_999_999)))
+            if k < len(efforts):
+                point.effort = [float(v) for v in efforts[k]]
             traj.points.append(point)
         self.pred_pub.publish(traj)
 

@@ -7,7 +7,13 @@ Per joint, the command is a sequence of random **segments** (each 0.3–4 s, dra
 * ``chirp``: a sine sweeping 0.2 → 2 Hz, random amplitude, about a random offset;
 * ``seek``: a random PD pull towards a random target drawn uniformly over the range (up to half-way into the guard
   zones), lasting the travel time plus 1–4 s, so that every joint keeps visiting its whole range even though
-  gravity and friction would bias a pure random walk.
+  gravity and friction would bias a pure random walk;
+* ``burst``: fast random torque steps, each held 1–10 periods, drawn uniformly over ``burst_amplitude`` (the MPC's
+  torque range: ±6 N·m E/D/C, ±0.55 N·m B), not smoothed, plus a weak pull back to where the segment started
+  (``burst_centering``) so the joint wanders instead of running into its guard. Without these the data hold
+  velocities mostly near zero or at the back-EMF speed ceiling and commands that change slowly with the state, so
+  a model learns too small an effect of torque on the next velocity (∂Δq̇/∂u ≈ 0.02 for E/D against ≈ 0.14 true)
+  and a controller using it over-drives and rings.
 
 Optionally (``gravity``), the random part rides on a static feed-forward g(q) − b(q): the collect command passes
 the *nominal, unloaded* model's (what a controller knows), so the shoulder and elbow explore up and down instead of
@@ -57,7 +63,7 @@ class ExcitationConfig:
     guard_margin: Vec4 = (0.30, 0.25, 0.25, 0.25)  # rad: the guard acts this close to a limit
     guard_push: float = 2.0  # restoring torque = torque limit × guard_push × depth (full torque at half depth)
     brake_speed: float = 0.74  # rad/s at which the guard's damping reaches the torque limit (ref §1.5 ω_max)
-    segment_weights: tuple[float, float, float] = (0.30, 0.20, 0.50)  # step, chirp, seek
+    segment_weights: tuple[float, float, float, float] = (0.20, 0.15, 0.35, 0.30)  # step, chirp, seek, burst
     step_duration: tuple[float, float] = (0.3, 1.5)  # s
     chirp_duration: tuple[float, float] = (2.0, 5.0)  # s
     chirp_frequency: tuple[float, float] = (0.2, 2.0)  # Hz, start and end of each sweep
@@ -67,10 +73,14 @@ class ExcitationConfig:
     # kd = kp · seek_damping. Kept small: the joints are friction-dominated (J/Fv ≈ 5–70 ms ≲ dt), so a sampled
     # derivative gain must stay below Fv (kd/Fv < 1) or the 20 Hz loop rings; Fv itself does the damping.
     seek_damping: float = 0.1  # s
-    smoothing: float = 0.1  # s, first-order filter on the random part (not on the guard)
+    smoothing: float = 0.1  # s, first-order filter on the random part (not on the guard, not on bursts)
+    burst_duration: tuple[float, float] = (1.5, 5.0)  # s
+    burst_hold: tuple[int, int] = (1, 10)  # periods each burst level is held (inclusive)
+    burst_amplitude: Vec4 = (6.0, 6.0, 6.0, 0.55)  # N·m: the MPC's torque bounds (config.py)
+    burst_centering: float = 0.3  # kp [N·m/rad] towards the segment's start, as a fraction of the torque limit
 
 
-_STEP, _CHIRP, _SEEK = 0, 1, 2
+_STEP, _CHIRP, _SEEK, _BURST = 0, 1, 2, 3
 
 
 class RandomExcitation:
@@ -99,12 +109,14 @@ class RandomExcitation:
         self._target = np.zeros(4)
         self._kp = np.zeros(4)
         self._filtered = np.zeros(4)
+        self._next_switch = np.zeros(4)
         self.guard_active = np.zeros(4, dtype=bool)  # last command: was the guard acting, per joint
 
     def _new_segment(self, j: int, t: float, q: float) -> None:
         c, rng = self.config, self._rng
         amp = c.amplitude_fraction[j] * self._tmax[j]
-        kind = int(rng.choice(3, p=np.asarray(c.segment_weights) / sum(c.segment_weights)))
+        weights = np.asarray(c.segment_weights, dtype=float)
+        kind = int(rng.choice(len(weights), p=weights / weights.sum()))
         self._kind[j] = kind
         self._start[j] = t
         if kind == _STEP:
@@ -118,6 +130,12 @@ class RandomExcitation:
             self._offset[j] = rng.uniform(-0.3, 0.3) * amp
             f_lo, f_hi = c.chirp_frequency
             self._f0[j], self._f1[j] = (f_lo, f_hi) if rng.random() < 0.5 else (f_hi, f_lo)
+        elif kind == _BURST:
+            self._end[j] = t + rng.uniform(*c.burst_duration)
+            self._next_switch[j] = t  # draw the first level now
+            # pull back to where the burst started, kept out of the guard zones
+            self._target[j] = float(np.clip(q, self._qmin[j] + self._margin[j], self._qmax[j] - self._margin[j]))
+            self._kp[j] = c.burst_centering * self._tmax[j]
         else:
             # targets reach halfway into the guard zones: friction stalls a PD short of its target, and the
             # guard stops it before the stop, so the ends of the range get visited too
@@ -141,6 +159,13 @@ class RandomExcitation:
                 # linear sweep: phase = 2π (f0 τ + (f1 − f0) τ² / (2 span))
                 phase = 2 * math.pi * (self._f0[j] * tau + (self._f1[j] - self._f0[j]) * tau * tau / (2 * span))
                 out[j] = self._offset[j] + self._level[j] * math.sin(phase)
+            elif kind == _BURST:
+                c = self.config
+                if t >= self._next_switch[j] - 1e-9:
+                    amp = min(c.burst_amplitude[j], self._tmax[j])
+                    self._level[j] = self._rng.uniform(-amp, amp)
+                    self._next_switch[j] = t + int(self._rng.integers(c.burst_hold[0], c.burst_hold[1] + 1)) * self.dt
+                out[j] = self._level[j] + self._kp[j] * (self._target[j] - q[j])
             else:
                 kp = self._kp[j]
                 out[j] = kp * (self._target[j] - q[j]) - kp * self.config.seek_damping * dq[j]
@@ -153,6 +178,8 @@ class RandomExcitation:
         raw = self._random_part(t, q, dq)
         alpha = 1.0 - math.exp(-self.dt / self.config.smoothing) if self.config.smoothing > 0 else 1.0
         self._filtered += alpha * (raw - self._filtered)
+        burst = self._kind == _BURST
+        self._filtered[burst] = raw[burst]  # fast steps stay steps
         u = self._filtered.copy()
         if self.gravity is not None:
             u += np.asarray(self.gravity(q), dtype=float)
