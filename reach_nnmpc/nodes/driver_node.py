@@ -25,7 +25,6 @@ import time
 from collections.abc import Sequence
 from typing import Any
 
-import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -37,6 +36,7 @@ from reach_nnmpc.driver.driver_loop import CommandRejectedError, DriverLoop, Saf
 from reach_nnmpc.driver.joints import JointSpec, joint_by_name, with_overrides
 from reach_nnmpc.driver.link import SerialLink
 from reach_nnmpc.nodes.params import ParameterError, declare_and_get
+from reach_nnmpc.nodes.runner import run_node
 
 JOINT_CONSTANTS = ("kt", "gear_ratio", "efficiency", "current_limit_ma")
 
@@ -270,25 +270,7 @@ class DriverNode(Node):
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    rclpy.init(args=None if argv is None else list(argv))
-    node: DriverNode | None = None
-    try:
-        node = DriverNode()
-        rclpy.spin(node)
-    except ParameterError as exc:
-        print(f"driver_node: bad parameter: {exc}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        pass
-    except Exception as exc:  # the ExternalShutdownException of a SIGTERM, among others
-        if type(exc).__name__ != "ExternalShutdownException":
-            raise
-    finally:
-        if node is not None:
-            node.destroy_node()
-        if rclpy.ok():
-            rclpy.shutdown()
-    return 0
+    return run_node("driver_node", DriverNode, argv)
 
 
 if __name__ == "__main__":
