@@ -6,19 +6,19 @@
     joints: [axis_e, axis_d, axis_c, axis_b]
     horizon: 7
     dt: 0.05                        # s; must equal the model's dt
-    q1: [370.0, 370.0, 115.0, 300.0]  # position error weight
-    q2: [18.0, 18.0, 3.6, 6.0]      # velocity error weight
-    r: [0.45, 0.45, 1.1, 9.4]       # command change weight
-    p: [190.0, 190.0, 870.0, 500.0] # integral-of-error weight
+    q1: [929.5, 370.2, 304.6, 303.4]  # position error weight
+    q2: [14.12, 21.76, 7.822, 12.0] # velocity error weight
+    r: [0.383, 0.329, 1.563, 23.03] # command change weight
+    p: [307.9, 263.0, 1333.8, 235.5] # integral-of-error weight
     u_min: [-6.0, -6.0, -6.0, -0.55]  # N·m, inside the driver's current clamp (±9.07 / ±0.60 N·m)
     u_max: [6.0, 6.0, 6.0, 0.55]
     solver: cobyla                  # cobyla (NLopt LN_COBYLA) | slsqp (exact gradients)
-    max_evals: 90
-    max_solve_ms: 15.0              # wall-time cut-off per solve
+    max_evals: 110
+    max_solve_ms: 18.0              # wall-time cut-off per solve
     rhobeg: 0.1                     # COBYLA initial step, scaled units (v = u/u_max)
     xtol: 0.001
     blocks: [1, 2, 4]               # move blocking (sum = horizon); [] = MPCConfig default
-    model_correction: 0.3           # offset-free velocity correction, 0 = off (not in the paper)
+    model_correction: 0.5           # offset-free velocity correction, 0 = off (not in the paper)
     delay_steps: 1                  # command delay compensated [periods]: 1 = driver command_sync: cycle (default),
                                     # 0 = command_sync: immediate
     controller: nnmpc               # nnmpc | pid (the baseline, mpc/pid.py; no model needed)

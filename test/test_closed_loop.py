@@ -2,8 +2,10 @@
 
 Paper cases, the payload unknown to the controller (the model is the packaged default, trained on the simulator):
 the wrench, r = [1.7, 1.8, 1.6, 1.6] from [1.2, 1.3, 1.1, 1.1]; the weights, r = [2.5, 2.0, 1.6, 2.2] from
-[2.0, 1.5, 1.1, 1.7]. Assertions: no joint-limit violation (plant and prediction), every joint settles within the
-test's bound, and the loop runs faster than real time. Solve times are reported by the bench, never asserted here.
+[2.0, 1.5, 1.1, 1.7]; and the unloaded step. Timing is the ROS loop's (``run_closed_loop``'s default: one period of
+command delay, compensated by ``MPCConfig.delay_steps`` = 1). Assertions: no joint-limit violation (plant and
+prediction), every joint settles within the test's bound, and the loop runs faster than real time. Solve times are
+reported by the bench, never asserted here.
 """
 
 from __future__ import annotations
@@ -48,12 +50,13 @@ def model() -> Any:
 
 
 def run_case(model: Any, case: tuple[str, list[float], list[float]], adaptation: bool = False,
-             **config: Any) -> ClosedLoopResult:
-    """Deterministic: the evaluation budget binds (not the wall clock) and the command latency is a fixed 20 ms
-    (serial reply + solve on the vehicle), so a loaded CI machine gives the same trajectory."""
+             latency: float | str = "period", **config: Any) -> ClosedLoopResult:
+    """Deterministic: the evaluation budget binds (not the wall clock) and the command delay is the ROS loop's
+    fixed one period (driver ``command_sync: cycle``: the command from the state at t_k holds over
+    [t_(k+1), t_(k+2)]), so a loaded CI machine gives the same trajectory."""
     payload, start, target = case
     ctl = NNMPC(model, MPCConfig(**{"max_solve_ms": 500.0, **config}), WeightAdaptation() if adaptation else None)
-    return run_closed_loop(mujoco_plant(payload, start), MPCPolicy(ctl), target, DURATION, latency=0.02)
+    return run_closed_loop(mujoco_plant(payload, start), MPCPolicy(ctl), target, DURATION, latency=latency)
 
 
 def check(res: ClosedLoopResult) -> None:
@@ -81,20 +84,29 @@ def test_slsqp_weights_step_settles(model: Any) -> None:
 
 
 @pytest.mark.slow
-def test_unloaded_step_stays_in_limits_and_near_target(model: Any) -> None:
-    """Unloaded, the tuned defaults stay within 0.05 rad over the last second (2 % band: the known gap below)."""
+def test_unloaded_step_settles_within_2_percent(model: Any) -> None:
     res = run_case(model, UNLOADED)
-    assert res.limit_violation == 0.0 and res.wall_s < res.t[-1]
-    tail = res.t >= res.t[-1] - 1.0
-    assert np.max(np.abs(res.r - res.q[tail])) < 0.05
+    check(res)
     assert max(res.metrics.overshoot_pct) < 15.0
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=False, reason="known gap: unloaded, the elbow C overshoots ~10 % and E/D hunt in the "
-                   "stiction band with the defaults tuned on the payload cases (see the issue-5 report)")
-def test_unloaded_step_settles_within_2_percent(model: Any) -> None:
-    check(run_case(model, UNLOADED))
+def test_delay_compensation_is_what_makes_the_delayed_loop_settle(model: Any) -> None:
+    """Against the one-period delay, the same controller without the compensation (delay_steps=0) rings: it
+    does not settle within the bound, the compensated one does (test_wrench_step_settles)."""
+    res = run_case(model, WRENCH, delay_steps=0)
+    assert res.limit_violation == 0.0
+    settle = res.metrics.settling_time_s
+    assert any(t is None or t > SETTLE_BOUND_S for t in settle), f"settled without compensation: {settle}"
+
+
+@pytest.mark.slow
+def test_immediate_command_with_no_delay_compensation_stays_in_limits(model: Any) -> None:
+    """The ``command_sync: immediate`` pairing (latency 20 ms, delay_steps=0) still runs safely."""
+    res = run_case(model, WRENCH, latency=0.02, delay_steps=0)
+    assert res.limit_violation == 0.0 and res.fallback_count == 0
+    tail = res.t >= res.t[-1] - 1.0
+    assert np.max(np.abs(res.r - res.q[tail])) < 0.05
 
 
 @pytest.mark.slow
@@ -103,11 +115,14 @@ def test_adaptation_reacts_to_the_payload_and_stays_bounded(model: Any) -> None:
     payload, start, target = WEIGHTS
     law = WeightAdaptation()
     ctl = NNMPC(model, MPCConfig(max_solve_ms=500.0), law)
-    res = run_closed_loop(mujoco_plant(payload, start), MPCPolicy(ctl), target, DURATION, latency=0.02)
+    res = run_closed_loop(mujoco_plant(payload, start), MPCPolicy(ctl), target, DURATION)
     assert res.gain is not None and res.gain.shape == (res.t.size, 4)
     assert np.all(res.gain >= 1.0) and np.all(res.gain <= law.config.max_gain + 1e-9)
     assert res.gain.max() > 1.2  # it reacted
+    moving = res.t < 0.5  # the big move: no steady error yet, so no reason to stiffen the loop
+    assert np.all(res.gain[moving] < 1.05)
     assert res.limit_violation == 0.0 and max(res.metrics.overshoot_pct) < 15.0
+    check(res)
 
 
 @pytest.mark.slow
@@ -115,6 +130,7 @@ def test_pid_baseline_runs_within_limits(model: Any) -> None:
     payload, start, target = WRENCH
     res = run_closed_loop(mujoco_plant(payload, start), PIDPolicy(JointPID(), 0.05), target, DURATION)
     assert res.limit_violation == 0.0 and np.all(np.isfinite(res.u))
+    check(res)  # the baseline settles through the same one-period delay
     summary = res.summary()
     assert len(summary["settling_time_s"]) == 4 and summary["fallbacks"] == 0
 

@@ -371,9 +371,30 @@ def test_adaptation_reacts_to_prediction_error_and_ignores_motion() -> None:
     assert law.gain[1] > 1.5 and np.allclose(law.gain[[0, 2, 3]], 1.0)
 
 
+def test_adaptation_ignores_the_start_of_a_step() -> None:
+    """At rest a whole step away (the first periods of a step, longer with the command delay) is not a steady
+    error: the gains stay at 1."""
+    law = WeightAdaptation()
+    base = Weights.from_config(MPCConfig())
+    q = R1 - 0.5
+    for _ in range(10):
+        law.update(base, AdaptationInput(0.05, q, np.zeros(4), R1, np.r_[q, np.zeros(4)]))
+    np.testing.assert_allclose(law.gain, 1.0)
+
+
+def test_adaptation_averages_out_sign_changing_prediction_errors() -> None:
+    law = WeightAdaptation()
+    base = Weights.from_config(MPCConfig())
+    q, dq = np.ones(4), np.full(4, 0.3)
+    for k in range(40):  # ±0.4 rad/s misprediction alternating, as in a fast transient: no evidence
+        wobble = 0.4 * (-1) ** k
+        law.update(base, AdaptationInput(0.05, q, dq, q + 0.5, np.r_[q, dq + wobble]))
+    np.testing.assert_allclose(law.gain, 1.0)
+
+
 def test_controller_uses_adapted_weights() -> None:
     ctl = NNMPC(make_model(), MPCConfig(solver="slsqp"), adaptation=WeightAdaptation())
-    q = np.array([1.7, 1.7, 1.6, 1.6])
+    q = np.array([1.7, 1.75, 1.6, 1.6])  # D sags 0.05 rad at rest, inside the law's steady_window
     res = None
     for k in range(30):
         res = ctl.solve(q, np.zeros(4), R1, now=0.05 * k)

@@ -3,8 +3,9 @@
 ``reach-nnmpc bench mpc [--solver NAME|all] [--steps N] [--json] [--model PATH] [--plot PNG]``
 
 1. Record states: the MuJoCo arm (the paper's two payload cases, wrench then weights, ``--steps`` periods in
-   total) is driven by the NNMPC with a tightly converged, untimed SLSQP, and every period's problem is kept (state,
-   reference, previous command, integral, weights).
+   total) is driven by the NNMPC with a tightly converged, untimed SLSQP through the ROS loop's one-period command
+   delay, and every period's problem is kept as the controller posed it (the state after the delay step, the
+   committed command, the continued integral, the model correction, the weights).
 2. Per solver, the recorded problems are solved in order with that solver's own warm start (its previous solution
    shifted, as in the controller) and its default budget; the solve is timed (wall clock).
 3. For each problem a reference cost J* comes from SLSQP polishes (ftol 1e-10, untimed) started from the solver's

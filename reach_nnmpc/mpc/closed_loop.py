@@ -200,7 +200,7 @@ def run_closed_loop(plant: Plant, policy: Policy, reference: npt.ArrayLike, dura
                                 for spec, tau in zip(specs, pending, strict=True)]))
             plant.advance(dt)
             continue
-        delay = min(dt, info.solve_ms / 1000.0) if latency == "solve" else float(latency)  # type: ignore[arg-type]
+        delay = min(dt, info.solve_ms / 1000.0) if latency == "solve" else float(latency)
         delay = min(max(delay, 0.0), dt)
         if delay > 0:
             plant.advance(delay)

@@ -6,14 +6,18 @@ Defaults (tuned in the tier-2 closed loop, MuJoCo arm + the shipped model; see `
 - Weights are diagonal, one value per joint, constant unless an adaptation law changes them on line:
   ``q1`` position error [1/rad²], ``q2`` velocity error [s²/rad²], ``r`` command change [1/(N·m)²],
   ``p`` the integral-of-error term [1/(rad·s)²] (see ``problem.py`` for the exact cost). Tuned defaults
-  Q1 = [370, 370, 115, 300], Q2 = [18, 18, 3.6, 6], R = [0.45, 0.45, 1.1, 9.4], P = [190, 190, 870, 500]: the
-  elbow C (the least damped joint: viscous friction 0.8 against 2.2–2.4 N·m·s/rad for E, D) gets a softer
-  position weight, a stiffer command-change weight and more integral action; B's small torque range (±0.55 N·m)
-  makes its Δu weight ~20× E/D's. Found by sweeps and a random search in the tier-2 loop (MuJoCo arm + the shipped
-  model, COBYLA, 15–20 ms command latency) scored on the paper's two payload cases; higher Q1 / lower R gave limit
-  cycles on C, lower Q1 / higher Q2 slow creeping under payload. The closed loop is sensitive to these values
-  (stiction of dead-band + Coulomb friction against a 0.01 rad band, and a model whose 7-step error is 0.035–0.05
-  rad): re-tune when the model changes.
+  Q1 = [929.5, 370.2, 304.6, 303.4], Q2 = [14.12, 21.76, 7.822, 12.0], R = [0.383, 0.329, 1.563, 23.03],
+  P = [307.9, 263.0, 1333.8, 235.5], ``model_correction`` 0.5, with the one-period delay compensated
+  (``delay_steps`` = 1) and the default model retrained on the excitation with fast torque steps. Found by
+  random searches (log-uniform perturbations, ~150 candidates in all) in the tier-2 loop with the ROS loop's timing
+  (``closed_loop.run_closed_loop`` default: the command from the state at t_k holds over [t_(k+1), t_(k+2)]),
+  MuJoCo arm (nominal physics, sensor-noise seeds 0–3) + the shipped model, COBYLA at 110 evaluations, scored on
+  the slowest joint's 2 % settling time and the overshoot over the paper's two payload cases and the unloaded
+  step. The loop is sensitive to these values: the 2 % band of a 0.5 rad step is 0.01 rad, about what Coulomb
+  friction and the current dead-band let a joint stick at, so a joint that overshoots by 2–4 % may stay there
+  for a second or more (B and E most often); rounding the weights to two digits moved single settling times by
+  ±1 s. Re-tune when the model changes. The elbow C gets the largest integral weight (least damped joint), B's
+  small torque range (±0.55 N·m) makes its Δu weight ~60× E/D's.
 - Torque bounds ``u_min`` / ``u_max`` [N·m]: ±6 N·m for E, D, C and ±0.55 N·m for B. The driver clamps at the
   current limit (``driver/joints.py``: 450 mA → 9.07 N·m for E/D/C, 85 mA → 0.60 N·m for B). The MPC keeps inside
   that clamp so that what the model is told is applied is what the arm gets (a clamped command is a model error),
@@ -29,11 +33,14 @@ Defaults (tuned in the tier-2 closed loop, MuJoCo arm + the shipped model; see `
 - Move blocking ``blocks`` = (1, 2, 4) by default: u_0 free, u_1 = u_2, u_3 = … = u_6 — 12 variables instead of 28.
   COBYLA spends n+1 evaluations on its first linear model and its step cost grows with n, so at 28 variables a
   60–120 evaluation budget barely leaves the initial simplex (median cost gap ~80% in our bench); with 12 the same
-  budget converges (see the bench figures in the report). ``blocks=None`` restores the full N·n problem.
+  budget converges (see the bench figures in the report). ``max_evals`` = 110 (COBYLA median cost gap ≈ 0.007 in
+  ``reach-nnmpc bench mpc``; 90 gave 0.008–0.010), ``max_solve_ms`` = 18 (≈ 0.14 ms per evaluation here: the
+  evaluation budget binds first on an idle machine, the wall clock on a loaded one). ``blocks=None`` restores the
+  full N·n problem.
 - ``delay_steps`` = 1: the one-period command delay of the driver's default ``command_sync: cycle`` (the command
   computed at t_k holds over [t_(k+1), t_(k+2)]); the controller rolls the measured state forward through the
   command already committed before it plans (controller.py). 0 for ``command_sync: immediate``.
-- ``model_correction`` = 0.3: the offset-free velocity correction (controller.py); without it an unknown payload
+- ``model_correction`` = 0.5: the offset-free velocity correction (controller.py); without it an unknown payload
   leaves a sag that the integral term, acting through the (wrong) model, removes only slowly.
 """
 
@@ -69,10 +76,10 @@ class MPCConfig:
     joints: tuple[str, ...] = CONTROLLED_JOINTS
     horizon: int = 7
     dt: float = 0.05
-    q1: tuple[float, ...] = (370.0, 370.0, 115.0, 300.0)
-    q2: tuple[float, ...] = (18.0, 18.0, 3.6, 6.0)
-    r: tuple[float, ...] = (0.45, 0.45, 1.1, 9.4)
-    p: tuple[float, ...] = (190.0, 190.0, 870.0, 500.0)
+    q1: tuple[float, ...] = (929.5, 370.2, 304.6, 303.4)
+    q2: tuple[float, ...] = (14.12, 21.76, 7.822, 12.0)
+    r: tuple[float, ...] = (0.383, 0.329, 1.563, 23.03)
+    p: tuple[float, ...] = (307.9, 263.0, 1333.8, 235.5)
     u_min: tuple[float, ...] = (-6.0, -6.0, -6.0, -0.55)
     u_max: tuple[float, ...] = (6.0, 6.0, 6.0, 0.55)
     q_min: tuple[float, ...] = field(default_factory=lambda: _limits("position_min"))
@@ -87,7 +94,7 @@ class MPCConfig:
     blocks: tuple[int, ...] | None = (1, 2, 4)
     """Move blocking: lengths of the horizon's blocks of equal commands (sum = horizon), e.g. (1, 2, 4): u_0 free,
     u_1 = u_2, u_3 = … = u_6, so 3·n variables instead of N·n. None = every step free (N blocks of 1)."""
-    model_correction: float = 0.3
+    model_correction: float = 0.5
     """Offset-free correction (not in the paper; 0 = off): each period the one-step prediction error of the last
     period, filtered with this coefficient in (0, 1], is added to every predicted step (clamped to
     ``correction_limit`` = (rad, rad/s) per step). It removes the steady bias of a model that does not know the
@@ -102,8 +109,8 @@ class MPCConfig:
     warm_start_candidates: bool = True
     """Start the solver from the best of a few cheap candidates besides the shifted plan (controller.py)."""
     solver: str = "cobyla"
-    max_evals: int = 90
-    max_solve_ms: float = 15.0
+    max_evals: int = 110
+    max_solve_ms: float = 18.0
     rhobeg: float = 0.1
     xtol: float = 1e-3
     slsqp_ftol: float = 1e-6

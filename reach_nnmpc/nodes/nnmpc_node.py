@@ -8,8 +8,8 @@ Parameters                                     Topics
   q1, q2, r, p    per-joint weight lists         pub  ~/predicted                 trajectory_msgs/JointTrajectory
   u_min, u_max    per-joint torque bounds N·m    pub  /diagnostics                diagnostic_msgs/DiagnosticArray
   solver          cobyla | slsqp
-  max_evals       90            max_solve_ms  15.0        rhobeg 0.1        xtol 1e-3
-  blocks          [] (= MPCConfig's move blocking, [1, 2, 4])      model_correction 0.3
+  max_evals       110           max_solve_ms  18.0        rhobeg 0.1        xtol 1e-3
+  blocks          [] (= MPCConfig's move blocking, [1, 2, 4])      model_correction 0.5
   delay_steps     1             command delay compensated, in periods: 1 = the driver's ``command_sync: cycle``
                                 (the default), 0 = ``command_sync: immediate``
   adaptation      false         (the on-line weight law of mpc/adaptation.py)

@@ -63,7 +63,7 @@ class ExcitationConfig:
     guard_margin: Vec4 = (0.30, 0.25, 0.25, 0.25)  # rad: the guard acts this close to a limit
     guard_push: float = 2.0  # restoring torque = torque limit × guard_push × depth (full torque at half depth)
     brake_speed: float = 0.74  # rad/s at which the guard's damping reaches the torque limit (ref §1.5 ω_max)
-    segment_weights: tuple[float, float, float, float] = (0.20, 0.15, 0.35, 0.30)  # step, chirp, seek, burst
+    segment_weights: tuple[float, float, float, float] = (0.15, 0.10, 0.30, 0.45)  # step, chirp, seek, burst
     step_duration: tuple[float, float] = (0.3, 1.5)  # s
     chirp_duration: tuple[float, float] = (2.0, 5.0)  # s
     chirp_frequency: tuple[float, float] = (0.2, 2.0)  # Hz, start and end of each sweep
