@@ -2,16 +2,12 @@
 
 from __future__ import annotations
 
-import importlib.util
 import json
+import threading
 from pathlib import Path
 
 import numpy as np
 import pytest
-
-if importlib.util.find_spec("reach_nnmpc.recording.writer") is None:  # pragma: no cover - until it is delivered
-    pytest.skip("the recording module (reach_nnmpc.recording.writer) does not exist yet", allow_module_level=True)
-
 from rosbags.highlevel import AnyReader
 from rosbags.typesys import Stores, get_typestore
 
@@ -106,3 +102,28 @@ def test_collect_is_deterministic_for_a_seed(tmp_path: Path) -> None:
 def test_collect_refuses_a_bad_payload(tmp_path: Path) -> None:
     assert _collect(tmp_path / "x", "--payload", "anvil") == 2  # cli: a clear one-line error
     assert not (tmp_path / "x").exists()
+
+
+def test_collect_over_a_port_holds_the_arm_when_replies_stop(tmp_path: Path) -> None:
+    """On a real port the excitation must not keep a random torque running once the arm stops answering."""
+    from reach_nnmpc.driver.protocol import PacketID
+    from reach_nnmpc.sim.emulator import ArmEmulator
+    from reach_nnmpc.sim.faults import FaultConfig
+    from reach_nnmpc.sim.simple_plant import SimplePlant
+
+    faults = FaultConfig()
+    with ArmEmulator(SimplePlant(), faults=faults) as emulator:
+        port = emulator.start()
+        silence = threading.Timer(1.0, lambda: setattr(faults, "drop_rate", 1.0))  # replies stop after 1 s
+        silence.start()
+        try:
+            code = main(["collect", "--duration", "2.5", "--out", str(tmp_path / "port"), "--port", port,
+                         "--no-progress", "--no-plot"])
+        finally:
+            silence.cancel()
+        currents = emulator.received(PacketID.CURRENT)
+        velocity = emulator.received(PacketID.VELOCITY)
+    assert code in (0, 1)
+    assert currents, "the excitation never commanded the arm"
+    # Held (VELOCITY 0) while the replies were missing, and again at the end of the run.
+    assert len([p for p in velocity if p.float() == 0.0]) >= 2 * len(CONTROLLED_JOINTS)

@@ -24,6 +24,7 @@ closed, ``collect_summary.json`` (speed-up, per-joint coverage of the range, lim
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import math
 import sys
@@ -191,6 +192,10 @@ def collect_lockstep(args: argparse.Namespace, recorder: _Recorder, trace: _Trac
 
 
 # --- real time over a port ------------------------------------------------------------------------------------------
+MAX_MISSED_PERIODS = 5
+"""Periods without a fresh state after which ``collect --port`` holds the arm until the state is fresh again."""
+
+
 def collect_port(args: argparse.Namespace, recorder: _Recorder, trace: _Trace) -> dict[str, Any]:
     from reach_nnmpc.driver.client import ArmClient
     from reach_nnmpc.driver.link import SerialLink
@@ -205,13 +210,24 @@ def collect_port(args: argparse.Namespace, recorder: _Recorder, trace: _Trace) -
     periods = round(args.duration * args.rate)
     index = [client.names.index(name) for name in CONTROLLED_JOINTS]
     start = time.monotonic()
+    missed_in_a_row = 0
+    holding = False
     try:
         with _progress(periods, args.no_progress) as bar:
             for k in range(periods):
                 state = client.poll_state(timeout=min(0.04, 0.8 * dt))
                 if state is None or not all(state.fresh[i] for i in index):
-                    trace.missed += 1  # keep the last command running; never act on a stale state
+                    # Never act on a stale state. One miss keeps the last command (a period is short); a run of
+                    # misses holds the arm, as driver_node's watchdog does: the joint-limit guard is blind then.
+                    trace.missed += 1
+                    missed_in_a_row += 1
+                    if missed_in_a_row >= MAX_MISSED_PERIODS and not holding:
+                        with contextlib.suppress(OSError):
+                            client.hold_position()
+                        holding = True
                 else:
+                    missed_in_a_row = 0
+                    holding = False
                     stamp = int(state.stamp * 1e9)
                     recorder.joint_state(stamp, state.names, state.position, state.velocity, state.effort)
                     q = np.array([state.position[i] for i in index])

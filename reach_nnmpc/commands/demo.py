@@ -46,7 +46,8 @@ def register(subparsers: Any, name: str) -> None:
     parser.add_argument("--duration", type=float, default=6.0, help="seconds after the first command")
     parser.add_argument("--controller", choices=("nnmpc", "pid"), default="nnmpc")
     parser.add_argument("--solver", default="cobyla", help="NNMPC solver (cobyla, slsqp)")
-    parser.add_argument("--adaptation", choices=("on", "off"), default="on", help="online MPC weight adaptation")
+    parser.add_argument("--adaptation", choices=("on", "off"), default="off",
+                        help="online MPC weight adaptation (off by default: no consistent benefit measured yet)")
     parser.add_argument("--model", help="model file (default: the packaged default model)")
     parser.add_argument("--seed", type=int, default=0, help="simulator randomisation seed (0 = nominal physics)")
     parser.add_argument("--out", type=Path, help="output directory (default: out/demo_<time>)")

@@ -43,7 +43,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import rclpy
 from builtin_interfaces.msg import Duration
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.node import Node
@@ -59,6 +58,7 @@ from reach_nnmpc.mpc.controller import NNMPC, MPCResult
 from reach_nnmpc.mpc.pid import JointPID, PIDGains
 from reach_nnmpc.mpc.problem import StepModel
 from reach_nnmpc.nodes.params import ParameterError, declare_and_get
+from reach_nnmpc.nodes.runner import run_node
 
 PER_JOINT = ("q1", "q2", "r", "p", "u_min", "u_max")
 
@@ -327,25 +327,7 @@ def _layout(n: int) -> Any:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    rclpy.init(args=list(argv) if argv is not None else None)
-    node: NNMPCNode | None = None
-    try:
-        node = NNMPCNode()
-        rclpy.spin(node)
-    except ParameterError as exc:
-        print(f"nnmpc_node: bad parameter: {exc}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        pass
-    except Exception as exc:  # the ExternalShutdownException of a SIGTERM, among others
-        if type(exc).__name__ != "ExternalShutdownException":
-            raise
-    finally:
-        if node is not None:
-            node.destroy_node()
-        if rclpy.ok():
-            rclpy.shutdown()
-    return 0
+    return run_node("nnmpc_node", NNMPCNode, argv)
 
 
 if __name__ == "__main__":
