@@ -92,8 +92,13 @@ def test_faults_bag_has_the_recorded_error_counts() -> None:
     recorded, replayed = report.recorded_decoder_totals, report.replayed_decoder_totals
     assert recorded == replayed
     assert recorded["crc_errors"] > 10 and recorded["resyncs"] > 10 and recorded["framing_errors"] > 0
-    clean = driver_report("unloaded").decoder_totals
-    assert clean["crc_errors"] == clean["framing_errors"] == clean["resyncs"] == 0
+    # The clean bag is clean between its first and last driver diagnostics. (Its whole capture may begin with one
+    # partial frame: the logger starts recording ~serial/rx while bytes are flowing, i.e. mid-frame.)
+    clean = driver_report("unloaded")
+    assert clean.recorded_decoder_totals == clean.replayed_decoder_totals
+    window = clean.replayed_decoder_totals
+    assert window["crc_errors"] == window["framing_errors"] == window["resyncs"] == 0
+    assert clean.decoder_totals["crc_errors"] == 0 and clean.decoder_totals["framing_errors"] <= 1
 
 
 def _perturb_one_position(monkeypatch: pytest.MonkeyPatch, device: int, occurrence: int, delta: float) -> None:

@@ -251,6 +251,8 @@ class NNMPCNode(Node):
             "max_violation": f"{res.max_violation:.3g}", "fallbacks": str(self.controller.fallback_count),
             "solver": self.config.solver if self.pid is None else "pid", "status": res.status,
             "fallback": res.fallback or "",
+            # the configuration a replay needs to pose the same problem (reach-nnmpc replay --controller)
+            "horizon": str(self.config.horizon), "delay_steps": str(self.config.delay_steps),
         }
         if self.controller.adaptation is not None and self.controller.adaptation.gain.size:
             values["adaptation_gain"] = ",".join(f"{g:.3f}" for g in self.controller.adaptation.gain)

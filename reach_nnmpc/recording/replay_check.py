@@ -9,7 +9,7 @@ driver_node uses (SerialLink + ArmClient + DriverLoop) are stepped through the r
   (``DriverLoop.cycle``; the safe-action write of the watchdog, VELOCITY 0 or MODE DISABLE, belongs to that cycle),
   a write of CURRENT frames is one applied command (``DriverLoop.apply_command``). The replay makes the same calls in
   the same order. A command's input is the ``/effort_controller/commands`` message the driver got for that write
-  (the oldest valid one published since the previous command write; rejected ones are fed too, and must write
+  (the newest valid one published since the previous command write; rejected ones are fed too, and must write
   nothing); when the logger had not recorded it (it subscribes late), the ``/driver_node/applied_effort`` that the
   driver published after the write. ``now`` of each call = the recorded write time, so the watchdog decides as it
   did (to the sub-millisecond jitter between the callback start and the write).
@@ -452,6 +452,11 @@ def replay_driver(
             cmd_i += 1
             torques, source = None, ""
             prev_t = cmd_steps[c - 1].t if c > 0 else -1
+            # The valid commands published since the previous command write. Immediate mode has one per write. In
+            # command_sync "cycle" a newer command replaces a pending one, but one published just before the cycle
+            # may reach the driver only after it (one executor thread): of several candidates, the one the
+            # recorded applied effort shows (nearest), else the newest.
+            candidates: list[list[float]] = []
             while next_command < len(commands) and commands[next_command].t < step.t:
                 msg = commands[next_command]
                 next_command += 1
@@ -463,9 +468,14 @@ def replay_driver(
                         loop.apply_command(values, now)  # rejected, as the driver did: raises, writes nothing
                 except CommandRejectedError:
                     continue
-                torques, source = values, COMMAND_TOPIC
-                break
+                candidates.append(values)
             applied_msg = applied_of.get(c)
+            if candidates:
+                torques, source = candidates[-1], COMMAND_TOPIC
+                if len(candidates) > 1 and applied_msg is not None:
+                    recorded = _floats(applied_msg.value.data)
+                    torques = min(candidates, key=lambda v: max(abs(a - b) for a, b in zip(v, recorded,
+                                                                                           strict=False)))
             if torques is None and applied_msg is not None:
                 torques, source = _floats(applied_msg.value.data), APPLIED_TOPIC
             if torques is None:
@@ -768,13 +778,18 @@ def replay_controller(
     # configuration from the bag
     first = predicted[0].value
     joints = tuple(first.joint_names)
-    horizon = len(first.points) - 1
-    dt = first.points[1].time_from_start.sec + first.points[1].time_from_start.nanosec * 1e-9
     status_values = [_kv(m.value.values) for m in statuses]
+    # /nnmpc_node/predicted holds the measured state, the delay steps through the committed commands, then the
+    # plan's rollout: delay_steps + horizon + 1 points (older bags: no delay, horizon + 1).
+    delay_steps = int(status_values[0].get("delay_steps", "0")) if status_values else 0
+    horizon = int(status_values[0]["horizon"]) if status_values and "horizon" in status_values[0] else \
+        len(first.points) - 1 - delay_steps
+    dt = first.points[1].time_from_start.sec + first.points[1].time_from_start.nanosec * 1e-9
     solver = status_values[0].get("solver", "cobyla") if status_values else "cobyla"
     adaptive = any("adaptation_gain" in v for v in status_values)
     overrides = dict(config_overrides or {})
-    cfg = MPCConfig(**{"joints": joints, "horizon": horizon, "dt": round(dt, 9), "solver": solver, **overrides})
+    cfg = MPCConfig(**{"joints": joints, "horizon": horizon, "dt": round(dt, 9), "solver": solver,
+                       "delay_steps": delay_steps, **overrides})
     report.config = {"joints": list(joints), "horizon": horizon, "dt": cfg.dt, "solver": solver,
                      "adaptation": adaptive, "max_evals": cfg.max_evals, **{k: str(v) for k, v in overrides.items()}}
     report.notes.append("nnmpc_node does not record its weights, bounds or budgets: MPCConfig defaults assumed "
@@ -981,9 +996,15 @@ def _restore_memory(controller: Any, previous: _Solve | None, applied: Sequence[
         if i >= 0:
             controller.set_last_command(_floats(applied[i].value.data))
         return
-    controller.set_last_command(_floats(previous.command.value.data))
+    previous_command = np.asarray(_floats(previous.command.value.data), dtype=float)
+    d = controller.config.delay_steps
+    if d:
+        # committed before this solve: the previous solves' commands (delay 1: the previous one)
+        controller._sent = [*controller._sent[-(d - 1):], previous_command] if d > 1 else [previous_command]
+    controller.set_last_command(previous_command)
     points = previous.predicted.points
-    plan = np.asarray([_floats(p.effort) for p in points[:-1]], dtype=float)
+    efforts = [_floats(p.effort) for p in points if len(p.effort)]
+    plan = np.asarray(efforts[d:d + controller.config.horizon], dtype=float)
     if plan.shape == (controller.config.horizon, controller.config.n_joints):
         controller._plan = plan
     if len(points) > 1:
