@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import math
 import time
 from collections.abc import Callable, Iterator
@@ -58,13 +59,13 @@ def _start(context: Any, port: str, **parameters: Any) -> DriverNode:
     return DriverNode(context=context, parameter_overrides=overrides)
 
 
-@pytest.fixture
-def harness() -> Iterator[Harness]:
+@contextlib.contextmanager
+def running_driver(emulator: ArmEmulator, **parameters: Any) -> Iterator[Harness]:
+    """driver_node on ``emulator``'s pty and a probe node, in one executor; everything torn down after."""
     context = rclpy.Context()
     rclpy.init(context=context)
-    emulator = ArmEmulator(SimplePlant())
     port = emulator.start()
-    driver = _start(context, port, command_timeout=0.3)
+    driver = _start(context, port, **parameters)
     probe = Node("driver_probe", context=context)
     executor = SingleThreadedExecutor(context=context)
     executor.add_node(driver)
@@ -82,6 +83,12 @@ def harness() -> Iterator[Harness]:
         probe.destroy_node()
         emulator.stop()
         rclpy.shutdown(context=context)
+
+
+@pytest.fixture
+def harness() -> Iterator[Harness]:
+    with running_driver(ArmEmulator(SimplePlant()), command_timeout=0.3) as h:
+        yield h
 
 
 def test_joint_states_arrive_at_20_hz(harness: Harness) -> None:
@@ -195,34 +202,18 @@ def test_shutdown_leaves_the_arm_holding_not_in_current_mode(harness: Harness) -
 
 
 def test_a_joint_that_stops_answering_refuses_commands_and_reports_error() -> None:
-    context = rclpy.Context()
-    rclpy.init(context=context)
-    emulator = ArmEmulator(SimplePlant(), device_ids=(0x01, 0x02, 0x03, 0x05))  # the shoulder (0x04) is dead
-    port = emulator.start()
-    driver = _start(context, port, command_timeout=0.3, diagnostics_period=0.5)
-    probe = Node("driver_probe", context=context)
-    executor = SingleThreadedExecutor(context=context)
-    executor.add_node(driver)
-    executor.add_node(probe)
-    h = Harness(emulator, driver, probe, executor)
-    probe.create_subscription(JointState, "/joint_states", lambda m: h.states.append((time.monotonic(), m)), 50)
-    statuses = _diagnostics(h)
-    pub = probe.create_publisher(Float64MultiArray, "effort_controller/commands", 10)
-    try:
-        assert h.spin_until(lambda: driver.loop.state_stale, 3.0)
+    dead_shoulder = ArmEmulator(SimplePlant(), device_ids=(0x01, 0x02, 0x03, 0x05))  # 0x04 never answers
+    with running_driver(dead_shoulder, command_timeout=0.3, diagnostics_period=0.5) as h:
+        statuses = _diagnostics(h)
+        pub = h.probe.create_publisher(Float64MultiArray, "effort_controller/commands", 10)
+        assert h.spin_until(lambda: h.driver.loop.state_stale, 3.0)
         pub.publish(Float64MultiArray(data=[0.5, 0.5, 0.5, 0.1]))
-        assert h.spin_until(lambda: driver.loop.counters.rejected.get("stale_state", 0) >= 1, 3.0)
-        h.spin_until(lambda: any(s.level == b"\x02" or s.level == 2 for s in statuses), 3.0)
-        assert emulator.received(PacketID.CURRENT) == []
+        assert h.spin_until(lambda: h.driver.loop.counters.rejected.get("stale_state", 0) >= 1, 3.0)
+        h.spin_until(lambda: any(s.level in (2, b"\x02") for s in statuses), 3.0)
+        assert dead_shoulder.received(PacketID.CURRENT) == []
         assert h.states == []  # never NaN on /joint_states: nothing is published for a joint never read
         errors = [s for s in statuses if s.name == "reach_nnmpc/driver" and s.level in (2, b"\x02")]
         assert errors and "not answering" in errors[-1].message
-    finally:
-        executor.shutdown()
-        driver.destroy_node()
-        probe.destroy_node()
-        emulator.stop()
-        rclpy.shutdown(context=context)
 
 
 def test_hardware_fault_flags_reach_diagnostics(harness: Harness) -> None:
