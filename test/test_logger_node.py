@@ -196,6 +196,9 @@ def test_bad_parameter_is_an_error(tmp_path: Path) -> None:
     proc = start_logger(f"output_dir:={tmp_path / 'bag'}", "compression:=gzip")
     _, err = proc.communicate(timeout=30)
     assert proc.returncode == 2 and "compression" in err
+    proc = start_logger(f"output_dir:={tmp_path / 'bag2'}", "split_bytes:=-5")
+    _, err = proc.communicate(timeout=30)
+    assert proc.returncode == 2 and "bad parameter" in err and "Traceback" not in err, err
 
 
 def test_topic_selection() -> None:

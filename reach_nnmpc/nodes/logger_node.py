@@ -127,12 +127,17 @@ class LoggerNode(Node):
         self.exclude: list[str] = [t for t in p["exclude_topics"] if t]
         self.depth: int = max(1, p["queue_depth"])
         self.output = Path(p["output_dir"] or default_output_dir())
-        self.bag = BagWriter(
-            self.output,
-            split_bytes=p["split_bytes"] or None,
-            split_seconds=p["split_seconds"] or None,
-            compression=p["compression"],
-        )
+        try:
+            self.bag = BagWriter(
+                self.output,
+                split_bytes=p["split_bytes"] or None,
+                split_seconds=p["split_seconds"] or None,
+                compression=p["compression"],
+            )
+        except BagWriteError:
+            raise
+        except ValueError as exc:  # a negative split size or duration: the parameters' fault, said as such
+            raise ParameterError(str(exc)) from None
         self.subs: dict[str, tuple[Subscription, ReliabilityPolicy]] = {}
         self.skipped: dict[str, str] = {}  # topic -> why it is not recorded
         self.dropped = 0  # messages received but not written
