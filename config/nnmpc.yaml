@@ -8,7 +8,7 @@
     dt: 0.05                        # s; must equal the model's dt
     q1: [929.5, 370.2, 304.6, 303.4]  # position error weight
     q2: [14.12, 21.76, 7.822, 12.0] # velocity error weight
-    r: [0.383, 0.329, 1.563, 23.03] # command change weight
+    r: [0.6, 1.0, 1.563, 23.03]     # command change weight (D raised 3x: it hunted in the ROS loop)
     p: [307.9, 263.0, 1333.8, 235.5] # integral-of-error weight
     u_min: [-6.0, -6.0, -6.0, -0.55]  # N·m, inside the driver's current clamp (±9.07 / ±0.60 N·m)
     u_max: [6.0, 6.0, 6.0, 0.55]

@@ -52,6 +52,8 @@ def register(subparsers: Any, name: str) -> None:
     parser.add_argument("--seed", type=int, default=0, help="simulator randomisation seed (0 = nominal physics)")
     parser.add_argument("--out", type=Path, help="output directory (default: out/demo_<time>)")
     parser.add_argument("--json", action="store_true", help="print the summary as JSON")
+    parser.add_argument("--controller-param", action="append", default=[], metavar="NAME:=VALUE",
+                        help="extra nnmpc_node parameter, e.g. 'r:=[0.4, 1.0, 3.0, 23.0]' (repeatable)")
     parser.add_argument("--garbage", type=float, default=0.0, help="serial fault: probability of garbage per reply")
     parser.add_argument("--corrupt", type=float, default=0.0, help="serial fault: probability of a broken CRC")
     parser.set_defaults(func=run)
@@ -157,6 +159,10 @@ def run(args: argparse.Namespace) -> int:
                            "-p", f"solver:={args.solver}", "-p", f"adaptation:={args.adaptation == 'on'}"]
         if args.model:
             controller_args += ["-p", f"model_path:={Path(args.model).resolve()}"]
+        for extra in args.controller_param:
+            if ":=" not in extra:
+                raise ValueError(f"--controller-param takes NAME:=VALUE, got {extra!r}")
+            controller_args += ["-p", extra]
         time.sleep(2.0)  # let the logger discover the driver's topics before the step begins
         stack.check_alive()
         stack.start("controller", [*_node("nnmpc_node"), "--ros-args", *controller_args])

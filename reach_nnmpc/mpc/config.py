@@ -3,21 +3,21 @@
 Defaults (tuned in the tier-2 closed loop, MuJoCo arm + the shipped model; see ``test/test_closed_loop.py``):
 
 - ``horizon`` N = 7, ``dt`` = 0.05 s: the seed paper's values.
-- Weights are diagonal, one value per joint, constant unless an adaptation law changes them on line:
-  ``q1`` position error [1/rad²], ``q2`` velocity error [s²/rad²], ``r`` command change [1/(N·m)²],
-  ``p`` the integral-of-error term [1/(rad·s)²] (see ``problem.py`` for the exact cost). Tuned defaults
-  Q1 = [929.5, 370.2, 304.6, 303.4], Q2 = [14.12, 21.76, 7.822, 12.0], R = [0.383, 0.329, 1.563, 23.03],
-  P = [307.9, 263.0, 1333.8, 235.5], ``model_correction`` 0.5, with the one-period delay compensated
-  (``delay_steps`` = 1) and the default model retrained on the excitation with fast torque steps. Found by
-  random searches (log-uniform perturbations, ~150 candidates in all) in the tier-2 loop with the ROS loop's timing
-  (``closed_loop.run_closed_loop`` default: the command from the state at t_k holds over [t_(k+1), t_(k+2)]),
-  MuJoCo arm (nominal physics, sensor-noise seeds 0–3) + the shipped model, COBYLA at 110 evaluations, scored on
-  the slowest joint's 2 % settling time and the overshoot over the paper's two payload cases and the unloaded
-  step. The loop is sensitive to these values: the 2 % band of a 0.5 rad step is 0.01 rad, about what Coulomb
-  friction and the current dead-band let a joint stick at, so a joint that overshoots by 2–4 % may stay there
-  for a second or more (B and E most often); rounding the weights to two digits moved single settling times by
-  ±1 s. Re-tune when the model changes. The elbow C gets the largest integral weight (least damped joint), B's
-  small torque range (±0.55 N·m) makes its Δu weight ~60× E/D's.
+- Weights are diagonal, one value per joint, constant unless an adaptation law changes them on line: ``q1`` position
+  error [1/rad²], ``q2`` velocity error [s²/rad²], ``r`` command change [1/(N·m)²], ``p`` the integral-of-error term
+  [1/(rad·s)²] (see ``problem.py`` for the exact cost). Tuned defaults Q1 = [929.5, 370.2, 304.6, 303.4], Q2 = [14.12,
+  21.76, 7.822, 12.0], R = [0.6, 1.0, 1.563, 23.03], P = [307.9, 263.0, 1333.8, 235.5], ``model_correction`` 0.5, with
+  the one-period delay compensated (``delay_steps`` = 1) and the default model retrained on the excitation with fast
+  torque steps. Found by random searches (log-uniform perturbations, ~150 candidates in all) in the tier-2 loop with
+  the ROS loop's timing (``closed_loop.run_closed_loop`` default: the command from the state at t_k holds over
+  [t_(k+1), t_(k+2)]), MuJoCo arm (nominal physics, sensor-noise seeds 0–3) + the shipped model, COBYLA at 110
+  evaluations, scored on the slowest joint's 2 % settling time and the overshoot over the paper's two payload cases
+  and the unloaded step. R for E (×1.5) and D (×3) was raised afterwards: in the ROS demo the shoulder hunted at ~2.5
+  Hz around the target with the searched values (6 demo runs each way, see the issue-5 note). The loop is sensitive:
+  the 2 % band of a 0.5 rad step is 0.01 rad, about what Coulomb friction and the current dead-band let a joint stick
+  at, so a joint that overshoots by 2–4 % may stay there for a second or more (B and E most often); rounding the
+  weights to two digits moved single settling times by ±1 s. Re-tune when the model changes. The elbow C gets the
+  largest integral weight (least damped joint), B's small torque range (±0.55 N·m) makes its Δu weight ~60× E/D's.
 - Torque bounds ``u_min`` / ``u_max`` [N·m]: ±6 N·m for E, D, C and ±0.55 N·m for B. The driver clamps at the
   current limit (``driver/joints.py``: 450 mA → 9.07 N·m for E/D/C, 85 mA → 0.60 N·m for B). The MPC keeps inside
   that clamp so that what the model is told is applied is what the arm gets (a clamped command is a model error),
@@ -78,7 +78,7 @@ class MPCConfig:
     dt: float = 0.05
     q1: tuple[float, ...] = (929.5, 370.2, 304.6, 303.4)
     q2: tuple[float, ...] = (14.12, 21.76, 7.822, 12.0)
-    r: tuple[float, ...] = (0.383, 0.329, 1.563, 23.03)
+    r: tuple[float, ...] = (0.6, 1.0, 1.563, 23.03)
     p: tuple[float, ...] = (307.9, 263.0, 1333.8, 235.5)
     u_min: tuple[float, ...] = (-6.0, -6.0, -6.0, -0.55)
     u_max: tuple[float, ...] = (6.0, 6.0, 6.0, 0.55)
