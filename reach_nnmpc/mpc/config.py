@@ -17,7 +17,7 @@ Defaults (tuned in the tier-2 closed loop, MuJoCo arm + the shipped model; see `
   the 2 % band of a 0.5 rad step is 0.01 rad, about what Coulomb friction and the current dead-band let a joint stick
   at, so a joint that overshoots by 2–4 % may stay there for a second or more (B and E most often); rounding the
   weights to two digits moved single settling times by ±1 s. Re-tune when the model changes. The elbow C gets the
-  largest integral weight (least damped joint), B's small torque range (±0.55 N·m) makes its Δu weight ~60× E/D's.
+  largest integral weight (least damped joint), B's small torque range (±0.55 N·m) makes its Δu weight 20–40× E/D's.
 - Torque bounds ``u_min`` / ``u_max`` [N·m]: ±6 N·m for E, D, C and ±0.55 N·m for B. The driver clamps at the
   current limit (``driver/joints.py``: 450 mA → 9.07 N·m for E/D/C, 85 mA → 0.60 N·m for B). The MPC keeps inside
   that clamp so that what the model is told is applied is what the arm gets (a clamped command is a model error),
