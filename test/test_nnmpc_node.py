@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import os
 import time
 from collections.abc import Callable, Iterator
@@ -87,13 +88,25 @@ def wait_for_connection(executor: SingleThreadedExecutor, peer: Peer, node: NNMP
                       and node.cmd_pub.get_subscription_count() > 0, 5.0), "discovery did not complete"
 
 
-def test_node_commands_on_a_state(context: object, model_file: Path) -> None:
-    node = make_node(context, model_file)
+@contextlib.contextmanager
+def node_and_peer(context: object, model_file: Path,
+                  **params: object) -> Iterator[tuple[NNMPCNode, Peer, SingleThreadedExecutor]]:
+    """The node under test and a peer in one executor; both destroyed afterwards."""
+    node = make_node(context, model_file, **params)
     peer = Peer(context)
     executor = SingleThreadedExecutor(context=context)
     executor.add_node(node)
     executor.add_node(peer.node)
     try:
+        yield node, peer, executor
+    finally:
+        executor.shutdown()
+        node.destroy_node()
+        peer.node.destroy_node()
+
+
+def test_node_commands_on_a_state(context: object, model_file: Path) -> None:
+    with node_and_peer(context, model_file) as (node, peer, executor):
         wait_for_connection(executor, peer, node)
         peer.publish_state()
         assert spin_until(executor, lambda: bool(peer.commands) and bool(peer.status) and bool(peer.predicted), 5.0)
@@ -112,37 +125,19 @@ def test_node_commands_on_a_state(context: object, model_file: Path) -> None:
         np.testing.assert_allclose(traj.points[0].effort, [0.0] * 4)  # nothing committed before the first solve
         np.testing.assert_allclose(traj.points[1].effort, command)  # the plan's u_0 takes effect one period later
         assert spin_until(executor, lambda: bool(peer.diagnostics), 3.0)
-    finally:
-        executor.shutdown()
-        node.destroy_node()
-        peer.node.destroy_node()
 
 
 def test_delay_steps_parameter(context: object, model_file: Path) -> None:
-    node = make_node(context, model_file, delay_steps=0)
-    peer = Peer(context)
-    executor = SingleThreadedExecutor(context=context)
-    executor.add_node(node)
-    executor.add_node(peer.node)
-    try:
+    with node_and_peer(context, model_file, delay_steps=0) as (node, peer, executor):
         assert node.config.delay_steps == 0
         wait_for_connection(executor, peer, node)
         peer.publish_state()
         assert spin_until(executor, lambda: bool(peer.predicted), 5.0)
         assert len(peer.predicted[0].points) == 8  # no delay steps: the plan from the measured state
-    finally:
-        executor.shutdown()
-        node.destroy_node()
-        peer.node.destroy_node()
 
 
 def test_stale_state_stops_commands(context: object, model_file: Path) -> None:
-    node = make_node(context, model_file, state_timeout=0.2, diagnostics_period=0.2)
-    peer = Peer(context)
-    executor = SingleThreadedExecutor(context=context)
-    executor.add_node(node)
-    executor.add_node(peer.node)
-    try:
+    with node_and_peer(context, model_file, state_timeout=0.2, diagnostics_period=0.2) as (node, peer, executor):
         wait_for_connection(executor, peer, node)
         peer.publish_state(age_s=1.0)  # a state from a second ago: stale, not commanded on
         spin_until(executor, lambda: False, 0.5)
@@ -158,28 +153,16 @@ def test_stale_state_stops_commands(context: object, model_file: Path) -> None:
         peer.publish_state(position=[float("nan"), 1.3, 1.1, 1.1, 0.0])  # a NaN state is rejected
         spin_until(executor, lambda: False, 0.3)
         assert len(peer.commands) == 1 and node._rejected == 1
-    finally:
-        executor.shutdown()
-        node.destroy_node()
-        peer.node.destroy_node()
 
 
 def test_pid_baseline_mode_commands_without_a_model(context: object, model_file: Path) -> None:
-    node = make_node(context, model_file, controller="pid", model_path="/nonexistent/not-needed.npz")
-    peer = Peer(context)
-    executor = SingleThreadedExecutor(context=context)
-    executor.add_node(node)
-    executor.add_node(peer.node)
-    try:
+    pid = {"controller": "pid", "model_path": "/nonexistent/not-needed.npz"}
+    with node_and_peer(context, model_file, **pid) as (node, peer, executor):
         wait_for_connection(executor, peer, node)
         peer.publish_state()
         assert spin_until(executor, lambda: bool(peer.commands) and bool(peer.status), 5.0)
         assert len(peer.commands[0]) == 4 and peer.commands[0][1] > 0  # pushes D up towards its target
         assert {kv.key: kv.value for kv in peer.status[0].values}["solver"] == "pid"
-    finally:
-        executor.shutdown()
-        node.destroy_node()
-        peer.node.destroy_node()
 
 
 @pytest.mark.parametrize(("params", "match"), [

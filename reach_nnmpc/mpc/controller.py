@@ -44,7 +44,7 @@ import numpy.typing as npt
 
 from reach_nnmpc.mpc.adaptation import AdaptationInput, WeightAdaptation
 from reach_nnmpc.mpc.config import MPCConfig
-from reach_nnmpc.mpc.problem import MPCProblem, StepModel, Weights
+from reach_nnmpc.mpc.problem import MPCProblem, StepModel, Weights, finite_vector
 from reach_nnmpc.mpc.solvers import Solver, SolverResult, make_solver
 
 FloatArray = npt.NDArray[np.float64]
@@ -118,7 +118,7 @@ class NNMPC:
 
     def set_last_command(self, u: npt.ArrayLike) -> None:
         """Tell the controller what was actually applied (e.g. after clamping), for Δu and the hold fallback."""
-        self.last_u = _finite(u, self.config.n_joints, "last command")
+        self.last_u = finite_vector(u, self.config.n_joints, "last command")
         if self._sent:
             self._sent[-1] = self.last_u.copy()
 
@@ -143,10 +143,10 @@ class NNMPC:
         t_start = time.perf_counter()
         cfg = self.config
         n, horizon = cfg.n_joints, cfg.horizon
-        q_arr = _finite(q, n, "q")
-        dq_arr = _finite(dq, n, "dq")
-        r_arr = _finite(r_q, n, "r_q")
-        rdq_arr = np.zeros(n) if r_dq is None else _finite(r_dq, n, "r_dq")
+        q_arr = finite_vector(q, n, "q")
+        dq_arr = finite_vector(dq, n, "dq")
+        r_arr = finite_vector(r_q, n, "r_q")
+        rdq_arr = np.zeros(n) if r_dq is None else finite_vector(r_dq, n, "r_dq")
         if now is not None and not np.isfinite(now):
             raise ValueError(f"now must be finite, got {now!r}")
         # clock and integral
@@ -253,12 +253,3 @@ class NNMPC:
         self._plan_age = cfg.horizon
         hold = np.clip(self.last_u, cfg.array("u_min"), cfg.array("u_max"))
         return np.tile(hold, (cfg.horizon, 1)), "hold"
-
-
-def _finite(a: npt.ArrayLike, size: int, name: str) -> FloatArray:
-    arr = np.asarray(a, dtype=np.float64).reshape(-1)
-    if arr.shape != (size,):
-        raise ValueError(f"{name}: expected {size} values, got {arr.size}")
-    if not np.all(np.isfinite(arr)):
-        raise ValueError(f"{name}: contains NaN or inf: {arr.tolist()}")
-    return arr

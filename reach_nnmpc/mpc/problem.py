@@ -141,12 +141,12 @@ class MPCProblem:
         """``bias`` (2n,): an additive correction of every predicted step, x_{k+1} = step(x_k, u_k) + bias
         (the controller's optional model-error correction; zero by default)."""
         n = self.n_joints
-        self.x0 = _vec(x0, 2 * n, "x0")
-        self.r_q = _vec(r_q, n, "r_q")
-        self.r_dq = np.zeros(n) if r_dq is None else _vec(r_dq, n, "r_dq")
-        self.u_prev = np.zeros(n) if u_prev is None else _vec(u_prev, n, "u_prev")
-        self.integral = np.zeros(n) if integral is None else _vec(integral, n, "integral")
-        self.bias = np.zeros(2 * n) if bias is None else _vec(bias, 2 * n, "bias")
+        self.x0 = finite_vector(x0, 2 * n, "x0")
+        self.r_q = finite_vector(r_q, n, "r_q")
+        self.r_dq = np.zeros(n) if r_dq is None else finite_vector(r_dq, n, "r_dq")
+        self.u_prev = np.zeros(n) if u_prev is None else finite_vector(u_prev, n, "u_prev")
+        self.integral = np.zeros(n) if integral is None else finite_vector(integral, n, "integral")
+        self.bias = np.zeros(2 * n) if bias is None else finite_vector(bias, 2 * n, "bias")
         if weights is not None:
             self.weights = weights
         self.nfev = 0
@@ -275,7 +275,8 @@ class MPCProblem:
         return self.evaluate_with_derivatives(v)[2]
 
 
-def _vec(a: npt.ArrayLike, size: int, name: str) -> FloatArray:
+def finite_vector(a: npt.ArrayLike, size: int, name: str) -> FloatArray:
+    """``a`` as a float64 vector of ``size`` finite values, or a ValueError naming it."""
     arr = np.asarray(a, dtype=np.float64).reshape(-1)
     if arr.shape != (size,):
         raise ValueError(f"{name}: expected {size} values, got {arr.shape[0]}")
