@@ -23,7 +23,7 @@
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-zstandard</exec_depend>
   <!-- Not in rosdep on Noble; installed with pip on the vehicle (README, "Installing on the vehicle"). -->
-  <!-- python3-torch-pip, python3-nlopt-pip, python3-mcap-pip, python3-mujoco-pip -->
+  <!-- python3-torch-pip, python3-nlopt-pip, python3-numba-pip, python3-mcap-pip, python3-mujoco-pip -->
 
   <test_depend>python3-pytest</test_depend>
   <test_depend>python3-hypothesis</test_depend>

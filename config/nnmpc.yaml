@@ -19,6 +19,11 @@
     xtol: 0.001
     blocks: [1, 2, 4]               # move blocking (sum = horizon); [] = MPCConfig default
     model_correction: 0.5           # offset-free velocity correction, 0 = off (not in the paper)
+    torque_integral_gain: [0.0, 0.0, 60.0, 20.0]  # N·m/(rad·s): pushes a joint resting off target through its
+                                    # static friction (not in the paper; 0 = off), unknown to the model
+    torque_integral_limit: [2.0, 2.0, 2.0, 0.4]   # N·m
+    torque_integral_deadband: 0.005 # rad: no push closer than this to the target (stick-slip hunting)
+    torque_integral_speed: 0.05     # rad/s: only a joint at rest is pushed
     delay_steps: 1                  # command delay compensated [periods]: 1 = driver command_sync: cycle (default),
                                     # 0 = command_sync: immediate
     controller: nnmpc               # nnmpc | pid (the baseline, mpc/pid.py; no model needed)

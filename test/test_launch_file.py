@@ -115,3 +115,20 @@ def test_parameter_overrides_name_parameters_of_the_config_files() -> None:
         [section] = config.values()
         known = set(section["ros__parameters"])
         assert set(overrides) <= known, f"{config_file}: unknown parameters {set(overrides) - known}"
+
+
+def test_nnmpc_yaml_repeats_the_mpc_defaults() -> None:
+    """config/nnmpc.yaml says its values are MPCConfig's defaults; a stale copy would silently re-tune the arm."""
+    import yaml
+
+    from reach_nnmpc.mpc.config import MPCConfig
+
+    [section] = yaml.safe_load((ROOT / "config" / "nnmpc.yaml").read_text()).values()
+    params = section["ros__parameters"]
+    defaults = MPCConfig().as_dict()
+    shared = [k for k in params if k in defaults and params[k] not in ([], "")]
+    assert {"q1", "r", "max_evals", "torque_integral_gain", "delay_steps"} <= set(shared)
+    for key in shared:
+        expected = defaults[key]
+        value = tuple(params[key]) if isinstance(params[key], list) else params[key]
+        assert value == expected, f"nnmpc.yaml {key}: {value} != MPCConfig {expected}"

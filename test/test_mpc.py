@@ -115,6 +115,36 @@ def test_gradient_and_jacobian_match_finite_differences(activation: str, blocks:
         np.testing.assert_allclose(jac, jac_fd, atol=1e-7)
 
 
+@pytest.mark.parametrize("blocks", [None, (1, 2, 4)])
+def test_compiled_kernel_matches_the_numpy_rollout(blocks: tuple[int, ...] | None) -> None:
+    model = make_model(5)
+    compiled = loaded_problem(model, MPCConfig(blocks=blocks))
+    plain = loaded_problem(model, MPCConfig(blocks=blocks))
+    plain._kernel = None  # the numpy path (FastMLP.rollout_plan + _terms)
+    assert compiled._kernel is not None
+    rng = np.random.default_rng(7)
+    bias = rng.normal(0, 0.01, 8)
+    for problem in (compiled, plain):
+        problem.set_state(X0, R1, [0.1, 0.0, 0.0, -0.1], u_prev=[0.5, 1.0, 0.0, 0.1], integral=[0.1, 0.2, -0.1, 0.05],
+                          weights=Weights.from_config(problem.config).scaled(q1=2.0, r=[1, 2, 3, 4]),
+                          bias=bias)
+    for _ in range(20):
+        v = rng.uniform(-1, 1, compiled.n_vars)
+        a, b = compiled.evaluate(v), plain.evaluate(v)
+        np.testing.assert_allclose(a.states, b.states, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(a.margins, b.margins, rtol=0, atol=1e-12)
+        assert a.cost == pytest.approx(b.cost, rel=1e-12)
+
+
+def test_only_relu_models_are_compiled() -> None:
+    from reach_nnmpc.mpc.kernel import PlanKernel, compilable
+
+    assert compilable(make_model()) and not compilable(make_model(activation="tanh"))
+    assert MPCProblem(make_model(activation="tanh"), MPCConfig())._kernel is None
+    with pytest.raises(ValueError, match="ReLU"):
+        PlanKernel(make_model(activation="tanh"), 7)
+
+
 def test_one_rollout_per_point_is_cached() -> None:
     problem = loaded_problem(make_model())
     v = np.zeros(problem.n_vars)
@@ -329,6 +359,38 @@ def test_integral_state_accumulates_resets_and_is_clamped() -> None:
     np.testing.assert_allclose(ctl.integral, 0.05 * (R1 + 0.1 - q))
     ctl.reset()
     assert np.all(ctl.integral == 0) and ctl.last_result is None
+
+
+def test_torque_offset_integrates_only_for_a_joint_resting_near_its_reference() -> None:
+    cfg = MPCConfig(solver="slsqp", torque_integral_gain=(10.0, 20.0, 30.0, 40.0), integral_window=0.1,
+                    torque_integral_deadband=0.005, torque_integral_speed=0.05,
+                    torque_integral_limit=(1.0, 1.0, 1.0, 0.03))
+    ctl = NNMPC(make_model(), cfg)
+    r = R1
+    # E rests 0.02 short of r: integrates; D rests inside the dead band; C moves; B is 0.2 away (outside the window)
+    q = r - np.array([0.02, 0.004, 0.02, 0.2])
+    dq = np.array([0.0, 0.0, 0.1, 0.0])
+    ctl.solve(q, dq, r, now=0.0)
+    np.testing.assert_allclose(ctl.torque_offset, [10.0 * 0.02 * 0.05, 0.0, 0.0, 0.0])
+    ctl.solve(q, dq, r, now=0.05)
+    np.testing.assert_allclose(ctl.torque_offset, [2 * 10.0 * 0.02 * 0.05, 0.0, 0.0, 0.0])
+    # the command is the plan's first step plus the offset, clipped to the torque bounds
+    res = ctl.solve(q, dq, r, now=0.1)
+    assert res.torque_offset is not None
+    np.testing.assert_allclose(res.u, np.clip(res.plan[0] + res.torque_offset, cfg.u_min, cfg.u_max))
+    np.testing.assert_allclose(ctl.last_u, res.plan[0])  # the model is told the plan, not the offset
+    # the replay hook: a recorded command has the offset in it
+    ctl.set_last_command(res.u)
+    np.testing.assert_allclose(ctl.last_u, res.u - res.torque_offset)
+    # B resting 0.02 past its reference: negative, and clamped at its limit
+    q_b = r + np.array([0.0, 0.0, 0.0, 0.02])
+    for k in range(20):
+        ctl.solve(q_b, np.zeros(4), r, now=0.15 + 0.05 * k)
+    assert ctl.torque_offset[3] == pytest.approx(-0.03)
+    ctl.solve(q_b, np.zeros(4), r + 0.1, now=1.5)  # a new reference starts from zero
+    assert np.all(ctl.torque_offset[:3] == 0.0)
+    ctl.reset()
+    assert np.all(ctl.torque_offset == 0.0)
 
 
 def test_model_joint_and_dt_mismatch_rejected() -> None:

@@ -114,7 +114,10 @@ def test_node_commands_on_a_state(context: object, model_file: Path) -> None:
         assert len(command) == 4 and all(np.isfinite(command))
         assert all(-6.0 <= u <= 6.0 for u in command[:3]) and -0.55 <= command[3] <= 0.55
         keys = {kv.key for kv in peer.status[0].values}
-        assert {"solve_ms", "nfev", "cost", "max_violation", "fallbacks", "solver"} <= keys
+        assert {"solve_ms", "nfev", "cost", "max_violation", "fallbacks", "solver", "now", "evals", "integral",
+                "torque_offset", "bias"} <= keys
+        values = {kv.key: kv.value for kv in peer.status[0].values}
+        assert len(values["torque_offset"].split(",")) == 4 and float(values["now"]) > 0
         traj = peer.predicted[0]
         # from the measured state: 1 delay step (the committed command, by default) + the plan's 7 steps + its start
         assert node.config.delay_steps == 1

@@ -30,6 +30,7 @@ from reach_nnmpc.model.fast import FastMLP
 from reach_nnmpc.model.modelfile import load_model, save_model
 from reach_nnmpc.recording.reader import BagReader
 from reach_nnmpc.recording.replay_check import (
+    MEMORY_KEYS,
     RECONSTRUCTED_ATOL,
     DriverReplayReport,
     replay_controller,
@@ -153,9 +154,30 @@ def test_controller_commands_as_recorded(name: str) -> None:
     report = replay_controller(DATA / name, DATA / "model.npz")
     assert report.ok, report.format()
     assert report.solves_compared >= 30
-    assert report.tolerance == RECONSTRUCTED_ATOL or report.mode == "exact"
+    # nnmpc_node records each solve's clock, evaluation count and memory: the replay is exact (1e-6 N·m, none
+    # allowed beyond), even when the recording starts after the first solves
+    assert report.mode == "exact" and report.allowed_outliers == 0.0, report.format()
     diffs = np.array([s["max_diff"] for s in report.solves[1:]])
-    assert np.median(diffs) < 1e-3, report.format()
+    assert np.max(diffs) <= 1e-6, report.format()
+
+
+def test_controller_replay_without_the_recorded_memory_is_reconstructed(tmp_path: Path) -> None:
+    """An older recording (no 'now' / 'evals' / memory keys in the status) is still replayed, within the measured
+    reconstruction tolerance."""
+    from diagnostic_msgs.msg import DiagnosticStatus
+    from rclpy.serialization import deserialize_message, serialize_message
+
+    def edit(topic: str, index: int, data: bytes) -> bytes:
+        if topic != "/nnmpc_node/status":
+            return data
+        status = deserialize_message(data, DiagnosticStatus)
+        status.values = [kv for kv in status.values if kv.key not in ("now", "evals", *MEMORY_KEYS)]
+        return serialize_message(status)
+
+    _copy_bag(DATA / "wrench", tmp_path / "old", edit)
+    report = replay_controller(tmp_path / "old", DATA / "model.npz")
+    assert report.mode == "reconstructed" and report.tolerance == RECONSTRUCTED_ATOL, report.format()
+    assert report.solves_compared >= 30
 
 
 def test_mutation_changed_model_is_reported(tmp_path: Path) -> None:

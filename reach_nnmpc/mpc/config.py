@@ -102,6 +102,20 @@ class MPCConfig:
     correction_limit: tuple[float, float] = (0.0, 0.1)
     """Per-step limits of the correction on (q, q̇) [rad, rad/s]; 0 switches that part off. By default only the
     velocity is corrected: the measured velocity lags, the position's one-step error is mostly that lag."""
+    torque_integral_gain: tuple[float, ...] = (0.0, 0.0, 60.0, 20.0)
+    """K_i [N·m/(rad·s)] of the torque-offset integrator (not in the paper; 0 = off for that joint): a joint that
+    rests outside ``torque_integral_deadband`` of its reference but inside ``integral_window``, slower than
+    ``torque_integral_speed``, gets τ_d += K_i·(r − q)·Δt added to the command, τ_d = 0 at a new reference,
+    |τ_d| ≤ ``torque_integral_limit``. The model is not told about τ_d (controller.py): it is the estimate of an input
+    disturbance — the static friction and current dead-band a resting joint must be pushed through, which the
+    model, trained on the unloaded arm, sees as a dead zone where torque does nothing — so the MPC cannot cancel it."""
+    torque_integral_deadband: float = 0.005
+    """[rad] no integration closer than this to the reference: a joint resting there is where it should be, and
+    pushing it on would make it break away and stick on the other side (stick-slip hunting)."""
+    torque_integral_speed: float = 0.05
+    """[rad/s] no integration while the joint moves faster than this: the offset is for a joint at rest."""
+    torque_integral_limit: tuple[float, ...] = (2.0, 2.0, 2.0, 0.4)
+    """[N·m] per joint, |τ_d| ≤ this."""
     delay_steps: int = 1
     """Command delay in control periods that the controller compensates (controller.py). 1 = the driver's default
     ``command_sync: cycle``: the command computed from the state of cycle k is sent at the start of cycle k+1 and
@@ -125,7 +139,8 @@ class MPCConfig:
         if not isinstance(self.horizon, int) or isinstance(self.horizon, bool) or not 1 <= self.horizon <= 50:
             raise MPCConfigError(f"horizon must be an integer in 1..50, got {self.horizon!r}")
         _positive("dt", self.dt)
-        for name in ("q1", "q2", "r", "p", "u_min", "u_max", "q_min", "q_max"):
+        for name in ("q1", "q2", "r", "p", "u_min", "u_max", "q_min", "q_max", "torque_integral_gain",
+                     "torque_integral_limit"):
             values = getattr(self, name)
             if isinstance(values, str | bytes) or not isinstance(values, Sequence):
                 raise MPCConfigError(f"{name} must be a list of {n} numbers, got {values!r}")
@@ -135,7 +150,7 @@ class MPCConfig:
                 if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
                     raise MPCConfigError(f"{name} must hold finite numbers, got {values!r}")
             object.__setattr__(self, name, tuple(float(v) for v in values))
-        for name in ("q1", "q2", "r", "p"):
+        for name in ("q1", "q2", "r", "p", "torque_integral_gain", "torque_integral_limit"):
             if any(v < 0 for v in getattr(self, name)):
                 raise MPCConfigError(f"weights must be >= 0: {name} = {getattr(self, name)}")
         for j, (lo, hi) in enumerate(zip(self.u_min, self.u_max, strict=True)):
@@ -147,6 +162,8 @@ class MPCConfig:
         _nonnegative("limit_margin", self.limit_margin)
         _positive("integral_limit", self.integral_limit)
         _positive("integral_window", self.integral_window)
+        _nonnegative("torque_integral_deadband", self.torque_integral_deadband)
+        _positive("torque_integral_speed", self.torque_integral_speed)
         if not (isinstance(self.model_correction, int | float) and 0.0 <= self.model_correction <= 1.0):
             raise MPCConfigError(f"model_correction must be in [0, 1], got {self.model_correction!r}")
         if len(self.correction_limit) != 2 or any(not (math.isfinite(c) and c >= 0) for c in self.correction_limit):

@@ -7,6 +7,15 @@ Per ``solve(q, dq, r_q, r_dq=None, now=None)``:
    [0, 2·dt], or dt when ``now`` is None), only for joints within ``integral_window`` of the reference and clamped
    to ±integral_limit (anti-windup), and reset to zero when the reference changes (the paper's sum starts at t0,
    the time the reference was set).
+   The torque offset τ_d (``MPCConfig.torque_integral_gain``; not in the paper) advances too: τ_d += K_i·(r − q)·Δt
+   for joints at rest (|q̇| < ``torque_integral_speed``) between ``torque_integral_deadband`` and
+   ``integral_window`` of the reference, clamped to ±``torque_integral_limit``, reset with the reference. Why:
+   the shipped model, trained on the unloaded arm, has learned the wrist's and elbow's static friction as a dead
+   zone where torque does nothing, so near the target the MPC sees no benefit in a small torque change and the
+   paper's integral term — which acts only through that model — takes seconds to build enough cost to jump the
+   dead zone (a joint stuck 2–3 % off target, issue 5). τ_d is an input-disturbance estimate: it is added to the
+   command after the solve and the model is not told (``last_u``, Δu and the committed commands are the plan's),
+   so the MPC does not cancel it.
 3. Delay compensation (``delay_steps`` = d, 1 by default: the driver's ``command_sync: cycle`` applies the command
    computed from the state of cycle k over [t_(k+1), t_(k+2)]): the commands already committed — the last d
    commands sent, oldest first; for d = 1 the last command, which the arm applies during the coming period — are
@@ -24,7 +33,8 @@ Per ``solve(q, dq, r_q, r_dq=None, now=None)``:
    command held over the horizon). With ``warm_start_candidates`` the solver starts from the best (feasible, then
    cheapest) of that, the last command held, zero torque and the mirrored shift (a braking plan): four rollouts,
    ~0.4 ms, which saves the derivative-free solver from crawling out of a stale plan when the arm must brake.
-6. The solver runs within its budgets and returns the best feasible point it saw.
+6. The solver runs within its budgets and returns the best feasible point it saw. The command is
+   ``clip(plan[0] + τ_d, u_min, u_max)``.
 7. Safe fallback when it returns no feasible point, raises, or produces a non-finite command: the previous plan
    shifted (if one exists, is younger than the horizon and still satisfies the joint limits from the measured
    state) — ``fallback="shifted_plan"``; otherwise hold: repeat the last applied command (Δu = 0) —
@@ -66,9 +76,13 @@ class MPCResult:
     """The solver's status (converged, max_evals, max_time, roundoff, failed, error)."""
     fallback: str | None = None
     """None, ``shifted_plan`` or ``hold``."""
+    solver_evals: int = 0
+    """The solver's own objective calls (``SolverResult.evaluations``)."""
     fallback_reason: str | None = None
     weights: Weights | None = None
     integral: FloatArray | None = None
+    torque_offset: FloatArray | None = None
+    """τ_d, the torque-offset integrator's part of ``u`` (``u`` = clip(plan[0] + τ_d))."""
     delay_states: FloatArray | None = None
     """x_k (measured) … x̂_(k+d): the states through the committed commands ((d+1) × 2n; one row when d = 0)."""
     committed: FloatArray | None = None
@@ -101,6 +115,8 @@ class NNMPC:
         n = self.config.n_joints
         self.integral: FloatArray = np.zeros(n)
         self.last_u: FloatArray = np.zeros(n)
+        self.torque_offset: FloatArray = np.zeros(n)
+        """τ_d, the torque-offset integrator's output [N·m] (added to the command, unknown to the model)."""
         self._sent: list[FloatArray] = []  # the last delay_steps commands returned, oldest first
         self._plan: FloatArray | None = None
         self._plan_age = 0
@@ -118,7 +134,7 @@ class NNMPC:
 
     def set_last_command(self, u: npt.ArrayLike) -> None:
         """Tell the controller what was actually applied (e.g. after clamping), for Δu and the hold fallback."""
-        self.last_u = finite_vector(u, self.config.n_joints, "last command")
+        self.last_u = finite_vector(u, self.config.n_joints, "last command") - self.torque_offset
         if self._sent:
             self._sent[-1] = self.last_u.copy()
 
@@ -158,10 +174,12 @@ class NNMPC:
         if self._last_ref is not None and cfg.reset_integral_on_new_reference and \
                 np.any(np.abs(r_arr - self._last_ref) > 1e-9):
             self.integral = np.zeros(n)
+            self.torque_offset = np.zeros(n)
         self._last_ref = r_arr
         err = r_arr - q_arr
         err = np.where(np.abs(err) < cfg.integral_window, err, 0.0)
         self.integral = np.clip(self.integral + dt_eff * err, -cfg.integral_limit, cfg.integral_limit)
+        self._advance_torque_offset(r_arr - q_arr, dq_arr, dt_eff)
         # weights
         weights = self.base_weights
         if self.adaptation is not None:
@@ -222,13 +240,24 @@ class NNMPC:
             self._last_prediction = evaluation.states[1].copy()
         self.solves += 1
         out = MPCResult(
-            u=u, plan=plan, predicted=evaluation.states, cost=evaluation.cost, nfev=problem.nfev,
+            u=np.clip(u + self.torque_offset, cfg.array("u_min"), cfg.array("u_max")), plan=plan,
+            predicted=evaluation.states, cost=evaluation.cost, nfev=problem.nfev,
             solve_ms=(time.perf_counter() - t_start) * 1000.0, max_violation=evaluation.max_violation,
-            status=result.status, fallback=fallback, fallback_reason=reason if reason is None else
-            (f"{reason}: {result.message}" if result.message else reason),
-            weights=weights, integral=self.integral.copy(), delay_states=delay_states, committed=committed)
+            status=result.status, fallback=fallback, solver_evals=result.evaluations,
+            fallback_reason=reason if reason is None else (f"{reason}: {result.message}" if result.message else reason),
+            weights=weights, integral=self.integral.copy(), torque_offset=self.torque_offset.copy(),
+            delay_states=delay_states, committed=committed)
         self.last_result = out
         return out
+
+    def _advance_torque_offset(self, err: FloatArray, dq: FloatArray, dt: float) -> None:
+        """τ_d += K_i·e·Δt for the joints at rest near (not at) their reference; clamped (MPCConfig)."""
+        cfg = self.config
+        resting = (np.abs(err) > cfg.torque_integral_deadband) & (np.abs(err) < cfg.integral_window) & \
+            (np.abs(dq) < cfg.torque_integral_speed)
+        limit = cfg.array("torque_integral_limit")
+        step = cfg.array("torque_integral_gain") * np.where(resting, err, 0.0) * dt
+        self.torque_offset = np.clip(self.torque_offset + step, -limit, limit)
 
     def best_start(self, problem: MPCProblem, v_shifted: FloatArray) -> FloatArray:
         """The best of a few cheap starts (one rollout each): the shifted plan, the last command held, zero torque,

@@ -44,6 +44,10 @@ class SolverResult:
     nfev: int
     status: str
     message: str = ""
+    evaluations: int = 0
+    """The solver's own objective calls (``nfev`` also counts the warm-start and cached rollouts): COBYLA re-run
+    with ``max_evals`` = this and no clock retraces the same path — how a replay reproduces a solve the wall-time
+    budget cut."""
 
     @property
     def feasible(self) -> bool:
@@ -65,6 +69,7 @@ class _Tracker:
 
     def __init__(self, tol: float, budget_s: float) -> None:
         self.tol = tol
+        self.calls = 0
         self.deadline = time.perf_counter() + budget_s
         self.best_v: FloatArray | None = None
         self.best_cost = float("inf")
@@ -80,9 +85,9 @@ class _Tracker:
     def result(self, problem: MPCProblem, status: str, message: str = "") -> SolverResult:
         if self.best_v is None:
             return SolverResult(None, float("inf"), self.least_violation, problem.nfev, status,
-                                message or "no feasible point evaluated")
+                                message or "no feasible point evaluated", self.calls)
         violation = problem.evaluate(self.best_v).max_violation
-        return SolverResult(self.best_v, self.best_cost, violation, problem.nfev, status, message)
+        return SolverResult(self.best_v, self.best_cost, violation, problem.nfev, status, message, self.calls)
 
 
 _NLOPT_STATUS = {
@@ -116,17 +121,22 @@ class CobylaSolver:
         opt.set_upper_bounds(np.ones(n))
 
         def objective(x: FloatArray, grad: FloatArray) -> float:
+            tracker.calls += 1
             evaluation = problem.evaluate(x)
             tracker.see(x, evaluation)
             return evaluation.cost if np.isfinite(evaluation.cost) else 1e30
 
+        # COBYLA's cost per iteration grows with the number of constraints, so it sees the 2·N·n joint-limit
+        # margins folded into 2·n: per joint and side, the smallest margin over the horizon (the same feasible set;
+        # the fold is piecewise linear, which COBYLA's linear models follow well enough near an active limit).
+        shape = (2, problem.horizon, problem.n_joints)
+
         def constraints(result: FloatArray, x: FloatArray, grad: FloatArray) -> None:
-            margins = problem.evaluate(x).margins
-            result[:] = np.where(np.isfinite(margins), -margins, 1e30)
+            worst = problem.evaluate(x).margins.reshape(shape).min(axis=1).ravel()
+            result[:] = np.where(np.isfinite(worst), -worst, 1e30)
 
         opt.set_min_objective(objective)
-        n_margins = 2 * problem.horizon * problem.n_joints
-        opt.add_inequality_mconstraint(constraints, np.full(n_margins, cfg.constraint_tol))
+        opt.add_inequality_mconstraint(constraints, np.full(2 * problem.n_joints, cfg.constraint_tol))
         opt.set_initial_step(np.full(n, cfg.rhobeg))
         opt.set_xtol_rel(cfg.xtol)
         opt.set_xtol_abs(np.full(n, cfg.xtol))
@@ -166,6 +176,7 @@ class SlsqpSolver:
         def fun(v: FloatArray) -> tuple[float, FloatArray]:
             if self.timed and time.perf_counter() > tracker.deadline:
                 raise _OutOfTimeError
+            tracker.calls += 1
             evaluation, grad, _ = problem.evaluate_with_derivatives(v)
             tracker.see(v, evaluation)
             if not np.isfinite(evaluation.cost):

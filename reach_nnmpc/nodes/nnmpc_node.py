@@ -10,6 +10,8 @@ Parameters                                     Topics
   solver          cobyla | slsqp
   max_evals       110           max_solve_ms  18.0        rhobeg 0.1        xtol 1e-3
   blocks          [] (= MPCConfig's move blocking, [1, 2, 4])      model_correction 0.5
+  torque_integral_gain, torque_integral_limit   per-joint lists (the torque-offset integrator, mpc/controller.py)
+  torque_integral_deadband 0.005 rad            torque_integral_speed 0.05 rad/s
   delay_steps     1             command delay compensated, in periods: 1 = the driver's ``command_sync: cycle``
                                 (the default), 0 = ``command_sync: immediate``
   adaptation      false         (the on-line weight law of mpc/adaptation.py)
@@ -60,7 +62,7 @@ from reach_nnmpc.mpc.problem import StepModel
 from reach_nnmpc.nodes.params import ParameterError, declare_and_get
 from reach_nnmpc.nodes.runner import run_node
 
-PER_JOINT = ("q1", "q2", "r", "p", "u_min", "u_max")
+PER_JOINT = ("q1", "q2", "r", "p", "u_min", "u_max", "torque_integral_gain", "torque_integral_limit")
 
 
 def default_model_path() -> Path:
@@ -78,6 +80,7 @@ def build_config(p: dict[str, Any]) -> MPCConfig:
         "joints": tuple(p["joints"]), "horizon": p["horizon"], "dt": p["dt"], "solver": p["solver"],
         "max_evals": p["max_evals"], "max_solve_ms": p["max_solve_ms"], "rhobeg": p["rhobeg"], "xtol": p["xtol"],
         "model_correction": p["model_correction"], "delay_steps": p["delay_steps"],
+        "torque_integral_deadband": p["torque_integral_deadband"], "torque_integral_speed": p["torque_integral_speed"],
     }
     if p["blocks"]:
         changes["blocks"] = tuple(p["blocks"])
@@ -121,6 +124,8 @@ class NNMPCNode(Node):
             "blocks": Parameter.Type.INTEGER_ARRAY,
             "model_correction": MPCConfig().model_correction,
             "delay_steps": MPCConfig().delay_steps,
+            "torque_integral_deadband": MPCConfig().torque_integral_deadband,
+            "torque_integral_speed": MPCConfig().torque_integral_speed,
             "adaptation": False,
             "controller": "nnmpc",
             "state_timeout": 0.25,
@@ -159,6 +164,7 @@ class NNMPCNode(Node):
         self.state_timeout = float(p["state_timeout"])
         self._last_stamp: tuple[int, int] | None = None
         self._last_rx: float | None = None
+        self._last_now = 0.0  # the clock of the last solve (status key "now")
         self._stale_skipped = 0
         self._rejected = 0
         self._window: list[MPCResult] = []
@@ -232,6 +238,7 @@ class NNMPCNode(Node):
 
     def _solve(self, q: np.ndarray, dq: np.ndarray, now: float) -> MPCResult:
         assert self.reference is not None
+        self._last_now = now
         if self.pid is None:
             return self.controller.solve(q, dq, self.reference, self.reference_velocity, now=now)
         start = time.perf_counter()
@@ -251,9 +258,19 @@ class NNMPCNode(Node):
             "max_violation": f"{res.max_violation:.3g}", "fallbacks": str(self.controller.fallback_count),
             "solver": self.config.solver if self.pid is None else "pid", "status": res.status,
             "fallback": res.fallback or "",
-            # the configuration a replay needs to pose the same problem (reach-nnmpc replay --controller)
+            # the configuration a replay needs to pose the same problem (reach-nnmpc replay --controller), the
+            # clock the solve was given (the integrators' Δt) and the solver's evaluation count (a solve cut by the
+            # wall clock is re-run with that budget): with them the replay is exact
             "horizon": str(self.config.horizon), "delay_steps": str(self.config.delay_steps),
+            "now": repr(self._last_now), "evals": str(res.solver_evals),
         }
+        if self.pid is None:
+            # the controller's memory after this solve, at full precision: a replay of a recording that starts
+            # mid-run restores it instead of guessing (reach_nnmpc/recording/replay_check.py)
+            memory = {"integral": self.controller.integral, "torque_offset": self.controller.torque_offset,
+                      "bias": self.controller.bias}
+            for key, vector in memory.items():
+                values[key] = ",".join(repr(float(x)) for x in vector)
         if self.controller.adaptation is not None and self.controller.adaptation.gain.size:
             values["adaptation_gain"] = ",".join(f"{g:.3f}" for g in self.controller.adaptation.gain)
         self.status_pub.publish(DiagnosticStatus(

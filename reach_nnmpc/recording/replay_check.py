@@ -398,6 +398,7 @@ def replay_driver(
             applied_of[c] = msg
     commands = msgs[COMMAND_TOPIC]
     next_command = 0
+    carried: list[list[float]] = []  # commands that reached the driver after the write they were logged before
 
 
     # the driver
@@ -455,8 +456,10 @@ def replay_driver(
             # The valid commands published since the previous command write. Immediate mode has one per write. In
             # command_sync "cycle" a newer command replaces a pending one, but one published just before the cycle
             # may reach the driver only after it (one executor thread): of several candidates, the one the
-            # recorded applied effort shows (nearest), else the newest.
-            candidates: list[list[float]] = []
+            # recorded applied effort shows (nearest), else the newest; the candidates newer than the one applied
+            # reached the driver after this write and stay pending for the next.
+            candidates: list[list[float]] = carried
+            carried = []
             while next_command < len(commands) and commands[next_command].t < step.t:
                 msg = commands[next_command]
                 next_command += 1
@@ -474,8 +477,9 @@ def replay_driver(
                 torques, source = candidates[-1], COMMAND_TOPIC
                 if len(candidates) > 1 and applied_msg is not None:
                     recorded = _floats(applied_msg.value.data)
-                    torques = min(candidates, key=lambda v: max(abs(a - b) for a, b in zip(v, recorded,
-                                                                                           strict=False)))
+                    chosen = min(range(len(candidates)), key=lambda i: max(
+                        abs(a - b) for a, b in zip(candidates[i], recorded, strict=False)))
+                    torques, carried = candidates[chosen], candidates[chosen + 1:]
             if torques is None and applied_msg is not None:
                 torques, source = _floats(applied_msg.value.data), APPLIED_TOPIC
             if torques is None:
@@ -750,9 +754,13 @@ def replay_controller(
       counted from the driver's /driver_node/applied_effort; their integral and adaptation state are rebuilt by
       solving the states just before the first recorded solve.
 
-    Mode ``exact`` (tolerance ``COMMAND_ATOL`` = 1e-6 N·m) when the status carries ``now`` and ``evals`` and no
-    solve is missing — same model, same configuration, same inputs, the same compiled COBYLA on the same machine
-    give the same floating point. Otherwise ``reconstructed`` with a measured tolerance (see the report).
+    Mode ``exact`` (tolerance ``COMMAND_ATOL`` = 1e-6 N·m) when the status carries ``now`` and ``evals`` and either
+    no solve is missing or the status also carries the controller's memory after each solve (``MEMORY_KEYS``:
+    the integral, the torque offset and the model correction, full precision; restored before every solve, so
+    from the second recorded solve on nothing is guessed; adaptation off) — same model, same configuration,
+    same inputs, the same compiled COBYLA on the same machine give the same floating point. The previous command
+    without the torque offset is taken from the recorded plan (``~/predicted``), not recomputed as command −
+    offset, which differs in the last bit. Otherwise ``reconstructed`` with a measured tolerance (see the report).
     """
     from reach_nnmpc.model.modelfile import load_model
     from reach_nnmpc.mpc.adaptation import WeightAdaptation
@@ -825,7 +833,11 @@ def replay_controller(
     applied_t = [m.t for m in msgs[APPLIED_TOPIC]]
     before = bisect.bisect_left(applied_t, solves[0].command.t) if applied_t else 0
     report.solves_unrecorded_before = before
-    exact = before == 0 and all("now" in s.status and "evals" in s.status for s in solves)
+    # exact: every input of every compared solve is recorded — the clock and evaluation count of each solve, and
+    # either the whole run or (from the second recorded solve on) the controller memory the status carries
+    timed = all("now" in s.status and "evals" in s.status for s in solves)
+    memory = all(all(k in s.status for k in MEMORY_KEYS) for s in solves) and not adaptive
+    exact = timed and (before == 0 or memory)
     report.mode = "exact" if exact else "reconstructed"
     report.tolerance = tolerance if tolerance is not None else (COMMAND_ATOL if exact else RECONSTRUCTED_ATOL)
     report.allowed_outliers = 0.0 if exact else RECONSTRUCTED_OUTLIERS
@@ -989,6 +1001,10 @@ def _state_time(state: Any) -> float:
     return float(state.header.stamp.sec) + float(state.header.stamp.nanosec) * 1e-9
 
 
+MEMORY_KEYS = ("integral", "torque_offset", "bias")
+"""nnmpc_node status keys with the controller's state after each solve (full precision)."""
+
+
 def _restore_memory(controller: Any, previous: _Solve | None, applied: Sequence[_Msg], solve: _Solve) -> None:
     """Set the controller's memory of the previous period to what the recording shows the node had."""
     if previous is None:  # the first recorded solve after unrecorded ones: the driver's last applied command
@@ -1007,5 +1023,13 @@ def _restore_memory(controller: Any, previous: _Solve | None, applied: Sequence[
     plan = np.asarray(efforts[d:d + controller.config.horizon], dtype=float)
     if plan.shape == (controller.config.horizon, controller.config.n_joints):
         controller._plan = plan
+        # The command without the torque offset, as the node's controller held it: the plan's first step (the
+        # recorded command minus the offset would differ in the last bit, and COBYLA amplifies that).
+        controller.last_u = plan[0].copy()
+        if d:
+            controller._sent[-1] = plan[0].copy()
+    if all(k in previous.status for k in MEMORY_KEYS):
+        controller.integral, controller.torque_offset, controller.bias = (
+            np.asarray([float(v) for v in previous.status[k].split(",")], dtype=float) for k in MEMORY_KEYS)
     if len(points) > 1:
         controller._last_prediction = np.asarray(_floats(points[1].positions) + _floats(points[1].velocities))

@@ -2,10 +2,10 @@ rosbag2_bagfile_information:
   version: 9
   storage_identifier: mcap
   duration:
-    nanoseconds: 7349965195
+    nanoseconds: 7648576619
   starting_time:
-    nanoseconds_since_epoch: 1797077836592422855
-  message_count: 4182
+    nanoseconds_since_epoch: 1797080722074474000
+  message_count: 4199
   topics_with_message_count:
   - topic_metadata:
       name: /diagnostics
@@ -94,7 +94,7 @@ rosbag2_bagfile_information:
           nsec: 854775807
         avoid_ros_namespace_conventions: false
       type_description_hash: RIHS01_1025ddc6b9552d191f89ef1a8d2f60f3d373e28b283d8891ddcc974e8c55397f
-    message_count: 48
+    message_count: 46
   - topic_metadata:
       name: /driver_node/serial/rx
       type: std_msgs/msg/UInt8MultiArray
@@ -116,7 +116,7 @@ rosbag2_bagfile_information:
           nsec: 854775807
         avoid_ros_namespace_conventions: false
       type_description_hash: RIHS01_5687e861b8d307a5e48b7515467ae7a5fc2daf805bd0ce6d8e9e604bade9f385
-    message_count: 3576
+    message_count: 3591
   - topic_metadata:
       name: /driver_node/serial/tx
       type: std_msgs/msg/UInt8MultiArray
@@ -138,7 +138,7 @@ rosbag2_bagfile_information:
           nsec: 854775807
         avoid_ros_namespace_conventions: false
       type_description_hash: RIHS01_5687e861b8d307a5e48b7515467ae7a5fc2daf805bd0ce6d8e9e604bade9f385
-    message_count: 195
+    message_count: 196
   - topic_metadata:
       name: /joint_states
       type: sensor_msgs/msg/JointState
@@ -160,7 +160,7 @@ rosbag2_bagfile_information:
           nsec: 854775807
         avoid_ros_namespace_conventions: false
       type_description_hash: RIHS01_a13ee3a330e346c9d87b5aa18d24e11690752bd33a0350f11c5882bc9179260e
-    message_count: 145
+    message_count: 148
   - topic_metadata:
       name: /effort_controller/commands
       type: std_msgs/msg/Float64MultiArray
@@ -234,9 +234,9 @@ rosbag2_bagfile_information:
   files:
   - path: bag_0.mcap
     starting_time:
-      nanoseconds_since_epoch: 1797077836592422855
+      nanoseconds_since_epoch: 1797080722074474000
     duration:
-      nanoseconds: 7349965195
-    message_count: 4182
+      nanoseconds: 7648576619
+    message_count: 4199
   custom_data: null
   ros_distro: jazzy

@@ -2,10 +2,10 @@ rosbag2_bagfile_information:
   version: 9
   storage_identifier: mcap
   duration:
-    nanoseconds: 7313018196
+    nanoseconds: 7552486535
   starting_time:
-    nanoseconds_since_epoch: 1797077818422573316
-  message_count: 4420
+    nanoseconds_since_epoch: 1797080703038681663
+  message_count: 4543
   topics_with_message_count:
   - topic_metadata:
       name: /diagnostics
@@ -29,50 +29,6 @@ rosbag2_bagfile_information:
         avoid_ros_namespace_conventions: false
       type_description_hash: RIHS01_5a8a36efb05fb25070fa0fb3810290c0e6cd4862b54a8fb975a1ee8dc55a333e
     message_count: 17
-  - topic_metadata:
-      name: /driver_node/applied_effort
-      type: std_msgs/msg/Float64MultiArray
-      serialization_format: cdr
-      offered_qos_profiles:
-      - history: unknown
-        depth: 0
-        reliability: reliable
-        durability: volatile
-        deadline:
-          sec: 9223372036
-          nsec: 854775807
-        lifespan:
-          sec: 9223372036
-          nsec: 854775807
-        liveliness: automatic
-        liveliness_lease_duration:
-          sec: 9223372036
-          nsec: 854775807
-        avoid_ros_namespace_conventions: false
-      type_description_hash: RIHS01_1025ddc6b9552d191f89ef1a8d2f60f3d373e28b283d8891ddcc974e8c55397f
-    message_count: 56
-  - topic_metadata:
-      name: /joint_states
-      type: sensor_msgs/msg/JointState
-      serialization_format: cdr
-      offered_qos_profiles:
-      - history: unknown
-        depth: 0
-        reliability: reliable
-        durability: volatile
-        deadline:
-          sec: 9223372036
-          nsec: 854775807
-        lifespan:
-          sec: 9223372036
-          nsec: 854775807
-        liveliness: automatic
-        liveliness_lease_duration:
-          sec: 9223372036
-          nsec: 854775807
-        avoid_ros_namespace_conventions: false
-      type_description_hash: RIHS01_a13ee3a330e346c9d87b5aa18d24e11690752bd33a0350f11c5882bc9179260e
-    message_count: 146
   - topic_metadata:
       name: /parameter_events
       type: rcl_interfaces/msg/ParameterEvent
@@ -148,6 +104,28 @@ rosbag2_bagfile_information:
       type_description_hash: RIHS01_e28ce254ca8abc06abf92773b74602cdbf116ed34fbaf294fb9f81da9f318eac
     message_count: 15
   - topic_metadata:
+      name: /driver_node/applied_effort
+      type: std_msgs/msg/Float64MultiArray
+      serialization_format: cdr
+      offered_qos_profiles:
+      - history: unknown
+        depth: 0
+        reliability: reliable
+        durability: volatile
+        deadline:
+          sec: 9223372036
+          nsec: 854775807
+        lifespan:
+          sec: 9223372036
+          nsec: 854775807
+        liveliness: automatic
+        liveliness_lease_duration:
+          sec: 9223372036
+          nsec: 854775807
+        avoid_ros_namespace_conventions: false
+      type_description_hash: RIHS01_1025ddc6b9552d191f89ef1a8d2f60f3d373e28b283d8891ddcc974e8c55397f
+    message_count: 62
+  - topic_metadata:
       name: /driver_node/serial/rx
       type: std_msgs/msg/UInt8MultiArray
       serialization_format: cdr
@@ -168,7 +146,7 @@ rosbag2_bagfile_information:
           nsec: 854775807
         avoid_ros_namespace_conventions: false
       type_description_hash: RIHS01_5687e861b8d307a5e48b7515467ae7a5fc2daf805bd0ce6d8e9e604bade9f385
-    message_count: 3800
+    message_count: 3901
   - topic_metadata:
       name: /driver_node/serial/tx
       type: std_msgs/msg/UInt8MultiArray
@@ -190,7 +168,29 @@ rosbag2_bagfile_information:
           nsec: 854775807
         avoid_ros_namespace_conventions: false
       type_description_hash: RIHS01_5687e861b8d307a5e48b7515467ae7a5fc2daf805bd0ce6d8e9e604bade9f385
-    message_count: 203
+    message_count: 213
+  - topic_metadata:
+      name: /joint_states
+      type: sensor_msgs/msg/JointState
+      serialization_format: cdr
+      offered_qos_profiles:
+      - history: unknown
+        depth: 0
+        reliability: reliable
+        durability: volatile
+        deadline:
+          sec: 9223372036
+          nsec: 854775807
+        lifespan:
+          sec: 9223372036
+          nsec: 854775807
+        liveliness: automatic
+        liveliness_lease_duration:
+          sec: 9223372036
+          nsec: 854775807
+        avoid_ros_namespace_conventions: false
+      type_description_hash: RIHS01_a13ee3a330e346c9d87b5aa18d24e11690752bd33a0350f11c5882bc9179260e
+    message_count: 149
   - topic_metadata:
       name: /effort_controller/commands
       type: std_msgs/msg/Float64MultiArray
@@ -212,7 +212,7 @@ rosbag2_bagfile_information:
           nsec: 854775807
         avoid_ros_namespace_conventions: false
       type_description_hash: RIHS01_1025ddc6b9552d191f89ef1a8d2f60f3d373e28b283d8891ddcc974e8c55397f
-    message_count: 61
+    message_count: 62
   - topic_metadata:
       name: /nnmpc_node/predicted
       type: trajectory_msgs/msg/JointTrajectory
@@ -234,7 +234,7 @@ rosbag2_bagfile_information:
           nsec: 854775807
         avoid_ros_namespace_conventions: false
       type_description_hash: RIHS01_179b33eba59d676f6d967ac71fe35e7ca2f64b2f3928f4a018cec115e213796e
-    message_count: 61
+    message_count: 62
   - topic_metadata:
       name: /nnmpc_node/status
       type: diagnostic_msgs/msg/DiagnosticStatus
@@ -256,7 +256,7 @@ rosbag2_bagfile_information:
           nsec: 854775807
         avoid_ros_namespace_conventions: false
       type_description_hash: RIHS01_b0e3e692ea2d54a8af2f4ef1930e81556a2db55216b771f8a7d2724ed47bf0e4
-    message_count: 61
+    message_count: 62
   compression_format: ''
   compression_mode: ''
   relative_file_paths:
@@ -264,9 +264,9 @@ rosbag2_bagfile_information:
   files:
   - path: bag_0.mcap
     starting_time:
-      nanoseconds_since_epoch: 1797077818422573316
+      nanoseconds_since_epoch: 1797080703038681663
     duration:
-      nanoseconds: 7313018196
-    message_count: 4420
+      nanoseconds: 7552486535
+    message_count: 4543
   custom_data: null
   ros_distro: jazzy
