@@ -387,6 +387,10 @@ def test_torque_offset_integrates_only_for_a_joint_resting_near_its_reference() 
     for k in range(20):
         ctl.solve(q_b, np.zeros(4), r, now=0.15 + 0.05 * k)
     assert ctl.torque_offset[3] == pytest.approx(-0.03)
+    # B breaks away (moves faster than torque_integral_speed): its offset is released, E's (at rest) is kept
+    e_offset = ctl.torque_offset[0]
+    ctl.solve(q_b, np.array([0.0, 0.0, 0.0, -0.2]), r, now=1.2)
+    assert ctl.torque_offset[3] == 0.0 and ctl.torque_offset[0] == e_offset
     ctl.solve(q_b, np.zeros(4), r + 0.1, now=1.5)  # a new reference starts from zero
     assert np.all(ctl.torque_offset[:3] == 0.0)
     ctl.reset()

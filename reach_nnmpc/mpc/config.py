@@ -6,7 +6,7 @@ Defaults (tuned in the tier-2 closed loop, MuJoCo arm + the shipped model; see `
 - Weights are diagonal, one value per joint, constant unless an adaptation law changes them on line: ``q1`` position
   error [1/rad²], ``q2`` velocity error [s²/rad²], ``r`` command change [1/(N·m)²], ``p`` the integral-of-error term
   [1/(rad·s)²] (see ``problem.py`` for the exact cost). Tuned defaults Q1 = [929.5, 370.2, 304.6, 303.4], Q2 = [14.12,
-  21.76, 7.822, 12.0], R = [0.6, 1.0, 1.563, 23.03], P = [307.9, 263.0, 1333.8, 235.5], ``model_correction`` 0.5, with
+  21.76, 7.822, 12.0], R = [0.6, 1.0, 1.563, 23.03], P = [307.9, 263.0, 1333.8, 60.0], ``model_correction`` 0.5, with
   the one-period delay compensated (``delay_steps`` = 1) and the default model retrained on the excitation with fast
   torque steps. Found by random searches (log-uniform perturbations, ~150 candidates in all) in the tier-2 loop with
   the ROS loop's timing (``closed_loop.run_closed_loop`` default: the command from the state at t_k holds over
@@ -16,8 +16,18 @@ Defaults (tuned in the tier-2 closed loop, MuJoCo arm + the shipped model; see `
   Hz around the target with the searched values (6 demo runs each way, see the issue-5 note). The loop is sensitive:
   the 2 % band of a 0.5 rad step is 0.01 rad, about what Coulomb friction and the current dead-band let a joint stick
   at, so a joint that overshoots by 2–4 % may stay there for a second or more (B and E most often); rounding the
-  weights to two digits moved single settling times by ±1 s. Re-tune when the model changes. The elbow C gets the
-  largest integral weight (least damped joint), B's small torque range (±0.55 N·m) makes its Δu weight 20–40× E/D's.
+  weights to two digits moved single settling times by ±1 s. Re-tune when the model changes
+  (``bench/tune_mpc.py``). The torque-offset integrator (``torque_integral_gain`` = (0, 0, 60, 20) for E, D, C, B,
+  dead band 5 mrad, rest speed 0.05 rad/s, limits (2, 2, 2, 0.4) N·m; hand-tuned in the tier-2 loop, 6 seeds × the
+  3 cases, then confirmed by ``bench/tune_mpc.py``: none of 23 random perturbations of it and of Q1, R did better)
+  is what removed the stuck joints: without it 9 of 12 tier-2 runs reached 2 % in 3 s, with it 12 of 12 (18 of 18
+  with the unloaded step; with 12 seeds × the 3 cases and the final weights: 25 of 36 without, 36 of 36 with);
+  the same gain of 20 or 60 on E and D too gave 9 of 12. With the offset on, B's integral
+  weight P was lowered from 235.5 to 60: the paper's integral, wound up during the approach, held the wrist 1–2 %
+  past its target against the offset (ROS demo: 10 of 12 runs within 3 s at 235.5 — one miss ran beside another
+  demo —, 12 of 12 at 60; tier 2 with 12 seeds: 0 of 36 runs over 3 s either way). C's must stay high (400
+  instead of 1333.8: 23 of 36 over 3 s): the elbow C gets the largest integral weight (least damped joint). B's
+  small torque range (±0.55 N·m) makes its Δu weight 20–40× E/D's.
 - Torque bounds ``u_min`` / ``u_max`` [N·m]: ±6 N·m for E, D, C and ±0.55 N·m for B. The driver clamps at the
   current limit (``driver/joints.py``: 450 mA → 9.07 N·m for E/D/C, 85 mA → 0.60 N·m for B). The MPC keeps inside
   that clamp so that what the model is told is applied is what the arm gets (a clamped command is a model error),
@@ -33,10 +43,13 @@ Defaults (tuned in the tier-2 closed loop, MuJoCo arm + the shipped model; see `
 - Move blocking ``blocks`` = (1, 2, 4) by default: u_0 free, u_1 = u_2, u_3 = … = u_6 — 12 variables instead of 28.
   COBYLA spends n+1 evaluations on its first linear model and its step cost grows with n, so at 28 variables a
   60–120 evaluation budget barely leaves the initial simplex (median cost gap ~80% in our bench); with 12 the same
-  budget converges (see the bench figures in the report). ``max_evals`` = 110 (COBYLA median cost gap ≈ 0.007 in
-  ``reach-nnmpc bench mpc``; 90 gave 0.008–0.010), ``max_solve_ms`` = 18 (≈ 0.14 ms per evaluation here: the
-  evaluation budget binds first on an idle machine, the wall clock on a loaded one). ``blocks=None`` restores the
-  full N·n problem.
+  budget converges (see the bench figures in the report). ``max_evals`` = 110 (COBYLA median cost gap ≈ 0.008 in
+  ``reach-nnmpc bench mpc``; 160 gives 0.003 and 220 0.001, but a closer optimum of this cost made the ROS loop
+  worse — the wrist overshot and stuck 10 % past its target in 2 of 3 wrench runs — so the budget stays where the
+  weights were tuned), ``max_solve_ms`` = 18: a wall-clock guard only. A plan is evaluated in ~4 µs by the compiled
+  kernel (kernel.py) and COBYLA sees the joint limits folded into 2·n constraints (solvers.py), so a solve takes
+  ~5 ms on this machine and the evaluation budget binds first; the clock cuts solves only when the process is
+  descheduled. ``blocks=None`` restores the full N·n problem.
 - ``delay_steps`` = 1: the one-period command delay of the driver's default ``command_sync: cycle`` (the command
   computed at t_k holds over [t_(k+1), t_(k+2)]); the controller rolls the measured state forward through the
   command already committed before it plans (controller.py). 0 for ``command_sync: immediate``.
@@ -79,7 +92,7 @@ class MPCConfig:
     q1: tuple[float, ...] = (929.5, 370.2, 304.6, 303.4)
     q2: tuple[float, ...] = (14.12, 21.76, 7.822, 12.0)
     r: tuple[float, ...] = (0.6, 1.0, 1.563, 23.03)
-    p: tuple[float, ...] = (307.9, 263.0, 1333.8, 235.5)
+    p: tuple[float, ...] = (307.9, 263.0, 1333.8, 60.0)
     u_min: tuple[float, ...] = (-6.0, -6.0, -6.0, -0.55)
     u_max: tuple[float, ...] = (6.0, 6.0, 6.0, 0.55)
     q_min: tuple[float, ...] = field(default_factory=lambda: _limits("position_min"))
@@ -105,15 +118,17 @@ class MPCConfig:
     torque_integral_gain: tuple[float, ...] = (0.0, 0.0, 60.0, 20.0)
     """K_i [N·m/(rad·s)] of the torque-offset integrator (not in the paper; 0 = off for that joint): a joint that
     rests outside ``torque_integral_deadband`` of its reference but inside ``integral_window``, slower than
-    ``torque_integral_speed``, gets τ_d += K_i·(r − q)·Δt added to the command, τ_d = 0 at a new reference,
-    |τ_d| ≤ ``torque_integral_limit``. The model is not told about τ_d (controller.py): it is the estimate of an input
-    disturbance — the static friction and current dead-band a resting joint must be pushed through, which the
-    model, trained on the unloaded arm, sees as a dead zone where torque does nothing — so the MPC cannot cancel it."""
+    ``torque_integral_speed``, gets τ_d += K_i·(r − q)·Δt added to the command; τ_d = 0 at a new reference and
+    while the joint moves; |τ_d| ≤ ``torque_integral_limit``. The model is not told about τ_d (controller.py): it
+    is the estimate of an input disturbance — the static friction and current dead-band a resting joint must be
+    pushed through, which the model, trained on the unloaded arm, sees as a dead zone where torque does nothing —
+    so the MPC cannot cancel it."""
     torque_integral_deadband: float = 0.005
     """[rad] no integration closer than this to the reference: a joint resting there is where it should be, and
     pushing it on would make it break away and stick on the other side (stick-slip hunting)."""
     torque_integral_speed: float = 0.05
-    """[rad/s] no integration while the joint moves faster than this: the offset is for a joint at rest."""
+    """[rad/s] a joint moving faster than this has broken away: τ_d is reset to 0 (the offset is for a joint at
+    rest, and kept it would carry the joint past its target)."""
     torque_integral_limit: tuple[float, ...] = (2.0, 2.0, 2.0, 0.4)
     """[N·m] per joint, |τ_d| ≤ this."""
     delay_steps: int = 1

@@ -9,7 +9,8 @@ Per ``solve(q, dq, r_q, r_dq=None, now=None)``:
    the time the reference was set).
    The torque offset τ_d (``MPCConfig.torque_integral_gain``; not in the paper) advances too: τ_d += K_i·(r − q)·Δt
    for joints at rest (|q̇| < ``torque_integral_speed``) between ``torque_integral_deadband`` and
-   ``integral_window`` of the reference, clamped to ±``torque_integral_limit``, reset with the reference. Why:
+   ``integral_window`` of the reference, clamped to ±``torque_integral_limit``, reset with the reference and
+   when the joint moves faster than ``torque_integral_speed`` (it has broken away). Why:
    the shipped model, trained on the unloaded arm, has learned the wrist's and elbow's static friction as a dead
    zone where torque does nothing, so near the target the MPC sees no benefit in a small torque change and the
    paper's integral term — which acts only through that model — takes seconds to build enough cost to jump the
@@ -251,13 +252,16 @@ class NNMPC:
         return out
 
     def _advance_torque_offset(self, err: FloatArray, dq: FloatArray, dt: float) -> None:
-        """τ_d += K_i·e·Δt for the joints at rest near (not at) their reference; clamped (MPCConfig)."""
+        """τ_d += K_i·e·Δt for the joints at rest near (not at) their reference; 0 for moving joints; clamped."""
         cfg = self.config
         resting = (np.abs(err) > cfg.torque_integral_deadband) & (np.abs(err) < cfg.integral_window) & \
             (np.abs(dq) < cfg.torque_integral_speed)
         limit = cfg.array("torque_integral_limit")
         step = cfg.array("torque_integral_gain") * np.where(resting, err, 0.0) * dt
-        self.torque_offset = np.clip(self.torque_offset + step, -limit, limit)
+        # a joint that moves has broken away: the static friction τ_d pushed it through is gone, and τ_d kept
+        # would carry it past the target (in the tier-2 loop: 4 of 36 runs over 3 s when kept, 0 of 36 reset)
+        offset = np.where(np.abs(dq) >= cfg.torque_integral_speed, 0.0, self.torque_offset)
+        self.torque_offset = np.clip(offset + step, -limit, limit)
 
     def best_start(self, problem: MPCProblem, v_shifted: FloatArray) -> FloatArray:
         """The best of a few cheap starts (one rollout each): the shifted plan, the last command held, zero torque,

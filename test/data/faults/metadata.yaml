@@ -2,10 +2,10 @@ rosbag2_bagfile_information:
   version: 9
   storage_identifier: mcap
   duration:
-    nanoseconds: 7648576619
+    nanoseconds: 7498064745
   starting_time:
-    nanoseconds_since_epoch: 1797080722074474000
-  message_count: 4199
+    nanoseconds_since_epoch: 1797082164970354790
+  message_count: 4552
   topics_with_message_count:
   - topic_metadata:
       name: /diagnostics
@@ -116,7 +116,7 @@ rosbag2_bagfile_information:
           nsec: 854775807
         avoid_ros_namespace_conventions: false
       type_description_hash: RIHS01_5687e861b8d307a5e48b7515467ae7a5fc2daf805bd0ce6d8e9e604bade9f385
-    message_count: 3591
+    message_count: 3945
   - topic_metadata:
       name: /driver_node/serial/tx
       type: std_msgs/msg/UInt8MultiArray
@@ -138,7 +138,7 @@ rosbag2_bagfile_information:
           nsec: 854775807
         avoid_ros_namespace_conventions: false
       type_description_hash: RIHS01_5687e861b8d307a5e48b7515467ae7a5fc2daf805bd0ce6d8e9e604bade9f385
-    message_count: 196
+    message_count: 195
   - topic_metadata:
       name: /joint_states
       type: sensor_msgs/msg/JointState
@@ -234,9 +234,9 @@ rosbag2_bagfile_information:
   files:
   - path: bag_0.mcap
     starting_time:
-      nanoseconds_since_epoch: 1797080722074474000
+      nanoseconds_since_epoch: 1797082164970354790
     duration:
-      nanoseconds: 7648576619
-    message_count: 4199
+      nanoseconds: 7498064745
+    message_count: 4552
   custom_data: null
   ros_distro: jazzy

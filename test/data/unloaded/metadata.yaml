@@ -2,10 +2,10 @@ rosbag2_bagfile_information:
   version: 9
   storage_identifier: mcap
   duration:
-    nanoseconds: 7552486535
+    nanoseconds: 7468340205
   starting_time:
-    nanoseconds_since_epoch: 1797080703038681663
-  message_count: 4543
+    nanoseconds_since_epoch: 1797082146251293776
+  message_count: 4257
   topics_with_message_count:
   - topic_metadata:
       name: /diagnostics
@@ -124,7 +124,7 @@ rosbag2_bagfile_information:
           nsec: 854775807
         avoid_ros_namespace_conventions: false
       type_description_hash: RIHS01_1025ddc6b9552d191f89ef1a8d2f60f3d373e28b283d8891ddcc974e8c55397f
-    message_count: 62
+    message_count: 60
   - topic_metadata:
       name: /driver_node/serial/rx
       type: std_msgs/msg/UInt8MultiArray
@@ -146,7 +146,7 @@ rosbag2_bagfile_information:
           nsec: 854775807
         avoid_ros_namespace_conventions: false
       type_description_hash: RIHS01_5687e861b8d307a5e48b7515467ae7a5fc2daf805bd0ce6d8e9e604bade9f385
-    message_count: 3901
+    message_count: 3623
   - topic_metadata:
       name: /driver_node/serial/tx
       type: std_msgs/msg/UInt8MultiArray
@@ -168,7 +168,7 @@ rosbag2_bagfile_information:
           nsec: 854775807
         avoid_ros_namespace_conventions: false
       type_description_hash: RIHS01_5687e861b8d307a5e48b7515467ae7a5fc2daf805bd0ce6d8e9e604bade9f385
-    message_count: 213
+    message_count: 209
   - topic_metadata:
       name: /joint_states
       type: sensor_msgs/msg/JointState
@@ -190,7 +190,7 @@ rosbag2_bagfile_information:
           nsec: 854775807
         avoid_ros_namespace_conventions: false
       type_description_hash: RIHS01_a13ee3a330e346c9d87b5aa18d24e11690752bd33a0350f11c5882bc9179260e
-    message_count: 149
+    message_count: 147
   - topic_metadata:
       name: /effort_controller/commands
       type: std_msgs/msg/Float64MultiArray
@@ -264,9 +264,9 @@ rosbag2_bagfile_information:
   files:
   - path: bag_0.mcap
     starting_time:
-      nanoseconds_since_epoch: 1797080703038681663
+      nanoseconds_since_epoch: 1797082146251293776
     duration:
-      nanoseconds: 7552486535
-    message_count: 4543
+      nanoseconds: 7468340205
+    message_count: 4257
   custom_data: null
   ros_distro: jazzy
