@@ -391,6 +391,21 @@ def test_torque_offset_integrates_only_for_a_joint_resting_near_its_reference() 
     e_offset = ctl.torque_offset[0]
     ctl.solve(q_b, np.array([0.0, 0.0, 0.0, -0.2]), r, now=1.2)
     assert ctl.torque_offset[3] == 0.0 and ctl.torque_offset[0] == e_offset
+    # a fallback repeats what was applied: the offset does not move
+    frozen = ctl.torque_offset.copy()
+    working = ctl.solver
+    ctl.solver = _SpySolver(fail_after=0)
+    res = ctl.solve(r - np.array([0.02, 0.0, 0.0, 0.0]), np.zeros(4), r, now=1.25)
+    assert res.fallback is not None
+    np.testing.assert_array_equal(ctl.torque_offset, frozen)
+    ctl.solver = working
+    # a reference beyond a joint limit: the joint held at the (tightened) limit is where it can be, no push
+    ctl.reset()
+    beyond = np.array(cfg.q_max) + 0.05
+    at_limit = np.array(cfg.q_max) - cfg.limit_margin
+    for k in range(5):
+        ctl.solve(at_limit, np.zeros(4), beyond, now=0.05 * k)
+    np.testing.assert_array_equal(ctl.torque_offset, np.zeros(4))
     ctl.solve(q_b, np.zeros(4), r + 0.1, now=1.5)  # a new reference starts from zero
     assert np.all(ctl.torque_offset[:3] == 0.0)
     ctl.reset()

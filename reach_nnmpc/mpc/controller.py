@@ -16,7 +16,9 @@ Per ``solve(q, dq, r_q, r_dq=None, now=None)``:
    paper's integral term — which acts only through that model — takes seconds to build enough cost to jump the
    dead zone (a joint stuck 2–3 % off target, issue 5). τ_d is an input-disturbance estimate: it is added to the
    command after the solve and the model is not told (``last_u``, Δu and the committed commands are the plan's),
-   so the MPC does not cancel it.
+   so the MPC does not cancel it; what it sees is the motion it causes, through the model correction, which is
+   the point: once the joint breaks away the MPC is in charge again. The offset pushes towards the reference
+   clipped to the joint limits (a reference beyond a limit does not wind it up) and is frozen during a fallback.
 3. Delay compensation (``delay_steps`` = d, 1 by default: the driver's ``command_sync: cycle`` applies the command
    computed from the state of cycle k over [t_(k+1), t_(k+2)]): the commands already committed — the last d
    commands sent, oldest first; for d = 1 the last command, which the arm applies during the coming period — are
@@ -38,9 +40,10 @@ Per ``solve(q, dq, r_q, r_dq=None, now=None)``:
    ``clip(plan[0] + τ_d, u_min, u_max)``.
 7. Safe fallback when it returns no feasible point, raises, or produces a non-finite command: the previous plan
    shifted (if one exists, is younger than the horizon and still satisfies the joint limits from the measured
-   state) — ``fallback="shifted_plan"``; otherwise hold: repeat the last applied command (Δu = 0) —
-   ``fallback="hold"``. Holding the last command rather than zero torque is the safe choice for a torque-driven
-   arm under gravity and payload: zero torque drops the shoulder, while the last command is what was holding it.
+   state) — ``fallback="shifted_plan"``; otherwise hold: repeat the last applied command (Δu = 0; the torque
+   offset is frozen during a fallback, so the command is the last one applied) — ``fallback="hold"``. Holding
+   the last command rather than zero torque is the safe choice for a torque-driven arm under gravity and
+   payload: zero torque drops the shoulder, while the last command is what was holding it.
    Fallbacks are counted by reason (the solver status that caused them) in ``fallbacks``.
 """
 
@@ -172,15 +175,19 @@ class NNMPC:
         else:
             dt_eff = float(np.clip(now - self._last_now, 0.0, 2.0 * cfg.dt))
         self._last_now = now
-        if self._last_ref is not None and cfg.reset_integral_on_new_reference and \
-                np.any(np.abs(r_arr - self._last_ref) > 1e-9):
-            self.integral = np.zeros(n)
+        if self._last_ref is not None and np.any(np.abs(r_arr - self._last_ref) > 1e-9):
             self.torque_offset = np.zeros(n)
+            if cfg.reset_integral_on_new_reference:
+                self.integral = np.zeros(n)
         self._last_ref = r_arr
         err = r_arr - q_arr
         err = np.where(np.abs(err) < cfg.integral_window, err, 0.0)
         self.integral = np.clip(self.integral + dt_eff * err, -cfg.integral_limit, cfg.integral_limit)
-        self._advance_torque_offset(r_arr - q_arr, dq_arr, dt_eff)
+        offset_before = self.torque_offset
+        # the offset pushes towards the reachable target: a reference beyond a joint limit must not wind it up
+        # against the limit the plan respects
+        reachable = np.clip(r_arr, self.problem.q_lo, self.problem.q_hi)
+        self._advance_torque_offset(reachable - q_arr, dq_arr, dt_eff)
         # weights
         weights = self.base_weights
         if self.adaptation is not None:
@@ -230,6 +237,7 @@ class NNMPC:
             reason = "infeasible" if result.status == "converged" else result.status
             self.fallbacks[reason] += 1
             plan, fallback = self._fallback_plan(problem, shifted)
+            self.torque_offset = offset_before  # a fallback repeats what was applied: the offset is frozen
         evaluation = problem.evaluate(problem.to_v(plan))
         self._plan = plan
         u = plan[0].copy()

@@ -24,7 +24,9 @@ measured error vanishes.
 
 Constraints: q_min + margin ≤ q_k ≤ q_max − margin for k = 1..N, all 2·N·n of them returned by one vectorised
 function as margins g(v) ≥ 0: ``[q_k − q_lo (N·n, k-major), q_hi − q_k (N·n)]``. One rollout per v is cached, so the
-solver's separate calls for cost and constraints at the same point cost one rollout.
+solver's separate calls for cost and constraints at the same point cost one rollout. For a ReLU ``FastMLP`` the
+rollout, cost and margins are one call of the numba-compiled ``kernel.PlanKernel`` (~4 µs instead of ~60 µs in
+numpy); other models take the numpy path (``_terms``), and the tests hold the two equal to 1e-12.
 
 Exact derivatives by forward sensitivities (nnmpc-solvers.md §B): with (x_{k+1}, A_k, B_k) = model.step_jacobian,
 S_{k+1} = A_k S_k + B_k E_k, S_0 = 0, where S_k = ∂x_k/∂u (2n × N·n) and E_k selects u_k. The cost gradient
@@ -42,7 +44,11 @@ import numpy as np
 import numpy.typing as npt
 
 from reach_nnmpc.mpc.config import MPCConfig
-from reach_nnmpc.mpc.kernel import PlanKernel, compilable, pack_problem
+
+try:  # numba is a pinned dependency; without it (a broken install) the numpy path still controls the arm
+    from reach_nnmpc.mpc.kernel import PlanKernel, compilable, pack_problem
+except ImportError:  # pragma: no cover - exercised only on a machine without numba
+    PlanKernel = None  # type: ignore[assignment,misc]
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -130,7 +136,7 @@ class MPCProblem:
         self.weights = Weights.from_config(config)
         # plans are evaluated by the compiled kernel for ReLU FastMLPs (kernel.py), else by the model's fused
         # numpy rollout (FastMLP.rollout_plan) or step by step
-        self._kernel = PlanKernel(model, self.horizon) if compilable(model) else None
+        self._kernel = PlanKernel(model, self.horizon) if PlanKernel is not None and compilable(model) else None
         self._packed: FloatArray = np.zeros(0)
         self._rollout_plan = getattr(model, "rollout_plan", None)
         self._residuals: FloatArray = np.zeros((4, self.horizon, n))  # I, e, ė, Δu of the last evaluation

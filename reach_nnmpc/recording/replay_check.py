@@ -477,8 +477,8 @@ def replay_driver(
                 torques, source = candidates[-1], COMMAND_TOPIC
                 if len(candidates) > 1 and applied_msg is not None:
                     recorded = _floats(applied_msg.value.data)
-                    chosen = min(range(len(candidates)), key=lambda i: max(
-                        abs(a - b) for a, b in zip(candidates[i], recorded, strict=False)))
+                    chosen = min(range(len(candidates)), key=lambda i: (max(  # ties: the newest, as the driver
+                        abs(a - b) for a, b in zip(candidates[i], recorded, strict=False)), -i))
                     torques, carried = candidates[chosen], candidates[chosen + 1:]
             if torques is None and applied_msg is not None:
                 torques, source = _floats(applied_msg.value.data), APPLIED_TOPIC
@@ -757,7 +757,8 @@ def replay_controller(
     Mode ``exact`` (tolerance ``COMMAND_ATOL`` = 1e-6 N·m) when the status carries ``now`` and ``evals`` and either
     no solve is missing or the status also carries the controller's memory after each solve (``MEMORY_KEYS``:
     the integral, the torque offset and the model correction, full precision; restored before every solve, so
-    from the second recorded solve on nothing is guessed; adaptation off) — same model, same configuration,
+    from the second recorded solve on nothing is guessed for delay_steps ≤ 1, except the age of a fallback plan;
+    adaptation off) — same model, same configuration,
     same inputs, the same compiled COBYLA on the same machine give the same floating point. The previous command
     without the torque offset is taken from the recorded plan (``~/predicted``), not recomputed as command −
     offset, which differs in the last bit. Otherwise ``reconstructed`` with a measured tolerance (see the report).
@@ -941,7 +942,7 @@ def _solve_as_recorded(controller: Any, inputs: tuple[Any, Any, Any, Any, float]
             trials[k] = (c, c.solve(q, dq, r_q, r_dq, now=now))
         return trials[k]
 
-    if "evals" in status:
+    if int(status.get("evals", "0")) > 0:  # 0: the solver raised before evaluating (the node fell back)
         return trial(int(status["evals"]))
     nfev = int(status.get("nfev", "0"))
     if status.get("status") != "max_time" or nfev <= 0:
@@ -1012,6 +1013,9 @@ def _restore_memory(controller: Any, previous: _Solve | None, applied: Sequence[
         if i >= 0:
             controller.set_last_command(_floats(applied[i].value.data))
         return
+    if all(k in previous.status for k in MEMORY_KEYS):
+        controller.integral, controller.torque_offset, controller.bias = (
+            np.asarray([float(v) for v in previous.status[k].split(",")], dtype=float) for k in MEMORY_KEYS)
     previous_command = np.asarray(_floats(previous.command.value.data), dtype=float)
     d = controller.config.delay_steps
     if d:
@@ -1028,8 +1032,5 @@ def _restore_memory(controller: Any, previous: _Solve | None, applied: Sequence[
         controller.last_u = plan[0].copy()
         if d:
             controller._sent[-1] = plan[0].copy()
-    if all(k in previous.status for k in MEMORY_KEYS):
-        controller.integral, controller.torque_offset, controller.bias = (
-            np.asarray([float(v) for v in previous.status[k].split(",")], dtype=float) for k in MEMORY_KEYS)
     if len(points) > 1:
         controller._last_prediction = np.asarray(_floats(points[1].positions) + _floats(points[1].velocities))
