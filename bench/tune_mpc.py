@@ -29,15 +29,14 @@ from typing import Any
 import numpy as np
 
 from reach_nnmpc.model.modelfile import load_model
+from reach_nnmpc.mpc.cases import PAPER_CASES
 from reach_nnmpc.mpc.closed_loop import MPCPolicy, mujoco_plant, run_closed_loop
 from reach_nnmpc.mpc.config import MPCConfig
 from reach_nnmpc.mpc.controller import NNMPC
 
-CASES: dict[str, tuple[str, list[float], list[float]]] = {
-    "wrench": ("wrench", [1.2, 1.3, 1.1, 1.1], [1.7, 1.8, 1.6, 1.6]),
-    "weights": ("weights", [2.0, 1.5, 1.1, 1.7], [2.5, 2.0, 1.6, 2.2]),
-    "unloaded": ("none", [1.2, 1.3, 1.1, 1.1], [1.7, 1.8, 1.6, 1.6]),
-}
+CASES: dict[str, tuple[str, tuple[float, ...], tuple[float, ...]]] = {
+    "unloaded" if payload == "none" else payload: (payload, start, target)
+    for payload, (start, target) in PAPER_CASES.items()}
 SEARCH: dict[str, float] = {
     # field: the largest factor of the log-uniform perturbation (a factor in [1/f, f])
     "torque_integral_gain": 2.5,

@@ -120,7 +120,7 @@ def test_compiled_kernel_matches_the_numpy_rollout(blocks: tuple[int, ...] | Non
     model = make_model(5)
     compiled = loaded_problem(model, MPCConfig(blocks=blocks))
     plain = loaded_problem(model, MPCConfig(blocks=blocks))
-    plain._kernel = None  # the numpy path (FastMLP.rollout_plan + _terms)
+    plain._kernel = None  # the numpy path (model.step per step + _terms)
     assert compiled._kernel is not None
     rng = np.random.default_rng(7)
     bias = rng.normal(0, 0.01, 8)

@@ -31,11 +31,11 @@ from typing import Any
 
 import numpy as np
 
+from reach_nnmpc.mpc.cases import PAPER_CASES
+
 SOLVER_NAMES = ("cobyla", "slsqp")
-CASES: tuple[tuple[str, tuple[float, ...], tuple[float, ...]], ...] = (
-    ("wrench", (1.2, 1.3, 1.1, 1.1), (1.7, 1.8, 1.6, 1.6)),
-    ("weights", (2.0, 1.5, 1.1, 1.7), (2.5, 2.0, 1.6, 2.2)),
-)
+CASES: tuple[tuple[str, tuple[float, ...], tuple[float, ...]], ...] = tuple(
+    (payload, *PAPER_CASES[payload]) for payload in ("wrench", "weights"))
 
 
 def register(subparsers: Any, name: str) -> None:

@@ -28,13 +28,9 @@ from pathlib import Path
 from typing import IO, Any
 
 from reach_nnmpc.commands.demo_report import DemoReport, analyse_bag, plot_report
+from reach_nnmpc.mpc.cases import PAPER_CASES
 
-# The paper's two cases (seed paper, "Controller evaluation"): start poses are those of issue 5.
-CASES = {
-    "wrench": ((1.2, 1.3, 1.1, 1.1), (1.7, 1.8, 1.6, 1.6)),
-    "weights": ((2.0, 1.5, 1.1, 1.7), (2.5, 2.0, 1.6, 2.2)),
-    "none": ((1.2, 1.3, 1.1, 1.1), (1.7, 1.8, 1.6, 1.6)),
-}
+CASES = PAPER_CASES
 
 
 def register(subparsers: Any, name: str) -> None:

@@ -202,40 +202,6 @@ class FastMLP:
             out[..., k + 1, :] = x
         return out
 
-    def rollout_plan(self, x0: FloatArray, u_seq: FloatArray, bias: FloatArray | None = None) -> FloatArray:
-        """The controller's hot path: one sequence, x_{k+1} = step(x_k, u_k) + bias, states (N+1, 2n).
-
-        Same numbers as ``rollout`` (plus the additive ``bias``) at about half the cost: the command's part of the
-        first layer is one (N × n)·(n × h) product for the whole sequence, the constant output offset and the
-        bias are added once per step as one vector, and the per-step temporaries are reused in place. x0 (2n,)
-        and u_seq (N, n) must already be float64 arrays (no conversion or checks here).
-        """
-        steps = u_seq.shape[0]
-        out = np.empty((steps + 1, self.n_state))
-        out[0] = x0
-        pre_u = u_seq @ self._w1u_t
-        pre_u += self._b1
-        shift = self.output_offset if bias is None else self.output_offset + bias
-        relu = self.activation == "relu"
-        x = x0
-        for k in range(steps):
-            h = x @ self._w1x_t
-            h += pre_u[k]
-            h = np.maximum(h, 0.0, out=h) if relu else self._act_value(h)
-            for w_t, b in zip(self._hidden_w_t, self._hidden_b, strict=True):
-                h = h @ w_t
-                h += b
-                h = np.maximum(h, 0.0, out=h) if relu else self._act_value(h)
-            o = h @ self._w_out_t
-            o += self._b_out
-            np.tanh(o, out=o)
-            o *= self.output_scale
-            o += shift
-            o += x
-            out[k + 1] = o
-            x = o
-        return out
-
     def __repr__(self) -> str:
         return (f"FastMLP(joints={list(self.joint_names)}, hidden={self.hidden}, activation={self.activation!r}, "
                 f"dt={self.dt})")

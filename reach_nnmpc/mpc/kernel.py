@@ -1,8 +1,9 @@
 """``PlanKernel``: one plan's rollout, cost and joint-limit margins in a single compiled call (numba).
 
-Why: a COBYLA solve evaluates ~100 plans, and in numpy one evaluation (7 MLP steps + the cost) is ~25 small array
-operations, ~60 µs of interpreter overhead for ~5,000 floating-point operations. Compiled, it is ~4 µs, which is
-what keeps the solve well inside the 50 ms period on a shared 2-core computer (bench/results/mpc.json).
+Why: a COBYLA solve evaluates ~100 plans, and in numpy one evaluation (7 MLP steps + the cost) is ~100 small array
+operations for ~5,000 floating-point operations: ``MPCProblem.evaluate`` took ~99 µs, nearly all interpreter
+overhead. With this kernel it takes ~12 µs (the kernel itself ~4 µs), which is what keeps the solve well inside
+the 50 ms period on a shared 2-core computer (bench/results/mpc.json).
 
 It computes exactly what ``MPCProblem.evaluate``'s numpy path computes (``problem.py`` documents the cost):
 x_{k+1} = x_k + offset + scale·tanh(W_L relu(… relu(W_1 [x_k, u_k] + b_1) …) + b_L) + bias, the integral, position,

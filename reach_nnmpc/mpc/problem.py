@@ -25,8 +25,9 @@ measured error vanishes.
 Constraints: q_min + margin ≤ q_k ≤ q_max − margin for k = 1..N, all 2·N·n of them returned by one vectorised
 function as margins g(v) ≥ 0: ``[q_k − q_lo (N·n, k-major), q_hi − q_k (N·n)]``. One rollout per v is cached, so the
 solver's separate calls for cost and constraints at the same point cost one rollout. For a ReLU ``FastMLP`` the
-rollout, cost and margins are one call of the numba-compiled ``kernel.PlanKernel`` (~4 µs instead of ~60 µs in
-numpy); other models take the numpy path (``_terms``), and the tests hold the two equal to 1e-12.
+rollout, cost and margins are one call of the numba-compiled ``kernel.PlanKernel`` (``evaluate`` ~12 µs instead of
+~99 µs in numpy); other models take the numpy path (``model.step`` per step, then ``_terms``), and the tests hold
+the two equal to 1e-12.
 
 Exact derivatives by forward sensitivities (nnmpc-solvers.md §B): with (x_{k+1}, A_k, B_k) = model.step_jacobian,
 S_{k+1} = A_k S_k + B_k E_k, S_0 = 0, where S_k = ∂x_k/∂u (2n × N·n) and E_k selects u_k. The cost gradient
@@ -134,13 +135,9 @@ class MPCProblem:
         self.integral: FloatArray = np.zeros(n)
         self.bias: FloatArray = np.zeros(2 * n)
         self.weights = Weights.from_config(config)
-        # plans are evaluated by the compiled kernel for ReLU FastMLPs (kernel.py), else by the model's fused
-        # numpy rollout (FastMLP.rollout_plan) or step by step
+        # plans are evaluated by the compiled kernel for ReLU FastMLPs (kernel.py), else step by step in numpy
         self._kernel = PlanKernel(model, self.horizon) if PlanKernel is not None and compilable(model) else None
         self._packed: FloatArray = np.zeros(0)
-        self._rollout_plan = getattr(model, "rollout_plan", None)
-        self._residuals: FloatArray = np.zeros((4, self.horizon, n))  # I, e, ė, Δu of the last evaluation
-        self._residual_weights = self._weight_grid(self.weights)
         self.nfev = 0
         self.ngev = 0
         self._cache_key: bytes | None = None
@@ -163,7 +160,6 @@ class MPCProblem:
         self.bias = np.zeros(2 * n) if bias is None else finite_vector(bias, 2 * n, "bias")
         if weights is not None:
             self.weights = weights
-        self._residual_weights = self._weight_grid(self.weights)
         if self._kernel is not None:
             w = self.weights
             self._packed = pack_problem(self.dt, self.x0, self.bias, {
@@ -173,10 +169,6 @@ class MPCProblem:
         self.ngev = 0
         self._cache_key = self._gcache_key = None
         self._cache = self._gcache = None
-
-    def _weight_grid(self, w: Weights) -> FloatArray:
-        """P, Q1, Q2, R repeated over the horizon, (4, N, n), in the order of ``_terms``' residuals."""
-        return np.stack([np.tile(x, (self.horizon, 1)) for x in (w.p, w.q1, w.q2, w.r)])
 
     # --- variable scaling ----------------------------------------------------------------------------------------
     def to_u(self, v: npt.ArrayLike) -> FloatArray:
@@ -199,24 +191,16 @@ class MPCProblem:
     # --- evaluation ----------------------------------------------------------------------------------------------
     def _terms(self, states: FloatArray, u: FloatArray) -> tuple[float, FloatArray, FloatArray, FloatArray,
                                                                  FloatArray, FloatArray]:
-        """Cost, margins and the residuals (e, ė, I, Δu; each N × n) of one rollout.
-
-        The four residuals are written into one (4, N, n) buffer and weighted by one precomputed (4, N, n) array,
-        so the cost is a single dot product (this runs ~100 times per solve; numpy's per-call overhead dominates).
-        The returned residuals are views of that buffer, valid until the next call.
-        """
         n = self.n_joints
-        res = self._residuals
-        e, integ, edq, du = res[1], res[0], res[2], res[3]
-        np.subtract(self.r_q, states[1:, :n], out=e)
-        np.cumsum(e, axis=0, out=integ)
-        integ *= self.dt
-        integ += self.integral
-        np.subtract(self.r_dq, states[1:, n:], out=edq)
-        np.subtract(u[0], self.u_prev, out=du[0])
-        np.subtract(u[1:], u[:-1], out=du[1:])
-        cost = float(np.vdot(res * res, self._residual_weights))
+        w = self.weights
         q = states[1:, :n]
+        dq = states[1:, n:]
+        e = self.r_q - q
+        edq = self.r_dq - dq
+        integ = self.integral + self.dt * np.cumsum(e, axis=0)
+        du = np.diff(np.vstack([self.u_prev[None, :], u]), axis=0)
+        cost = float(np.sum(w.p * integ * integ) + np.sum(w.q1 * e * e) + np.sum(w.q2 * edq * edq)
+                     + np.sum(w.r * du * du))
         margins = np.concatenate([(q - self.q_lo).ravel(), (self.q_hi - q).ravel()])
         return cost, margins, e, edq, integ, du
 
@@ -233,14 +217,11 @@ class MPCProblem:
         if self._kernel is not None:
             states, cost, margins = self._kernel.evaluate(self._packed, u)
         else:
-            if self._rollout_plan is not None:
-                states = self._rollout_plan(self.x0, u, self.bias)
-            else:
-                states = np.empty((self.horizon + 1, 2 * self.n_joints))
-                states[0] = x = self.x0
-                for k in range(self.horizon):
-                    x = self.model.step(x, u[k]) + self.bias
-                    states[k + 1] = x
+            states = np.empty((self.horizon + 1, 2 * self.n_joints))
+            states[0] = x = self.x0
+            for k in range(self.horizon):
+                x = self.model.step(x, u[k]) + self.bias
+                states[k + 1] = x
             with np.errstate(all="ignore"):
                 cost, margins, *_ = self._terms(states, u)
         if not np.isfinite(cost):

@@ -164,7 +164,6 @@ class NNMPCNode(Node):
         self.state_timeout = float(p["state_timeout"])
         self._last_stamp: tuple[int, int] | None = None
         self._last_rx: float | None = None
-        self._last_now = 0.0  # the clock of the last solve (status key "now")
         self._stale_skipped = 0
         self._rejected = 0
         self._window: list[MPCResult] = []
@@ -232,13 +231,12 @@ class NNMPCNode(Node):
             layout=_layout(len(self.joints)), data=[float(x) for x in result.u]))
         self.last_result = result
         self._window.append(result)
-        self._publish_status(result)
+        self._publish_status(result, rx)
         if self.pid is None:
             self._publish_predicted(result, msg)
 
     def _solve(self, q: np.ndarray, dq: np.ndarray, now: float) -> MPCResult:
         assert self.reference is not None
-        self._last_now = now
         if self.pid is None:
             return self.controller.solve(q, dq, self.reference, self.reference_velocity, now=now)
         start = time.perf_counter()
@@ -251,7 +249,8 @@ class NNMPCNode(Node):
                          solve_ms=(time.perf_counter() - start) * 1000.0, max_violation=0.0, status="pid")
 
     # --- outputs -------------------------------------------------------------------------------------------------
-    def _publish_status(self, res: MPCResult) -> None:
+    def _publish_status(self, res: MPCResult, now: float) -> None:
+        """``now``: the clock the solve was given."""
         level = DiagnosticStatus.OK if res.fallback is None else DiagnosticStatus.WARN
         values = {
             "solve_ms": f"{res.solve_ms:.3f}", "nfev": str(res.nfev), "cost": f"{res.cost:.6g}",
@@ -262,7 +261,7 @@ class NNMPCNode(Node):
             # clock the solve was given (the integrators' Δt) and the solver's evaluation count (a solve cut by the
             # wall clock is re-run with that budget): with them the replay is exact
             "horizon": str(self.config.horizon), "delay_steps": str(self.config.delay_steps),
-            "now": repr(self._last_now), "evals": str(res.solver_evals),
+            "now": repr(now), "evals": str(res.solver_evals),
         }
         if self.pid is None:
             # the controller's memory after this solve, at full precision: a replay of a recording that starts

@@ -1016,12 +1016,7 @@ def _restore_memory(controller: Any, previous: _Solve | None, applied: Sequence[
     if all(k in previous.status for k in MEMORY_KEYS):
         controller.integral, controller.torque_offset, controller.bias = (
             np.asarray([float(v) for v in previous.status[k].split(",")], dtype=float) for k in MEMORY_KEYS)
-    previous_command = np.asarray(_floats(previous.command.value.data), dtype=float)
     d = controller.config.delay_steps
-    if d:
-        # committed before this solve: the previous solves' commands (delay 1: the previous one)
-        controller._sent = [*controller._sent[-(d - 1):], previous_command] if d > 1 else [previous_command]
-    controller.set_last_command(previous_command)
     points = previous.predicted.points
     efforts = [_floats(p.effort) for p in points if len(p.effort)]
     plan = np.asarray(efforts[d:d + controller.config.horizon], dtype=float)
@@ -1030,7 +1025,11 @@ def _restore_memory(controller: Any, previous: _Solve | None, applied: Sequence[
         # The command without the torque offset, as the node's controller held it: the plan's first step (the
         # recorded command minus the offset would differ in the last bit, and COBYLA amplifies that).
         controller.last_u = plan[0].copy()
-        if d:
-            controller._sent[-1] = plan[0].copy()
+    else:
+        controller.set_last_command(_floats(previous.command.value.data))  # takes the offset off
+    if d:
+        # committed before this solve: the previous solves' commands (delay 1: the previous one)
+        last = controller.last_u.copy()
+        controller._sent = [*controller._sent[-(d - 1):], last] if d > 1 else [last]
     if len(points) > 1:
         controller._last_prediction = np.asarray(_floats(points[1].positions) + _floats(points[1].velocities))
