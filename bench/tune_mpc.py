@@ -28,7 +28,7 @@ from typing import Any
 
 import numpy as np
 
-from reach_nnmpc.model.modelfile import load_model
+from reach_nnmpc.model.modelfile import load_model, packaged_model_path
 from reach_nnmpc.mpc.cases import PAPER_CASES
 from reach_nnmpc.mpc.closed_loop import MPCPolicy, mujoco_plant, run_closed_loop
 from reach_nnmpc.mpc.config import MPCConfig
@@ -90,11 +90,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--duration", type=float, default=6.0)
     parser.add_argument("--base", default="{}", help="JSON of MPCConfig fields for the base (default: defaults)")
     parser.add_argument("--rng", type=int, default=0)
-    parser.add_argument("--model", default=str(Path(__file__).resolve().parent.parent / "reach_nnmpc" / "data"
-                                              / "default_model.npz"))
+    parser.add_argument("--model", default="", help="model file ('' = the packaged default model)")
     parser.add_argument("--out", default="", help="JSON of every candidate ('' = none)")
     args = parser.parse_args(argv)
-    model = load_model(args.model).fast
+    model = load_model(args.model or packaged_model_path()).fast
     base = MPCConfig(**{k: _as_field(v) for k, v in json.loads(args.base).items()}).replace(max_solve_ms=1000.0)
     rng = np.random.default_rng(args.rng)
     results = []

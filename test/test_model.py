@@ -20,6 +20,7 @@ from reach_nnmpc.model.modelfile import (  # noqa: E402
     FORMAT_VERSION,
     ModelFileError,
     load_model,
+    packaged_model_path,
     save_model,
 )
 from reach_nnmpc.model.train import TrainConfig, train_model  # noqa: E402
@@ -421,6 +422,7 @@ def test_command_alignment_follows_the_drivers_command_sync(tmp_path: Path) -> N
 def test_packaged_default_model_loads() -> None:
     path = Path(__file__).resolve().parents[1] / "reach_nnmpc" / "data" / "default_model.npz"
     assert path.exists(), "the package must ship its default model (tools/make_default_model.sh)"
+    assert packaged_model_path() == path  # what nnmpc_node loads for an empty model_path
     mf = load_model(path, expect_joints=CONTROLLED_JOINTS, expect_dt=DT)
     assert mf.fast.hidden == (25, 25) and mf.fast.activation == "relu"
     assert mf.metadata["training_data"]["fingerprint"].startswith("sha256:")

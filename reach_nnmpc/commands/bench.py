@@ -26,7 +26,6 @@ import json
 import sys
 import time
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -62,15 +61,6 @@ class Recorded:
     weights: Any
     plan: np.ndarray
     bias: np.ndarray
-
-
-def default_model_file() -> Path:
-    """reach_nnmpc/data/default_model.* (no ROS import)."""
-    data = Path(__file__).resolve().parent.parent / "data"
-    found = sorted(data.glob("default_model.*"), key=lambda p: (p.suffix != ".npz", p.name))
-    if not found:
-        raise ValueError(f"no packaged default model in {data}; pass --model")
-    return found[0]
 
 
 def record_states(model: Any, steps: int) -> list[Recorded]:
@@ -179,9 +169,9 @@ def run(args: argparse.Namespace) -> int:
         return 2
     if args.steps < 2:
         raise ValueError("--steps must be >= 2")
-    from reach_nnmpc.model.modelfile import load_model
+    from reach_nnmpc.model.modelfile import load_model, packaged_model_path
 
-    model = load_model(args.model or default_model_file()).fast
+    model = load_model(args.model or packaged_model_path()).fast
     names = list(SOLVER_NAMES) if args.solver == "all" else [args.solver]
     if not args.json:
         print(f"recording {args.steps} closed-loop problems (MuJoCo arm, wrench + weights cases) ...", flush=True)

@@ -65,15 +65,6 @@ from reach_nnmpc.nodes.runner import run_node
 PER_JOINT = ("q1", "q2", "r", "p", "u_min", "u_max", "torque_integral_gain", "torque_integral_limit")
 
 
-def default_model_path() -> Path:
-    """The packaged default model (reach_nnmpc/data/default_model.*), preferring .npz."""
-    data = Path(__file__).resolve().parent.parent / "data"
-    candidates = sorted(data.glob("default_model.*"), key=lambda p: (p.suffix != ".npz", p.name))
-    if not candidates:
-        raise ParameterError(f"no model_path given and no packaged default model in {data}")
-    return candidates[0]
-
-
 def build_config(p: dict[str, Any]) -> MPCConfig:
     """MPCConfig from node parameters (empty per-joint lists keep the defaults)."""
     changes: dict[str, Any] = {
@@ -153,10 +144,10 @@ class NNMPCNode(Node):
             model_path: Path | str = "(none: PID baseline)"
             model: StepModel = _NoModel(self.joints, self.config.dt)
         else:
-            model_path = Path(p["model_path"]) if p["model_path"] else default_model_path()
-            from reach_nnmpc.model.modelfile import ModelFileError, load_model
+            from reach_nnmpc.model.modelfile import ModelFileError, load_model, packaged_model_path
 
             try:
+                model_path = Path(p["model_path"]) if p["model_path"] else packaged_model_path()
                 model = load_model(model_path, expect_joints=self.joints, expect_dt=self.config.dt).fast
             except ModelFileError as exc:
                 raise ParameterError(f"model_path: {exc}") from None

@@ -763,7 +763,7 @@ def replay_controller(
     without the torque offset is taken from the recorded plan (``~/predicted``), not recomputed as command −
     offset, which differs in the last bit. Otherwise ``reconstructed`` with a measured tolerance (see the report).
     """
-    from reach_nnmpc.model.modelfile import load_model
+    from reach_nnmpc.model.modelfile import load_model, packaged_model_path
     from reach_nnmpc.mpc.adaptation import WeightAdaptation
     from reach_nnmpc.mpc.config import MPCConfig
     from reach_nnmpc.mpc.controller import NNMPC
@@ -771,7 +771,7 @@ def replay_controller(
     bag = Path(bag)
     run = _run_json(bag)
     if model is None:
-        model = run.get("model") or Path(__file__).resolve().parent.parent / "data" / "default_model.npz"
+        model = run.get("model") or packaged_model_path()
         if not Path(model).exists() and (bag.parent / Path(str(model)).name).exists():
             model = bag.parent / Path(str(model)).name
     report = ControllerReplayReport(str(bag), str(model))
