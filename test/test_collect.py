@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import threading
+import time
 from pathlib import Path
 
 import numpy as np
@@ -121,9 +122,17 @@ def test_collect_over_a_port_holds_the_arm_when_replies_stop(tmp_path: Path) -> 
                          "--no-progress", "--no-plot"])
         finally:
             silence.cancel()
+        # The final hold is written just before the port closes; the emulator's reader thread may not have taken
+        # it off the pty yet when collect returns, so wait for the bytes (a deadline, not a timing assertion).
+        def holds() -> int:
+            return len([p for p in emulator.received(PacketID.VELOCITY) if p.float() == 0.0])
+
+        deadline = time.monotonic() + 2.0
+        while holds() < 2 * len(ALPHA5_JOINTS) and time.monotonic() < deadline:
+            time.sleep(0.01)
         currents = emulator.received(PacketID.CURRENT)
-        velocity = emulator.received(PacketID.VELOCITY)
+        held = holds()
     assert code in (0, 1)
     assert currents, "the excitation never commanded the arm"
-    # Held (VELOCITY 0) while the replies were missing, and again at the end of the run.
-    assert len([p for p in velocity if p.float() == 0.0]) >= 2 * len(CONTROLLED_JOINTS)
+    # Held (VELOCITY 0 to every joint) while the replies were missing, and again at the end of the run.
+    assert held >= 2 * len(ALPHA5_JOINTS)
