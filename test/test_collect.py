@@ -115,13 +115,24 @@ def test_collect_over_a_port_holds_the_arm_when_replies_stop(tmp_path: Path) -> 
     faults = FaultConfig()
     with ArmEmulator(SimplePlant(), faults=faults) as emulator:
         port = emulator.start()
-        silence = threading.Timer(1.0, lambda: setattr(faults, "drop_rate", 1.0))  # replies stop after 1 s
+        done = threading.Event()
+
+        def silence_after_the_first_commands() -> None:
+            # Replies stop 0.5 s after the excitation's first command, not at a wall-clock time: on a loaded
+            # machine collect can take longer than that to start.
+            while not emulator.received(PacketID.CURRENT) and not done.wait(0.01):
+                pass
+            if not done.wait(0.5):
+                faults.drop_rate = 1.0
+
+        silence = threading.Thread(target=silence_after_the_first_commands, daemon=True)
         silence.start()
         try:
             code = main(["collect", "--duration", "2.5", "--out", str(tmp_path / "port"), "--port", port,
                          "--no-progress", "--no-plot"])
         finally:
-            silence.cancel()
+            done.set()
+            silence.join()
         # The final hold is written just before the port closes; the emulator's reader thread may not have taken
         # it off the pty yet when collect returns, so wait for the bytes (a deadline, not a timing assertion).
         def holds() -> int:
