@@ -73,7 +73,7 @@ def test_demo_bag_counts_match_what_was_published(demo_run: tuple[dict, Path]) -
     summary, _ = demo_run
     bag = Path(summary["bag"])
     (mcap_file,) = bag.glob("*.mcap")
-    diagnostics: list[tuple[int, dict[str, int]]] = []  # (log time, driver counters)
+    diagnostics: list[tuple[int, dict[str, int]]] = []  # (publish time, driver counters)
     state_times: list[int] = []
     applied_times: list[int] = []
     with mcap_file.open("rb") as stream:
@@ -82,18 +82,20 @@ def test_demo_bag_counts_match_what_was_published(demo_run: tuple[dict, Path]) -
         statistics = reader.get_summary().statistics
         for _schema, channel, message, decoded in reader.iter_decoded_messages():
             if channel.topic == "/joint_states":
-                state_times.append(message.log_time)
+                state_times.append(message.publish_time)
             elif channel.topic == "/driver_node/applied_effort":
-                applied_times.append(message.log_time)
+                applied_times.append(message.publish_time)
             elif channel.topic == "/diagnostics":
                 for status in decoded.status:
                     if status.name == "reach_nnmpc/driver":
                         counters = {kv.key: int(kv.value) for kv in status.values if kv.value.isdigit()}
-                        diagnostics.append((message.log_time, counters))
+                        diagnostics.append((message.publish_time, counters))
     assert statistics.message_count == sum(summary["message_counts"].values())
     # What the driver says it published between two of its /diagnostics is what the bag holds between them (the
-    # logger may have found a topic late, so the comparison starts at the first diagnostics, not at 0). One message
-    # either way: a state published just before a diagnostics message may be logged just after it.
+    # logger may have found a topic late, so the comparison starts at the first diagnostics, not at 0). The window is
+    # taken by publish time (the DDS source timestamp, stamped in the driver as it sends), not by log time: the
+    # driver's single-threaded executor counts and sends a state or command before or after a diagnostics message,
+    # never during, while the logger may receive them in either order after a stall. One message either way of slack.
     assert len(diagnostics) >= 2
     (t_first, first), (t_last, last) = diagnostics[0], diagnostics[-1]
     for times, key in ((state_times, "states_published"), (applied_times, "commands_applied")):

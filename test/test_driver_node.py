@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import contextlib
+import itertools
 import math
+import statistics
 import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
@@ -92,12 +94,17 @@ def harness() -> Iterator[Harness]:
 
 
 def test_joint_states_arrive_at_20_hz(harness: Harness) -> None:
-    harness.spin_for(1.0)  # discovery and the first cycles
+    assert harness.spin_until(lambda: len(harness.states) >= 2, 5.0)  # discovery and the first cycles
     harness.states.clear()
-    harness.spin_for(4.0)
+    window = 4.0
+    harness.spin_for(window)
     stamps = [t for t, _ in harness.states]
-    rate = (len(stamps) - 1) / (stamps[-1] - stamps[0])
-    assert rate == pytest.approx(20.0, rel=0.10), f"{len(stamps)} states, {rate:.2f} Hz"
+    expected = window * 20.0
+    # rclpy timers skip the periods a stalled process missed, so stalls on a busy machine lower the count but not
+    # the spacing of the states that do go out: the period is the median gap, the count only a lower bound.
+    assert 0.7 * expected <= len(stamps) <= 1.1 * expected, f"{len(stamps)} states in {window} s"
+    period = statistics.median(b - a for a, b in itertools.pairwise(stamps))
+    assert period == pytest.approx(0.05, rel=0.10), f"{len(stamps)} states, median period {period * 1000:.1f} ms"
     names = list(harness.states[-1][1].name)
     assert names == [*CONTROLLED, "axis_a"]
     assert all(math.isfinite(v) for v in harness.states[-1][1].position)
@@ -232,8 +239,7 @@ def test_hardware_fault_flags_reach_diagnostics(harness: Harness) -> None:
 def test_unplugged_cable_is_survived_and_states_resume(harness: Harness) -> None:
     harness.spin_until(lambda: len(harness.states) > 5, 3.0)
     harness.emulator.unplug()
-    harness.spin_for(0.6)
-    assert not harness.driver.link.connected
+    assert harness.spin_until(lambda: not harness.driver.link.connected, 3.0)
     count = len(harness.states)
     harness.emulator.replug()
     assert harness.spin_until(lambda: len(harness.states) > count + 10, 5.0)

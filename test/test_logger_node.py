@@ -107,8 +107,9 @@ def test_records_counts_new_topics_and_survives_sigterm(ros: Ros, tmp_path: Path
         sensor = ros.node.create_publisher(JointState, "/sensor_states", QoSProfile(
             depth=5, reliability=ReliabilityPolicy.BEST_EFFORT))  # a reliable subscription would never match
         ros.wait_for(lambda: ros.logger_status != {}, 30.0, "the logger's /diagnostics")
+        # /diagnostics: this test's own subscription and the logger's
         ros.wait_for(lambda: js.get_subscription_count() >= 1 and cmd.get_subscription_count() >= 1
-                     and sensor.get_subscription_count() >= 1
+                     and sensor.get_subscription_count() >= 1 and diag.get_subscription_count() >= 2
                      and ros.recorded("/joint_states") == 0 and ros.recorded("/effort_controller/commands") == 0,
                      15.0, "the logger to subscribe")
         assert ros.logger_status["output_path"] == str(bag)

@@ -143,19 +143,29 @@ def test_stale_state_stops_commands(context: object, model_file: Path) -> None:
     with node_and_peer(context, model_file, state_timeout=0.2, diagnostics_period=0.2) as (node, peer, executor):
         wait_for_connection(executor, peer, node)
         peer.publish_state(age_s=1.0)  # a state from a second ago: stale, not commanded on
-        spin_until(executor, lambda: False, 0.5)
-        assert peer.commands == [] and node._stale_skipped == 1
+        assert spin_until(executor, lambda: node._stale_skipped == 1, 5.0)
+        assert peer.commands == []
         peer.publish_state()
         assert spin_until(executor, lambda: len(peer.commands) == 1, 5.0)
+        assert node._stale_skipped == 1  # the fresh state was not counted stale
         peer.diagnostics.clear()
-        spin_until(executor, lambda: False, 0.6)  # no new states: no new commands, diagnostics say so
+
+        def latest() -> DiagnosticStatus | None:
+            mine = [s for d in peer.diagnostics for s in d.status if s.name == "nnmpc_node: controller"]
+            return mine[-1] if mine else None
+
+        def not_commanding() -> bool:
+            status = latest()
+            return status is not None and {kv.key: kv.value for kv in status.values}["commanding"] == "false"
+
+        # no new states: no new commands, diagnostics say so
+        assert spin_until(executor, not_commanding, 5.0), latest()
+        last = latest()
+        assert last is not None and last.level == DiagnosticStatus.WARN
         assert len(peer.commands) == 1
-        last = peer.diagnostics[-1].status[0]
-        assert {kv.key: kv.value for kv in last.values}["commanding"] == "false"
-        assert last.level == DiagnosticStatus.WARN
         peer.publish_state(position=[float("nan"), 1.3, 1.1, 1.1, 0.0])  # a NaN state is rejected
-        spin_until(executor, lambda: False, 0.3)
-        assert len(peer.commands) == 1 and node._rejected == 1
+        assert spin_until(executor, lambda: node._rejected == 1, 5.0)
+        assert len(peer.commands) == 1
 
 
 def test_pid_baseline_mode_commands_without_a_model(context: object, model_file: Path) -> None:

@@ -8,6 +8,7 @@ import shutil
 import signal
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -74,13 +75,34 @@ def test_colcon_build_installs_runnable_executables(tmp_path: Path) -> None:
         stderr=subprocess.STDOUT,
         text=True,
     )
+    lines: list[str] = []
+    assert proc.stdout is not None
+
+    def read_output() -> None:  # a thread: a hung process cannot hang the test
+        for line in proc.stdout or ():
+            lines.append(line)
+
+    reader = threading.Thread(target=read_output, daemon=True)
+    reader.start()
     try:
-        time.sleep(4.0)
-        assert proc.poll() is None, f"driver_node exited early: {proc.communicate()[0][-2000:]}"
+        # A cold start on a busy machine can take long: wait for the node to say it runs, not for a fixed time.
+        deadline = time.monotonic() + 60.0
+        while not any("driving" in line for line in lines) and proc.poll() is None and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert any("driving" in line for line in lines), "".join(lines)[-2000:]
+        time.sleep(2.5)  # retries of the missing port (one a second): it keeps running, it does not crash
+        assert proc.poll() is None, f"driver_node exited early: {''.join(lines)[-2000:]}"
     finally:
-        proc.send_signal(signal.SIGINT)
-        output = proc.communicate(timeout=20)[0]
-    assert "driving" in output, output[-2000:]
+        if proc.poll() is None:
+            proc.send_signal(signal.SIGINT)
+        try:
+            proc.wait(timeout=20)
+        finally:
+            if proc.poll() is None:
+                proc.kill()
+                proc.wait()
+            reader.join(timeout=5.0)
+    assert proc.returncode == 0, "".join(lines)[-2000:]
     assert str(site) in subprocess.run(
         [sys.executable, "-c", "import reach_nnmpc, sys; print(reach_nnmpc.__file__)"],
         env=env,
