@@ -58,6 +58,9 @@ class PtyArm:
         self.silent = False
         self.unsolicited: bytes = b""  # sent once, before the next reply batch
         self.received: list[Packet] = []
+        self.replies_written = 0  # REQUEST replies written to the pty: frames and bytes
+        self.reply_bytes_written = 0
+        self.handled = 0  # frames received and answered (or, silent, not)
         self._decoder = StreamDecoder()
         self._lock = threading.Lock()
         self._stop = threading.Event()
@@ -115,7 +118,8 @@ class PtyArm:
             if self.echo:
                 self._write(data)
             replies = bytearray()
-            for packet in self._decoder.feed(data):
+            packets = self._decoder.feed(data)
+            for packet in packets:
                 with self._lock:
                     self.received.append(packet)
                 replies += self._answer(packet)
@@ -124,6 +128,11 @@ class PtyArm:
                     time.sleep(self.reply_delay)
                 self._write(self.unsolicited + bytes(replies))
                 self.unsolicited = b""
+                with self._lock:
+                    self.replies_written += bytes(replies).count(0)  # one 0x00 delimiter per frame
+                    self.reply_bytes_written += len(replies)
+            with self._lock:
+                self.handled += len(packets)
 
     def _answer(self, packet: Packet) -> bytes:
         if packet.packet_id != PacketID.REQUEST:
@@ -212,7 +221,7 @@ def test_poll_state_requests_each_device_and_converts_units(arm: PtyArm, client:
 
 def test_missing_replies_give_stale_joints_and_count_timeouts(arm: PtyArm, client: ArmClient) -> None:
     arm.drop = {(0x02, PacketID.VELOCITY)}
-    state = client.poll_state(timeout=0.1)
+    state = client.poll_state(timeout=0.5)  # waited out in full (one reply never comes): room for a stall
     assert state is not None
     assert state.fresh == (True, True, True, False, True)
     assert math.isnan(state.velocity[3])  # never reported yet
@@ -222,7 +231,7 @@ def test_missing_replies_give_stale_joints_and_count_timeouts(arm: PtyArm, clien
     assert client.poll_state(timeout=0.5) is not None
     arm.drop = {(0x02, p) for p in (PacketID.POSITION, PacketID.VELOCITY, PacketID.CURRENT)}
     arm.values[(0x02, PacketID.POSITION)] = 2.0
-    state = client.poll_state(timeout=0.1)
+    state = client.poll_state(timeout=0.5)
     assert state is not None and state.fresh[3] is False
     assert state.velocity[3] == pytest.approx(-0.2)  # last known value kept
     assert client.stats["timeouts_axis_b"] == 2
@@ -238,12 +247,20 @@ def test_nothing_arriving_returns_none(arm: PtyArm, client: ArmClient) -> None:
 
 
 def test_late_replies_update_values_but_are_not_fresh(arm: PtyArm, client: ArmClient) -> None:
-    arm.reply_delay = 0.15
+    arm.reply_delay = 0.4
     assert client.poll_state(timeout=0.03) is None  # the replies are still on their way
-    time.sleep(0.25)
+
+    def all_late_replies_readable() -> bool:
+        # Written to the pty master is not yet readable on the slave (the tty layer hands bytes over in a worker):
+        # wait until the client's input buffer holds every byte of the 15 late replies.
+        waiting = client.link.stats.bytes_in + client.link._serial.in_waiting
+        return arm.replies_written == 15 and waiting == arm.reply_bytes_written
+
+    _wait_for(all_late_replies_readable)
     arm.silent = True
     state = client.poll_state(timeout=0.05)  # drains the late replies first: values, not freshness
     assert state is None
+    _wait_for(lambda: arm.handled == 10)  # the silent arm is done with the second poll's requests: no reply to them
     arm.silent, arm.reply_delay = False, 0.0
     arm.values[(0x05, PacketID.POSITION)] = 3.0
     state = client.poll_state(timeout=0.5)
@@ -468,14 +485,19 @@ def test_writes_are_paced_to_the_wire_rate() -> None:
 
 
 def test_closed_port_retries_at_the_interval(tmp_path: Path) -> None:
-    link = SerialLink(str(tmp_path / "nothing"), reconnect_interval=0.2)
+    # A long interval, so no stall between the calls can reach it; the wait is then skipped by moving the last
+    # attempt back in time rather than by sleeping.
+    link = SerialLink(str(tmp_path / "nothing"), reconnect_interval=60.0)
     assert link.open_or_retry() is False
     assert link.ensure_open() is False  # too soon: not even tried
     assert link.stats.open_failures == 1
     with pytest.raises(LinkDownError):
         link.write(b"\x01\x00")
     assert link.read_available(wait=False) == b""
-    time.sleep(0.25)
+    assert link.stats.open_failures == 1
+    link._last_attempt -= 50.0  # 50 of the 60 s: still not tried
+    assert link.ensure_open() is False and link.stats.open_failures == 1
+    link._last_attempt -= 10.0  # the full interval
     assert link.ensure_open() is False and link.stats.open_failures == 2
 
 

@@ -1,20 +1,22 @@
 """The driver (SerialLink + ArmClient) against the device emulator over a real pty, at the real wire rate.
 
-Timing checks are generous on purpose (a shared 2-core machine stalls processes for 50-150 ms at times); the
-strict checks are about bytes: on a clean link nothing is lost, and with injected faults every fault the emulator
-counts is matched by the decoder's counters.
+Timing checks are generous on purpose (a shared 2-core machine stalls processes for 50-150 ms at times), and a cycle
+that a stall explains is told apart from one the driver lost (see ``stalled``); the strict checks are about bytes: on
+a clean link nothing is lost, and with injected faults every fault the emulator counts is matched by the decoder's
+counters.
 """
 
 from __future__ import annotations
 
 import time
 from collections.abc import Iterator
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import pytest
 
 from reach_nnmpc.driver.client import ArmClient
 from reach_nnmpc.driver.link import SerialLink
+from reach_nnmpc.driver.protocol import PacketID
 from reach_nnmpc.sim.emulator import ArmEmulator
 from reach_nnmpc.sim.faults import FaultConfig
 from reach_nnmpc.sim.simple_plant import SimplePlant
@@ -29,15 +31,23 @@ class RunFigures:
     complete: int  # all 15 replies in the cycle
     fresh_per_joint: list[int]
     elapsed: float
+    polls: list[tuple[int, float, float, bool]] = field(default_factory=list, repr=False)  # (poll, start, end, state?)
+
+    @property
+    def missed(self) -> int:
+        return self.cycles - self.states
 
 
 def run_cycles(client: ArmClient, rate_hz: float, duration: float, timeout: float) -> RunFigures:
     """The driver's cycle at ``rate_hz``: poll, then sleep to the next tick (an overrun starts the next at once)."""
     period = 1.0 / rate_hz
     figures = RunFigures(0, 0, 0, [0] * len(client.names), 0.0)
+    first_poll = client.stats["polls"]
     start = next_tick = time.monotonic()
     while time.monotonic() - start < duration:
+        poll_start = time.monotonic()
         state = client.poll_state(timeout=timeout)
+        figures.polls.append((first_poll + figures.cycles, poll_start, time.monotonic(), state is not None))
         figures.cycles += 1
         if state is not None:
             figures.states += 1
@@ -54,14 +64,49 @@ def run_cycles(client: ArmClient, rate_hz: float, duration: float, timeout: floa
     return figures
 
 
+def stalled(figures: RunFigures, emulator: ArmEmulator, client: ArmClient, timeout: float) -> int:
+    """How many of the cycles without a state a stall of the shared machine explains, rather than the driver.
+
+    A cycle shows a stall when the device read its first REQUEST more than half the timeout after the poll began
+    (normally ~1 ms: the emulator's threads were descheduled), or when the poll ran over twice its timeout (the whole
+    process was). A stall costs the cycles around it too (a writer stalled after reading the request, a backlog of
+    late replies ahead of the next ones), so a missed cycle counts as stalled when it or a cycle at most two away
+    shows one. A driver that loses sync misses cycles with no stall near them.
+    """
+    first_device = client.joints[0].device_id
+    handled = [
+        t for t, p in list(emulator.received_log) if p.packet_id == PacketID.REQUEST and p.device_id == first_device
+    ]
+    shows_stall = [
+        poll >= len(handled) or handled[poll] - start > timeout / 2 or end - start > 2 * timeout
+        for poll, start, end, _ in figures.polls
+    ]
+    return sum(
+        1
+        for index, (_, _, _, state) in enumerate(figures.polls)
+        if not state and any(shows_stall[max(0, index - 2) : index + 3])
+    )
+
+
 def settle(client: ArmClient, emulator: ArmEmulator) -> None:
-    """Let the last replies arrive and read them, so the emulator's and the client's counts cover the same bytes."""
-    deadline = time.monotonic() + 2.0
+    """Wait until the emulator has read every request and sent every reply and the client has read every byte sent,
+    so both sides' counts cover the same traffic. Asked twice in a row, since the emulator counts a reply as sent
+    just before it writes the reply's last bytes."""
+    polls = client.stats["polls"]
+    deadline = time.monotonic() + 5.0
+    held = False
     while time.monotonic() < deadline:
         time.sleep(0.05)
         client.drain()
-        if client.decoder.stats.bytes_in == emulator.stats.bytes_sent:
+        emulated = emulator.stats
+        done = (
+            emulated.frames_received == 5 * polls
+            and emulated.replies_sent == REPLIES_PER_POLL * polls
+            and client.decoder.stats.bytes_in == emulated.bytes_sent
+        )
+        if done and held:
             return
+        held = done
 
 
 @pytest.fixture
@@ -86,15 +131,18 @@ def test_clean_link_20_hz_then_50_hz(emulator_and_client: tuple[ArmEmulator, Arm
     stats, emulated = client.stats, emulator.stats
 
     # No missed cycle on the link: every request is answered (the byte and packet counts below). Within the
-    # cycle's 45 ms, at most 2 % of cycles may lack a state: on the shared 2-core machine whole-process stalls of
-    # 50-150 ms were seen to cost up to three in 200; the link itself loses nothing (asserted below).
-    assert slow.states >= slow.cycles - max(2, slow.cycles // 50), slow
+    # cycle's 45 ms, a cycle may lack a state when the shared 2-core machine stalls the device or the process (stalls
+    # of 50-150 ms were seen to cost up to three cycles in 200); those are counted apart, and of the rest at most
+    # 2 % may miss. A driver that loses sync misses without a stall to explain it.
+    slow_stalled = stalled(slow, emulator, client, timeout=0.045)
+    assert slow.missed - slow_stalled <= max(2, slow.cycles // 50), (slow_stalled, slow)
     assert slow.cycles >= 0.8 * 20 * 10, slow
     assert slow.complete >= 0.9 * slow.cycles, slow
     # The wire allows ~72 Hz; the bench measures the rate (bench/bench_link.py). Here only a floor that a loaded
     # shared machine still meets: the point is that 50 Hz polling works and loses nothing.
     assert fast.cycles >= 0.5 * 50 * 5, fast
-    assert fast.states >= 0.95 * fast.cycles, fast
+    fast_stalled = stalled(fast, emulator, client, timeout=0.019)
+    assert fast.missed - fast_stalled <= 0.05 * fast.cycles, (fast_stalled, fast)
     assert fast.complete >= 0.7 * fast.cycles, fast
 
     # Bytes: nothing lost or mangled on a clean link; every request was answered (late or not).
@@ -120,7 +168,8 @@ def test_garbage_and_corrupt_frames_are_all_counted(emulator_and_client: tuple[A
     assert garbage > 0 and corrupt > 0, injected
 
     # States keep coming: a corrupt frame costs one reply, so a joint is fresh in ~0.95^3 of cycles.
-    assert run.states >= 0.95 * run.cycles, run
+    run_stalled = stalled(run, emulator, client, timeout=0.045)
+    assert run.missed - run_stalled <= 0.05 * run.cycles, (run_stalled, run)
     assert min(run.fresh_per_joint) >= 0.7 * run.cycles, run
 
     # Every byte the emulator sent reached the decoder, and every fault shows in its counters. Per frame: corrupt

@@ -1,6 +1,8 @@
 """The device emulator, tested with real bytes over its pty: plain pyserial + the protocol codec (not the client).
 
-Timing assertions are lower bounds only (the machine is shared); rates are checked within wide margins.
+Timing assertions are lower bounds only (the machine is shared); rates are checked within wide margins, against
+the emulator's simulated time. Waits are deadline-waits on the condition itself (generous, 3 s), never fixed sleeps;
+"nothing else arrived" is proven with a sentinel request whose reply comes after anything queued before it.
 """
 
 from __future__ import annotations
@@ -42,13 +44,28 @@ class Port:
     def send(self, *frames: bytes) -> None:
         self.serial.write(b"".join(frames))
 
-    def collect(self, count: int, timeout: float = 1.0) -> list[Packet]:
+    def collect(self, count: int, timeout: float = 3.0) -> list[Packet]:
         """Packets until ``count`` arrived or ``timeout`` passed."""
+        return self.collect_until(lambda packets: len(packets) >= count, timeout)
+
+    def collect_until(self, done: Callable[[list[Packet]], bool], timeout: float = 3.0) -> list[Packet]:
+        """Packets until ``done(packets)`` or ``timeout`` passed."""
         packets: list[Packet] = []
         deadline = time.monotonic() + timeout
-        while len(packets) < count and time.monotonic() < deadline:
+        while not done(packets) and time.monotonic() < deadline:
             packets += self.decoder.feed(self.serial.read(max(1, self.serial.in_waiting)))
         return packets
+
+    def collect_to_sentinel(self, device: int = 0x01, timeout: float = 3.0) -> list[Packet]:
+        """Everything the emulator queued so far, up to the MODE reply of a fresh request to ``device`` (excluded).
+
+        The emulator handles frames in order and sends in queue order, so once that reply is here nothing queued
+        before it can still be on its way: an exact "these and nothing else" without a timed quiet period.
+        """
+        self.send(request(device, PacketID.MODE))
+        packets = self.collect_until(lambda got: _is_sentinel(got[-1:], device), timeout)
+        assert _is_sentinel(packets[-1:], device), f"no sentinel reply within {timeout} s: {packets}"
+        return packets[:-1]
 
     def collect_for(self, seconds: float) -> list[Packet]:
         packets: list[Packet] = []
@@ -88,6 +105,10 @@ def request(device: int, *ids: int) -> bytes:
 
 def f32(value: float) -> float:
     return float(struct.unpack("<f", struct.pack("<f", value))[0])
+
+
+def _is_sentinel(last: list[Packet], device: int) -> bool:
+    return bool(last) and last[0].device_id == device and last[0].packet_id == PacketID.MODE
 
 
 def raw_frame(device: int, packet_id: int, data: bytes = b"") -> bytes:
@@ -154,7 +175,8 @@ def test_unknown_ids_are_silent_and_broadcast_request_answers_from_every_device(
 ) -> None:
     _, port = lockstep
     port.send(request(0x02, 0x28, PacketID.POSITION, 0x4F))  # 0x28 FACTORY_CLIMATE, 0x4F: not answered
-    assert [p.packet_id for p in port.collect(3, timeout=0.3)] == [PacketID.POSITION]
+    assert [p.packet_id for p in port.collect(1)] == [PacketID.POSITION]
+    # Any extra reply to the first request would be queued before these and show up first in the list below.
     port.send(request(0xFF, PacketID.POSITION, PacketID.VELOCITY))
     replies = port.collect(10)
     assert [(p.device_id, p.packet_id) for p in replies] == [
@@ -169,7 +191,9 @@ def test_current_setpoint_reaches_the_plant_clamped(lockstep: tuple[ArmEmulator,
     emulator, port = lockstep
     port.send(encode_packet(0x04, PacketID.MODE, [Mode.CURRENT]), encode_float_packet(0x04, PacketID.CURRENT, 120.0))
     port.send(encode_float_packet(0x03, PacketID.CURRENT, -5000.0))  # no MODE first: the packet switches the mode
-    _wait_for(lambda: len(emulator.received(PacketID.CURRENT)) == 2)
+    # The last packet's effect (received_log is written before a packet is applied); advance() then takes the plant
+    # lock, so it runs after the setpoint is in.
+    _wait_for(lambda: plant.mode(0x03) == Mode.CURRENT)
     emulator.advance(0.01)
     assert plant.mode(0x04) == Mode.CURRENT and plant.mode(0x03) == Mode.CURRENT
     assert plant.read(0x04).current_ma == pytest.approx(120.0)
@@ -182,13 +206,13 @@ def test_position_out_of_limits_is_ignored(lockstep: tuple[ArmEmulator, Port], p
     emulator, port = lockstep
     start = plant.read(0x03).position
     port.send(encode_float_packet(0x03, PacketID.POSITION, SPEC[0x03].position_max + 0.5))
-    _wait_for(lambda: emulator.stats.frames_received == 1)
+    _wait_for(lambda: emulator.stats.setpoints_ignored == 1)  # the packet's only effect; frames_received comes first
     emulator.advance(0.5)
     assert plant.mode(0x03) == Mode.STANDBY
     assert plant.read(0x03).position == pytest.approx(start)
     assert emulator.stats.setpoints_ignored == 1
     port.send(encode_float_packet(0x03, PacketID.POSITION, start + 0.2))
-    _wait_for(lambda: emulator.stats.frames_received == 2)
+    _wait_for(lambda: plant.mode(0x03) == Mode.POSITION)
     emulator.advance(2.0)
     assert plant.mode(0x03) == Mode.POSITION
     assert plant.read(0x03).position == pytest.approx(start + 0.2, abs=0.01)
@@ -200,7 +224,7 @@ def test_control_packets_are_ignored_in_disable_and_passive(
     emulator, port = lockstep
     port.send(encode_packet(0x02, PacketID.MODE, [Mode.DISABLE]), encode_float_packet(0x02, PacketID.CURRENT, 50.0))
     port.send(encode_packet(0x05, PacketID.MODE, [Mode.PASSIVE]), encode_float_packet(0x05, PacketID.VELOCITY, 0.1))
-    _wait_for(lambda: emulator.stats.frames_received == 4)
+    assert port.collect_to_sentinel(0x05) == []  # handled in order: all four packets have been applied
     assert plant.mode(0x02) == Mode.DISABLE and plant.mode(0x05) == Mode.PASSIVE
     assert emulator.stats.setpoints_ignored == 2
 
@@ -216,9 +240,14 @@ def test_heartbeat_streams_at_roughly_the_set_rate(realtime: tuple[ArmEmulator, 
     )
     _wait_for(lambda: emulator.heartbeat(0x02) == ((PacketID.POSITION, PacketID.VELOCITY), 50))
     port.collect_for(0.1)  # settle
-    packets = port.collect_for(1.0)
+    # Beats are due in simulated time (a stalled physics thread replays the missed ones, up to 1 s), so the rate is
+    # counted against it: collect for one simulated second, however long that takes on a loaded machine.
+    start = emulator.time
+    packets = port.collect_until(lambda _: emulator.time - start >= 1.0, timeout=5.0)
+    simulated = emulator.time - start
+    assert simulated >= 1.0
     positions = [p for p in packets if p.device_id == 0x02 and p.packet_id == PacketID.POSITION]
-    assert 35 <= len(positions) <= 65
+    assert 0.7 * 50 * simulated <= len(positions) <= 1.3 * 50 * simulated, (len(positions), simulated)
     assert sum(p.packet_id == PacketID.VELOCITY for p in packets) == pytest.approx(len(positions), abs=2)
 
 
@@ -229,22 +258,31 @@ def test_hardware_status_reported_at_1hz_while_a_fault_is_set(lockstep: tuple[Ar
     for _ in range(3):
         emulator.advance(1.0)  # ... then once per simulated second
     emulator.advance(0.5)
-    statuses = [p for p in port.collect(10, timeout=0.4) if p.packet_id == PacketID.HARDWARE_STATUS]
-    assert [(p.device_id, p.data) for p in statuses] == [(0x03, flags)] * 4
+    statuses = port.collect(4)
+    assert [(p.device_id, p.packet_id, p.data) for p in statuses] == [(0x03, PacketID.HARDWARE_STATUS, flags)] * 4
     emulator.set_hardware_status(0x03, bytes(4))
     emulator.advance(2.0)
-    assert port.collect(1, timeout=0.2) == []
+    assert port.collect_to_sentinel() == []  # nothing more: not a fifth report, and none after the clear
     assert emulator.stats.faults["hardware_status"] == 4
 
 
 def test_hardware_status_in_realtime(plant: SimplePlant) -> None:
-    faults = FaultConfig(hardware_status={0x01: bytes((0, 0x40, 0, 0))})
+    faults = FaultConfig()
+    status = bytes((0, 0x40, 0, 0))
     with ArmEmulator(plant, faults=faults) as emulator:
+        # The port first: opening it flushes its input, which would eat a report sent at once.
         port = Port(emulator.start())
-        statuses = [p for p in port.collect_for(1.6) if p.packet_id == PacketID.HARDWARE_STATUS]
+        start = emulator.time
+        faults.hardware_status[0x01] = status  # the config is live: the physics thread picks it up by itself
+        first = port.collect(1)
+        at_first = emulator.time - start
+        second = port.collect(1)
+        at_second = emulator.time - start
         port.close()
-    assert len(statuses) == 2  # at t≈0 and t≈1 s
-    assert statuses[0] == Packet(0x01, PacketID.HARDWARE_STATUS, bytes((0, 0x40, 0, 0)))
+    assert first == second == [Packet(0x01, PacketID.HARDWARE_STATUS, status)]
+    # Simulated time read on arrival is no earlier than when a frame was sent: the first is reported at once (well
+    # before the one-second mark), the second no sooner than one simulated second after the fault was set.
+    assert at_first < 1.0 <= at_second, (at_first, at_second)
 
 
 # --- wire timing ---------------------------------------------------------------------------------------------------
@@ -257,10 +295,13 @@ def test_wire_pacing_is_no_faster_than_115200_8n1(lockstep: tuple[ArmEmulator, P
     expected = 25
     t0 = time.monotonic()
     port.send(frame)
-    replies = port.collect(expected, timeout=2.0)
+    replies = port.collect(expected)
     elapsed = time.monotonic() - t0
     assert len(replies) == expected
+    # The emulator counts a write's bytes just after the write: the port may have read them first.
+    _wait_for(lambda: emulator.stats.bytes_sent >= port.decoder.stats.bytes_in)
     sent = emulator.stats.bytes_sent
+    assert sent == port.decoder.stats.bytes_in
     assert sent == 20 * 10 + 5 * 7  # float replies are 10 bytes on the wire, MODE 7 (§3.4)
     # Lower bound only: the request's own wire time plus every reply byte at 86.8 µs.
     assert elapsed >= (len(frame) + sent) * BYTE_TIME_115200
@@ -279,7 +320,9 @@ def test_frame_faults_are_injected_and_counted(plant: SimplePlant, kind: str) ->
     with _faulty(plant, **{f"{kind}_rate": 1.0}) as emulator:
         port = Port(emulator.start())
         port.send(request(0x03, *([PacketID.POSITION] * 10)))
-        packets = port.collect(10, timeout=0.4)
+        _wait_for(lambda: emulator.stats.faults.get(kind, 0) == 10)  # the ten replies are queued, faults applied
+        setattr(emulator.faults, f"{kind}_rate", 0.0)  # a clean sentinel: everything before it has arrived
+        packets = port.collect_to_sentinel()
         port.close()
         stats = emulator.stats
     assert stats.faults[kind] == 10
@@ -361,24 +404,37 @@ def test_lockstep_time_moves_only_on_advance(lockstep: tuple[ArmEmulator, Port],
     port.send(
         encode_packet(0x01, PacketID.HEARTBEAT_SET, padded), encode_packet(0x01, PacketID.HEARTBEAT_FREQUENCY, [10])
     )
-    _wait_for(lambda: emulator.stats.frames_received == 2)
+    _wait_for(lambda: emulator.heartbeat(0x01) == ((PacketID.POSITION,), 10))  # applied, not only received
     assert port.collect_for(0.25) == []  # no heartbeat: no simulated time passed
     assert emulator.time == 0.0
     emulator.advance(0.5)
     assert emulator.time == pytest.approx(0.5)
     assert plant.time == pytest.approx(0.5)
-    assert len(port.collect(5, timeout=0.5)) == 5  # 10 Hz × 0.5 s
+    beats = port.collect_to_sentinel(0x02)
+    assert [(p.device_id, p.packet_id) for p in beats] == [(0x01, PacketID.POSITION)] * 5  # 10 Hz × 0.5 s
     with pytest.raises(RuntimeError):
         ArmEmulator(SimplePlant()).advance(0.1)
 
 
-def test_realtime_clock_follows_the_wall_clock(realtime: tuple[ArmEmulator, Port]) -> None:
-    emulator, _ = realtime
+def test_realtime_clock_follows_the_wall_clock(plant: SimplePlant) -> None:
+    emulator = ArmEmulator(plant, clock="realtime")
+    samples: list[tuple[float, float]] = []  # (simulated, wall) since start
+
+    def caught_up() -> bool:
+        simulated = emulator.time - t0
+        samples.append((simulated, time.monotonic() - wall0))  # wall read after: an upper bound at that moment
+        return samples[-1][1] >= 0.3 and simulated >= 0.5 * samples[-1][1]
+
+    # The wall reference is taken before start(): the plant cannot get ahead of it, however the threads run.
     t0, wall0 = emulator.time, time.monotonic()
-    time.sleep(0.3)
-    simulated, wall = emulator.time - t0, time.monotonic() - wall0
-    assert simulated <= wall + 0.01  # never faster than real time
-    assert simulated >= 0.15
+    emulator.start()
+    try:
+        # Time a stalled physics thread drops (beyond 0.25 s of lag) is lost for good, so wait until the simulated
+        # clock has run at least half as far as the wall clock, which a clock that follows the wall soon does.
+        _wait_for(caught_up, timeout=5.0)
+    finally:
+        emulator.stop()
+    assert all(simulated <= wall for simulated, wall in samples), samples  # never faster than real time
 
 
 def test_destructive_packets_are_counted_not_acted_on(lockstep: tuple[ArmEmulator, Port]) -> None:
@@ -424,7 +480,7 @@ def test_simple_plant_velocity_mode_is_clamped_and_first_order() -> None:
     assert plant.read(0x05).velocity == pytest.approx(SPEC[0x05].velocity_limit, rel=0.01)
 
 
-def _wait_for(condition: Callable[[], bool], timeout: float = 1.0) -> None:
+def _wait_for(condition: Callable[[], bool], timeout: float = 3.0) -> None:
     deadline = time.monotonic() + timeout
     while not condition():
         if time.monotonic() > deadline:
