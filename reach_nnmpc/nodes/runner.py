@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import gc
 import sys
 from collections.abc import Callable, Sequence
 
@@ -18,6 +19,11 @@ def run_node(name: str, factory: Callable[[], Node], argv: Sequence[str] | None 
     node: Node | None = None
     try:
         node = factory()
+        # Start-up (rclpy, numpy, torch for the model file, the compiled kernel) leaves ~3·10^5 long-lived objects,
+        # and a full (generation-2) collection scans all of them: 12–30 ms measured here, landing inside a solve or
+        # a driver cycle. Frozen, they are never scanned again; the collector still runs for what the loop creates.
+        gc.collect()
+        gc.freeze()
         rclpy.spin(node)
     except ParameterError as exc:
         print(f"{name}: bad parameter: {exc}", file=sys.stderr)
