@@ -19,9 +19,10 @@ def run_node(name: str, factory: Callable[[], Node], argv: Sequence[str] | None 
     node: Node | None = None
     try:
         node = factory()
-        # Start-up (rclpy, numpy, torch for the model file, the compiled kernel) leaves ~3·10^5 long-lived objects,
-        # and a full (generation-2) collection scans all of them: 12–30 ms measured here, landing inside a solve or
-        # a driver cycle. Frozen, they are never scanned again; the collector still runs for what the loop creates.
+        # Start-up (rclpy, numpy, torch for the model file, the compiled kernel) leaves ~2·10^5 long-lived objects,
+        # and a full (generation-2) collection scans all of them: 75–106 ms, against 11–13 ms once they are frozen
+        # (bench/bench_gc.py, 3 runs each), time a solve or a driver cycle would lose. Frozen objects are never
+        # scanned again; the collector still runs for what the loop creates.
         gc.collect()
         gc.freeze()
         rclpy.spin(node)
