@@ -16,7 +16,7 @@ import sys
 import threading
 import time
 import tty
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
@@ -35,6 +35,8 @@ from reach_nnmpc.driver.protocol import (
     encode_float_packet,
     encode_packet,
 )
+
+from waits import wait_for
 
 DEVICES = (0x05, 0x04, 0x03, 0x02, 0x01)
 
@@ -186,15 +188,6 @@ def client(arm: PtyArm, tx_log: list[bytes]) -> Iterator[ArmClient]:
     link.close()
 
 
-def _wait_for(condition: Callable[[], bool], timeout: float = 2.0) -> None:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if condition():
-            return
-        time.sleep(0.005)
-    raise AssertionError("condition not met in time")
-
-
 # --- state ------------------------------------------------------------------------------------------------------
 
 
@@ -256,11 +249,12 @@ def test_late_replies_update_values_but_are_not_fresh(arm: PtyArm, client: ArmCl
         waiting = client.link.stats.bytes_in + client.link._serial.in_waiting
         return arm.replies_written == 15 and waiting == arm.reply_bytes_written
 
-    _wait_for(all_late_replies_readable)
+    wait_for(all_late_replies_readable, timeout=2.0)
     arm.silent = True
     state = client.poll_state(timeout=0.05)  # drains the late replies first: values, not freshness
     assert state is None
-    _wait_for(lambda: arm.handled == 10)  # the silent arm is done with the second poll's requests: no reply to them
+    # the silent arm is done with the second poll's requests: no reply to them
+    wait_for(lambda: arm.handled == 10, timeout=2.0)
     arm.silent, arm.reply_delay = False, 0.0
     arm.values[(0x05, PacketID.POSITION)] = 3.0
     state = client.poll_state(timeout=0.5)
@@ -308,16 +302,16 @@ def test_send_torques_converts_clamps_and_switches_mode_once(arm: PtyArm, client
     sent = client.send_torques(["axis_e", "axis_b"], [2.0, -100.0])
     assert sent[0] == pytest.approx(2.0 / (e.kt * e.gear_ratio * e.efficiency) * 1000, rel=1e-6)
     assert sent[1] == -b.current_limit_ma  # clamped
-    _wait_for(lambda: len(arm.packets(PacketID.CURRENT)) == 2)
+    wait_for(lambda: len(arm.packets(PacketID.CURRENT)) == 2, timeout=2.0)
     modes = arm.packets(PacketID.MODE)
     assert [(p.device_id, p.data) for p in modes] == [(0x05, bytes([Mode.CURRENT])), (0x02, bytes([Mode.CURRENT]))]
     assert [p.float() for p in arm.packets(PacketID.CURRENT)] == sent
     client.send_torques(["axis_e", "axis_b"], [0.0, 0.0])
-    _wait_for(lambda: len(arm.packets(PacketID.CURRENT)) == 4)
+    wait_for(lambda: len(arm.packets(PacketID.CURRENT)) == 4, timeout=2.0)
     assert len(arm.packets(PacketID.MODE)) == 2  # already in current mode: no second MODE
     client.hold_position()
     client.send_torques(["axis_e"], [0.0])
-    _wait_for(lambda: len(arm.packets(PacketID.MODE)) == 3)
+    wait_for(lambda: len(arm.packets(PacketID.MODE)) == 3, timeout=2.0)
     assert client.commanded_mode("axis_e") is Mode.CURRENT
     assert client.commanded_mode("axis_d") is Mode.VELOCITY
 
@@ -343,14 +337,14 @@ def test_invalid_torques_raise_before_anything_is_sent(
 
 def test_hold_disable_velocity_position_and_mode(arm: PtyArm, client: ArmClient) -> None:
     client.hold_position()
-    _wait_for(lambda: len(arm.packets(PacketID.VELOCITY)) == 5)
+    wait_for(lambda: len(arm.packets(PacketID.VELOCITY)) == 5, timeout=2.0)
     assert [(p.device_id, p.float()) for p in arm.packets(PacketID.VELOCITY)] == [(d, 0.0) for d in DEVICES]
     client.disable()
     client.set_mode("axis_c", Mode.POSITION)
     client.set_velocity("axis_a", 0.004)  # m/s -> mm/s
     client.set_position("axis_a", 0.010)  # m -> mm
     client.set_position(0x03, 1.0)
-    _wait_for(lambda: len(arm.packets(PacketID.POSITION)) == 2)
+    wait_for(lambda: len(arm.packets(PacketID.POSITION)) == 2, timeout=2.0)
     assert [p.data for p in arm.packets(PacketID.MODE)] == [bytes([Mode.DISABLE])] * 5 + [bytes([Mode.POSITION])]
     assert arm.packets(PacketID.VELOCITY)[-1].float() == pytest.approx(4.0)
     assert [p.float() for p in arm.packets(PacketID.POSITION)] == pytest.approx([10.0, 1.0])
@@ -448,7 +442,7 @@ def test_unplug_and_replug_recover_without_a_new_client(arm: PtyArm, client: Arm
     assert stats["link_reconnects"] == 1 and stats["stream_restarts"] == 1 and stats["link_connected"] == 1
     modes_before = len(arm.packets(PacketID.MODE))
     client.send_torques(["axis_e"], [1.0])  # the arm may have power-cycled: MODE CURRENT is sent again
-    _wait_for(lambda: len(arm.packets(PacketID.MODE)) == modes_before + 1)
+    wait_for(lambda: len(arm.packets(PacketID.MODE)) == modes_before + 1, timeout=2.0)
 
 
 def test_loop_url_round_trip_counters_and_callbacks() -> None:

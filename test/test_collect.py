@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import json
 import threading
-import time
 from pathlib import Path
 
 import numpy as np
@@ -22,6 +21,8 @@ from reach_nnmpc.commands.collect import (
     SUMMARY_FILE,
 )
 from reach_nnmpc.driver.joints import ALPHA5_JOINTS, CONTROLLED_JOINTS
+
+from waits import wait_for
 
 DURATION = 20.0
 RATE = 20.0
@@ -138,9 +139,7 @@ def test_collect_over_a_port_holds_the_arm_when_replies_stop(tmp_path: Path) -> 
         def holds() -> int:
             return len([p for p in emulator.received(PacketID.VELOCITY) if p.float() == 0.0])
 
-        deadline = time.monotonic() + 2.0
-        while holds() < 2 * len(ALPHA5_JOINTS) and time.monotonic() < deadline:
-            time.sleep(0.01)
+        wait_for(lambda: holds() >= 2 * len(ALPHA5_JOINTS), timeout=2.0)
         currents = emulator.received(PacketID.CURRENT)
         held = holds()
     assert code in (0, 1)

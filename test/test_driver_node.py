@@ -200,9 +200,7 @@ def test_shutdown_leaves_the_arm_holding_not_in_current_mode(harness: Harness) -
     before = len(harness.emulator.received(PacketID.VELOCITY))
     harness.executor.remove_node(harness.driver)
     harness.driver.destroy_node()  # what SIGINT / ros2 launch shutdown does
-    deadline = time.monotonic() + 2.0
-    while time.monotonic() < deadline and len(harness.emulator.received(PacketID.VELOCITY)) < before + 4:
-        time.sleep(0.02)
+    harness.spin_until(lambda: len(harness.emulator.received(PacketID.VELOCITY)) >= before + 4, 2.0)
     for name in CONTROLLED:
         velocity = harness.emulator.received(PacketID.VELOCITY, joint_by_name(name).device_id)
         assert velocity and velocity[-1].float() == 0.0, name

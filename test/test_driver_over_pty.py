@@ -21,6 +21,8 @@ from reach_nnmpc.sim.emulator import ArmEmulator
 from reach_nnmpc.sim.faults import FaultConfig
 from reach_nnmpc.sim.simple_plant import SimplePlant
 
+from waits import wait_for
+
 REPLIES_PER_POLL = 15
 
 
@@ -206,7 +208,5 @@ def test_unplug_and_replug_recover_without_recreating_the_client(
     assert client.commanded_mode("axis_e") is None  # forgotten across the reopen: MODE CURRENT will be resent
     modes_before = len(emulator.received(packet_id=0x01, device_id=0x05))
     client.send_torques(["axis_e"], [0.5])
-    deadline = time.monotonic() + 2.0
-    while time.monotonic() < deadline and len(emulator.received(packet_id=0x01, device_id=0x05)) == modes_before:
-        time.sleep(0.01)
+    wait_for(lambda: len(emulator.received(packet_id=0x01, device_id=0x05)) != modes_before, timeout=2.0)
     assert len(emulator.received(packet_id=0x01, device_id=0x05)) == modes_before + 1

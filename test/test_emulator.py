@@ -30,6 +30,8 @@ from reach_nnmpc.sim.emulator import ArmEmulator
 from reach_nnmpc.sim.faults import FaultConfig, FaultInjector
 from reach_nnmpc.sim.simple_plant import SimplePlant
 
+from waits import wait_for
+
 BYTE_TIME_115200 = 10 / 115200
 SPEC = {joint.device_id: joint for joint in ALPHA5_JOINTS}
 
@@ -193,7 +195,7 @@ def test_current_setpoint_reaches_the_plant_clamped(lockstep: tuple[ArmEmulator,
     port.send(encode_float_packet(0x03, PacketID.CURRENT, -5000.0))  # no MODE first: the packet switches the mode
     # The last packet's effect (received_log is written before a packet is applied); advance() then takes the plant
     # lock, so it runs after the setpoint is in.
-    _wait_for(lambda: plant.mode(0x03) == Mode.CURRENT)
+    wait_for(lambda: plant.mode(0x03) == Mode.CURRENT)
     emulator.advance(0.01)
     assert plant.mode(0x04) == Mode.CURRENT and plant.mode(0x03) == Mode.CURRENT
     assert plant.read(0x04).current_ma == pytest.approx(120.0)
@@ -206,13 +208,13 @@ def test_position_out_of_limits_is_ignored(lockstep: tuple[ArmEmulator, Port], p
     emulator, port = lockstep
     start = plant.read(0x03).position
     port.send(encode_float_packet(0x03, PacketID.POSITION, SPEC[0x03].position_max + 0.5))
-    _wait_for(lambda: emulator.stats.setpoints_ignored == 1)  # the packet's only effect; frames_received comes first
+    wait_for(lambda: emulator.stats.setpoints_ignored == 1)  # the packet's only effect; frames_received comes first
     emulator.advance(0.5)
     assert plant.mode(0x03) == Mode.STANDBY
     assert plant.read(0x03).position == pytest.approx(start)
     assert emulator.stats.setpoints_ignored == 1
     port.send(encode_float_packet(0x03, PacketID.POSITION, start + 0.2))
-    _wait_for(lambda: plant.mode(0x03) == Mode.POSITION)
+    wait_for(lambda: plant.mode(0x03) == Mode.POSITION)
     emulator.advance(2.0)
     assert plant.mode(0x03) == Mode.POSITION
     assert plant.read(0x03).position == pytest.approx(start + 0.2, abs=0.01)
@@ -238,7 +240,7 @@ def test_heartbeat_streams_at_roughly_the_set_rate(realtime: tuple[ArmEmulator, 
     port.send(
         encode_packet(0x02, PacketID.HEARTBEAT_SET, padded), encode_packet(0x02, PacketID.HEARTBEAT_FREQUENCY, [50])
     )
-    _wait_for(lambda: emulator.heartbeat(0x02) == ((PacketID.POSITION, PacketID.VELOCITY), 50))
+    wait_for(lambda: emulator.heartbeat(0x02) == ((PacketID.POSITION, PacketID.VELOCITY), 50))
     port.collect_for(0.1)  # settle
     # Beats are due in simulated time (a stalled physics thread replays the missed ones, up to 1 s), so the rate is
     # counted against it: collect for one simulated second, however long that takes on a loaded machine.
@@ -299,7 +301,7 @@ def test_wire_pacing_is_no_faster_than_115200_8n1(lockstep: tuple[ArmEmulator, P
     elapsed = time.monotonic() - t0
     assert len(replies) == expected
     # The emulator counts a write's bytes just after the write: the port may have read them first.
-    _wait_for(lambda: emulator.stats.bytes_sent >= port.decoder.stats.bytes_in)
+    wait_for(lambda: emulator.stats.bytes_sent >= port.decoder.stats.bytes_in)
     sent = emulator.stats.bytes_sent
     assert sent == port.decoder.stats.bytes_in
     assert sent == 20 * 10 + 5 * 7  # float replies are 10 bytes on the wire, MODE 7 (§3.4)
@@ -320,7 +322,7 @@ def test_frame_faults_are_injected_and_counted(plant: SimplePlant, kind: str) ->
     with _faulty(plant, **{f"{kind}_rate": 1.0}) as emulator:
         port = Port(emulator.start())
         port.send(request(0x03, *([PacketID.POSITION] * 10)))
-        _wait_for(lambda: emulator.stats.faults.get(kind, 0) == 10)  # the ten replies are queued, faults applied
+        wait_for(lambda: emulator.stats.faults.get(kind, 0) == 10)  # the ten replies are queued, faults applied
         setattr(emulator.faults, f"{kind}_rate", 0.0)  # a clean sentinel: everything before it has arrived
         packets = port.collect_to_sentinel()
         port.close()
@@ -361,7 +363,7 @@ def test_stuck_encoder_freezes_the_reported_position(plant: SimplePlant) -> None
     with ArmEmulator(plant, clock="lockstep", faults=FaultConfig(stuck_encoder={0x05})) as emulator:
         port = Port(emulator.start())
         port.send(encode_float_packet(0x05, PacketID.VELOCITY, 0.3), encode_float_packet(0x04, PacketID.VELOCITY, 0.3))
-        _wait_for(lambda: emulator.stats.frames_received == 2)
+        wait_for(lambda: emulator.stats.frames_received == 2)
         reported = []
         for _ in range(3):
             port.send(request(0x05, PacketID.POSITION), request(0x04, PacketID.POSITION))
@@ -404,7 +406,7 @@ def test_lockstep_time_moves_only_on_advance(lockstep: tuple[ArmEmulator, Port],
     port.send(
         encode_packet(0x01, PacketID.HEARTBEAT_SET, padded), encode_packet(0x01, PacketID.HEARTBEAT_FREQUENCY, [10])
     )
-    _wait_for(lambda: emulator.heartbeat(0x01) == ((PacketID.POSITION,), 10))  # applied, not only received
+    wait_for(lambda: emulator.heartbeat(0x01) == ((PacketID.POSITION,), 10))  # applied, not only received
     assert port.collect_for(0.25) == []  # no heartbeat: no simulated time passed
     assert emulator.time == 0.0
     emulator.advance(0.5)
@@ -431,7 +433,7 @@ def test_realtime_clock_follows_the_wall_clock(plant: SimplePlant) -> None:
     try:
         # Time a stalled physics thread drops (beyond 0.25 s of lag) is lost for good, so wait until the simulated
         # clock has run at least half as far as the wall clock, which a clock that follows the wall soon does.
-        _wait_for(caught_up, timeout=5.0)
+        wait_for(caught_up, timeout=5.0)
     finally:
         emulator.stop()
     assert all(simulated <= wall for simulated, wall in samples), samples  # never faster than real time
@@ -440,7 +442,7 @@ def test_realtime_clock_follows_the_wall_clock(plant: SimplePlant) -> None:
 def test_destructive_packets_are_counted_not_acted_on(lockstep: tuple[ArmEmulator, Port]) -> None:
     emulator, port = lockstep
     port.send(raw_frame(0x05, PacketID.BOOTLOADER), raw_frame(0x02, PacketID.DEVICE_ID, b"\x07"))
-    _wait_for(lambda: emulator.stats.destructive_packets == 2)
+    wait_for(lambda: emulator.stats.destructive_packets == 2)
     assert emulator.stats.last_destructive == Packet(0x02, PacketID.DEVICE_ID, b"\x07")
     port.send(request(0x02, PacketID.POSITION), request(0x05, PacketID.POSITION))
     assert [p.device_id for p in port.collect(2)] == [0x02, 0x05]  # still there, ids unchanged
@@ -480,9 +482,3 @@ def test_simple_plant_velocity_mode_is_clamped_and_first_order() -> None:
     assert plant.read(0x05).velocity == pytest.approx(SPEC[0x05].velocity_limit, rel=0.01)
 
 
-def _wait_for(condition: Callable[[], bool], timeout: float = 3.0) -> None:
-    deadline = time.monotonic() + timeout
-    while not condition():
-        if time.monotonic() > deadline:
-            raise AssertionError("condition not met in time")
-        time.sleep(0.005)
