@@ -30,8 +30,6 @@ from typing import IO, Any
 from reach_nnmpc.commands.demo_report import DemoReport, analyse_bag, plot_report
 from reach_nnmpc.mpc.cases import PAPER_CASES
 
-CASES = PAPER_CASES
-
 
 def register(subparsers: Any, name: str) -> None:
     parser = subparsers.add_parser(name, help="closed loop on the simulated arm: emulator, driver, NNMPC, logger")
@@ -121,9 +119,9 @@ def _node(module: str) -> list[str]:
 
 
 def run(args: argparse.Namespace) -> int:
-    payload_key = args.payload if args.payload in CASES else "none"
-    start = tuple(args.start or CASES[payload_key][0])
-    target = tuple(args.target or CASES[payload_key][1])
+    payload_key = args.payload if args.payload in PAPER_CASES else "none"
+    start = tuple(args.start or PAPER_CASES[payload_key][0])
+    target = tuple(args.target or PAPER_CASES[payload_key][1])
     if not args.duration > 0:
         raise ValueError("--duration must be positive")
     out: Path = args.out or Path("out") / time.strftime("demo_%Y%m%d_%H%M%S")

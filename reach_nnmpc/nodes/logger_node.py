@@ -134,8 +134,6 @@ class LoggerNode(Node):
                 split_seconds=p["split_seconds"] or None,
                 compression=p["compression"],
             )
-        except BagWriteError:
-            raise
         except ValueError as exc:  # a negative split size or duration: the parameters' fault, said as such
             raise ParameterError(str(exc)) from None
         self.subs: dict[str, tuple[Subscription, ReliabilityPolicy]] = {}
