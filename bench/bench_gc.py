@@ -44,8 +44,7 @@ out = io.StringIO()
 with contextlib.redirect_stdout(out):
     main(["bench", "mpc", "--solver", "cobyla", "--steps", steps, "--json", "--plot", ""])
 gc.callbacks.remove(on_collection)
-bench = json.loads(out.getvalue())
-row = bench[0] if isinstance(bench, list) else bench
+row = json.loads(out.getvalue())  # one solver: one JSON object
 print(json.dumps({"frozen_objects": frozen, "solve_ms_p99": row["solve_ms_p99"], "solve_ms_max": row["solve_ms_max"],
                   "generations": {str(g): {"collections": len(d), "max_ms": max(d, default=0.0), "total_ms": sum(d)}
                                   for g, d in durations.items()}}))
