@@ -11,7 +11,7 @@
     safe_action: hold            # hold | disable | zero_current
     reply_timeout: 0.035         # s to wait for the 15 replies of one cycle
     capture_serial: false        # publish raw bytes on ~/serial/rx, ~/serial/tx (for replay)
-    # Per-joint torque<->current constants in `joints` order; empty = datasheet defaults (driver/joints.py):
+    # Per-joint torque<->current constants in `joints` order; empty = datasheet defaults (arm.py):
     # mA = torque / (kt * gear_ratio * efficiency) * 1000, clamped to +-current_limit_ma.
     kt: []
     gear_ratio: []

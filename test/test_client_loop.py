@@ -21,9 +21,9 @@ from pathlib import Path
 
 import pytest
 
+from reach_nnmpc.arm import joint_by_name
 from reach_nnmpc.driver.client import ArmClient, decode_status_flags
 from reach_nnmpc.driver.decoder import StreamDecoder
-from reach_nnmpc.driver.joints import joint_by_name
 from reach_nnmpc.driver.link import LinkDownError, SerialLink
 from reach_nnmpc.driver.protocol import (
     FORBIDDEN_PACKET_IDS,

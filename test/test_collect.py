@@ -11,6 +11,7 @@ import pytest
 from rosbags.highlevel import AnyReader
 from rosbags.typesys import Stores, get_typestore
 
+from reach_nnmpc.arm import ALPHA5_JOINTS, CONTROLLED_JOINTS
 from reach_nnmpc.cli import main
 from reach_nnmpc.commands.collect import (
     APPLIED_TOPIC,
@@ -20,7 +21,6 @@ from reach_nnmpc.commands.collect import (
     PLOT_FILE,
     SUMMARY_FILE,
 )
-from reach_nnmpc.driver.joints import ALPHA5_JOINTS, CONTROLLED_JOINTS
 
 from waits import wait_for
 

@@ -20,7 +20,7 @@ from rclpy.node import Node  # noqa: E402
 from sensor_msgs.msg import JointState  # noqa: E402
 from std_msgs.msg import Float64MultiArray  # noqa: E402
 
-from reach_nnmpc.driver.joints import joint_by_name  # noqa: E402
+from reach_nnmpc.arm import joint_by_name  # noqa: E402
 from reach_nnmpc.driver.protocol import Mode, PacketID  # noqa: E402
 from reach_nnmpc.nodes.driver_node import DriverNode  # noqa: E402
 from reach_nnmpc.nodes.params import ParameterError  # noqa: E402

@@ -15,8 +15,8 @@ from collections.abc import Callable, Iterator
 import pytest
 import serial
 
+from reach_nnmpc.arm import ALPHA5_JOINTS
 from reach_nnmpc.driver.decoder import StreamDecoder
-from reach_nnmpc.driver.joints import ALPHA5_JOINTS
 from reach_nnmpc.driver.protocol import (
     Mode,
     Packet,

@@ -11,7 +11,7 @@ import pytest
 
 torch = pytest.importorskip("torch")
 
-from reach_nnmpc.driver.joints import CONTROLLED_JOINTS  # noqa: E402
+from reach_nnmpc.arm import CONTROLLED_JOINTS  # noqa: E402
 from reach_nnmpc.model.dataset import DatasetError, DatasetOptions, TransitionDataset, hold_commands  # noqa: E402
 from reach_nnmpc.model.evaluate import evaluate  # noqa: E402
 from reach_nnmpc.model.fast import FastMLP  # noqa: E402

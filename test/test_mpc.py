@@ -576,7 +576,7 @@ class _CountingPolicy:
 @pytest.mark.parametrize(("latency", "first_apply"), [("period", 0.05), (0.0, 0.0), (0.02, 0.02)])
 def test_closed_loop_default_timing_is_the_ros_loops(latency: object, first_apply: float) -> None:
     """Default ("period"): the command from the state at t_k starts at t_(k+1) (driver command_sync: cycle)."""
-    from reach_nnmpc.driver.joints import joint_by_name
+    from reach_nnmpc.arm import joint_by_name
     from reach_nnmpc.mpc.closed_loop import run_closed_loop
 
     plant = _StubPlant()

@@ -24,7 +24,7 @@ import pytest
 from rosbags.typesys import Stores, get_typestore
 
 import reach_nnmpc.driver.decoder as decoder_module
-from reach_nnmpc.driver.joints import JointSpec
+from reach_nnmpc.arm import JointSpec
 from reach_nnmpc.driver.protocol import Packet, PacketID
 from reach_nnmpc.model.fast import FastMLP
 from reach_nnmpc.model.modelfile import load_model, save_model

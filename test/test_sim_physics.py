@@ -13,7 +13,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from reach_nnmpc.driver.joints import CONTROLLED_JOINTS, joint_by_name
+from reach_nnmpc.arm import CONTROLLED_JOINTS, joint_by_name
 from reach_nnmpc.driver.protocol import Mode
 from reach_nnmpc.sim import statics
 from reach_nnmpc.sim.mjcf import DH_END_SITE

@@ -71,7 +71,7 @@ echo "== B-matrix check (model dDq/du against finite differences of the plant)"
 "$PY" - "$WORK/model.npz" <<'EOF' | tee "$WORK/b_check.txt"
 import sys
 import numpy as np
-from reach_nnmpc.driver.joints import CONTROLLED_JOINTS, joint_by_name
+from reach_nnmpc.arm import CONTROLLED_JOINTS, joint_by_name
 from reach_nnmpc.driver.protocol import Mode
 from reach_nnmpc.model.modelfile import load_model
 from reach_nnmpc.sim.mujoco_arm import MujocoArm
@@ -87,7 +87,7 @@ h = np.array([1.5, 1.5, 1.5, 0.15])  # N·m: large enough to see past the 0.035 
 def measured_dq(q, dq, u):
     arm.set_joint_positions(q, dq)
     for s, tau in zip(specs, u):
-        arm.set_setpoint(s.device_id, Mode.CURRENT, s.torque_to_current_ma(float(tau)))
+        arm.set_setpoint(s.device_id, Mode.CURRENT, s.command_current_ma(float(tau)))
     arm.advance(model.dt)
     return np.array([arm.read(s.device_id).velocity for s in specs])
 

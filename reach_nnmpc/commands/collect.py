@@ -5,7 +5,7 @@
 * Default (no ``--port``): **lockstep, in process**. A :class:`~reach_nnmpc.sim.mujoco_arm.MujocoArm` with
   parameters randomised from ``--seed`` (``--nominal`` for the reference set) is stepped at dt = 1/rate with the
   command held over the period, exactly as the driver would do it: read every device (position, velocity, current),
-  compute the excitation from the measured state, convert N·m → mA with driver/joints.py (clamped, float32 as on
+  compute the excitation from the measured state, convert N·m → mA with arm.py (clamped, float32 as on
   the wire), send CURRENT setpoints, advance. Stamps are simulated time from a fixed epoch, so the bag is
   deterministic for a seed.
 * The excitation (:mod:`reach_nnmpc.sim.excitation`) rides on the nominal unloaded static torque g(q) − b(q)
@@ -36,7 +36,7 @@ from typing import Any
 
 import numpy as np
 
-from reach_nnmpc.driver.joints import ALPHA5_JOINTS, CONTROLLED_JOINTS, JointSpec, joint_by_name
+from reach_nnmpc.arm import ALPHA5_JOINTS, CONTROLLED_JOINTS, JointSpec, joint_by_name
 from reach_nnmpc.driver.protocol import Mode
 
 JOINT_STATES_TOPIC = "/joint_states"
@@ -117,10 +117,6 @@ class _Trace:
     missed: int = 0  # port mode: periods without a complete state
 
 
-def _float32(value: float) -> float:
-    return float(np.float32(value))
-
-
 def _specs() -> list[JointSpec]:
     return [joint_by_name(name) for name in CONTROLLED_JOINTS]
 
@@ -169,7 +165,7 @@ def collect_lockstep(args: argparse.Namespace, recorder: _Recorder, trace: _Trac
             recorder.joint_state(stamp, names, position, velocity, effort)
             q, dq = np.array(position[:4]), np.array(velocity[:4])
             requested = excitation.command(t - start_time, q, dq)
-            currents = [_float32(s.torque_to_current_ma(float(u))) for s, u in zip(specs, requested, strict=True)]
+            currents = [s.command_current_ma(float(u)) for s, u in zip(specs, requested, strict=True)]
             for dev, current in zip(CONTROLLED_DEVICE_IDS, currents, strict=True):
                 arm.set_setpoint(dev, Mode.CURRENT, current)
             applied = [s.current_ma_to_torque(c) for s, c in zip(specs, currents, strict=True)]

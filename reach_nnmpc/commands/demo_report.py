@@ -9,7 +9,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from reach_nnmpc.driver.joints import CONTROLLED_JOINTS
+from reach_nnmpc.arm import CONTROLLED_JOINTS
 from reach_nnmpc.mpc.metrics import StepMetrics, step_metrics
 from reach_nnmpc.recording.reader import BagReader
 

@@ -17,15 +17,14 @@ are restricted to the configured joints, so nothing is ever broadcast (replies t
 from __future__ import annotations
 
 import math
-import struct
 import threading
 import time
 from collections import deque
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 
+from reach_nnmpc.arm import ALPHA5_JOINTS, JointSpec
 from reach_nnmpc.driver.decoder import StreamDecoder
-from reach_nnmpc.driver.joints import ALPHA5_JOINTS, JointSpec
 from reach_nnmpc.driver.link import LinkDownError, SerialLink
 from reach_nnmpc.driver.protocol import (
     FORBIDDEN_PACKET_IDS,
@@ -419,7 +418,7 @@ class ArmClient:
         for joint, torque in zip(joints, values, strict=True):
             if not math.isfinite(torque):
                 raise ValueError(f"{joint.name}: non-finite torque {torque!r}")
-        currents = [_float32(j.torque_to_current_ma(t)) for j, t in zip(joints, values, strict=True)]
+        currents = [j.command_current_ma(t) for j, t in zip(joints, values, strict=True)]
         with self._tx_lock:
             self._prepare_tx()  # first: a reopen forgets the modes, so the MODE CURRENT below is resent
             switching = [j for j in joints if self._commanded_mode.get(j.device_id) != Mode.CURRENT]
@@ -597,8 +596,3 @@ class ArmClient:
             flat[f"timeouts_{self._by_device[device_id].name}"] = count
         flat["timeouts_total"] = sum(self._timeouts.values())
         return flat
-
-
-def _float32(value: float) -> float:
-    """The value the arm receives: rounded to float32 as it is encoded."""
-    return float(struct.unpack("<f", struct.pack("<f", value))[0])

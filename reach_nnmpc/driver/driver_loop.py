@@ -22,8 +22,8 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
+from reach_nnmpc.arm import JointSpec
 from reach_nnmpc.driver.client import ArmClient, ArmState
-from reach_nnmpc.driver.joints import JointSpec
 
 
 class SafeAction(enum.Enum):

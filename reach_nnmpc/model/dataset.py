@@ -30,7 +30,7 @@ from typing import Any, Literal
 import numpy as np
 import numpy.typing as npt
 
-from reach_nnmpc.driver.joints import CONTROLLED_JOINTS
+from reach_nnmpc.arm import CONTROLLED_JOINTS
 from reach_nnmpc.model.modelfile import fingerprint_arrays
 
 FloatArray = npt.NDArray[np.float64]

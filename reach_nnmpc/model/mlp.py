@@ -19,7 +19,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from reach_nnmpc.driver.joints import CONTROLLED_JOINTS
+from reach_nnmpc.arm import CONTROLLED_JOINTS
 
 ACTIVATIONS: tuple[str, ...] = ("relu", "tanh", "softplus")
 """Hidden activations that both the torch module and the numpy fast path implement."""

@@ -1,9 +1,9 @@
 """A ROS-free closed loop (design.md testing tier 2): a ``Plant`` + a controller stepping at dt in one Python loop.
 
-Each period: read [q, q̇] of the controlled joints from the plant (device ids from ``driver.joints``), ask the policy
-for a torque, convert N·m → mA with ``JointSpec.torque_to_current_ma`` exactly as the driver does (clamped to the
-current limit), send CURRENT setpoints, advance the plant's clock by dt. When the command takes effect
-(``latency``):
+Each period: read [q, q̇] of the controlled joints from the plant (device ids from ``reach_nnmpc.arm``), ask the
+policy for a torque, convert N·m → mA with ``JointSpec.command_current_ma`` exactly as the driver does (clamped to
+the current limit, rounded to float32 as on the wire), send CURRENT setpoints, advance the plant's clock by dt.
+When the command takes effect (``latency``):
 
 - ``"period"`` (default): the ROS loop's timing with the driver's default ``command_sync: cycle`` — the command
   computed from the state read at t_k is sent at the start of the next cycle and holds over [t_(k+1), t_(k+2)]
@@ -32,7 +32,7 @@ from typing import Any, Protocol
 import numpy as np
 import numpy.typing as npt
 
-from reach_nnmpc.driver.joints import CONTROLLED_JOINTS, JointSpec, joint_by_name
+from reach_nnmpc.arm import CONTROLLED_JOINTS, JointSpec, joint_by_name
 from reach_nnmpc.driver.protocol import Mode
 from reach_nnmpc.mpc.controller import NNMPC
 from reach_nnmpc.mpc.metrics import StepMetrics, percentiles, step_metrics
@@ -146,7 +146,7 @@ def apply_torque(plant: Plant, specs: Sequence[JointSpec], u: npt.ArrayLike) -> 
     """Send CURRENT setpoints for torques u [N·m] as the driver does; returns the torque actually applied."""
     applied = np.zeros(len(specs))
     for j, (spec, tau) in enumerate(zip(specs, np.asarray(u, dtype=np.float64).reshape(-1), strict=True)):
-        current = spec.torque_to_current_ma(float(tau))
+        current = spec.command_current_ma(float(tau))
         plant.set_setpoint(spec.device_id, Mode.CURRENT, current)
         applied[j] = spec.current_ma_to_torque(current)
     return applied
@@ -196,8 +196,7 @@ def run_closed_loop(plant: Plant, policy: Policy, reference: npt.ArrayLike, dura
             if pending is not None:  # the previous period's command starts now, at t_k
                 apply_torque(plant, specs, pending)
             pending = np.asarray(u, dtype=np.float64).copy()
-            us.append(np.array([spec.current_ma_to_torque(spec.torque_to_current_ma(float(tau)))
-                                for spec, tau in zip(specs, pending, strict=True)]))
+            us.append(np.array([spec.applied_torque(float(tau)) for spec, tau in zip(specs, pending, strict=True)]))
             plant.advance(dt)
             continue
         delay = min(dt, info.solve_ms / 1000.0) if latency == "solve" else float(latency)

@@ -31,9 +31,9 @@ from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, UInt8MultiArray
 
+from reach_nnmpc.arm import JointSpec, joint_by_name, with_overrides
 from reach_nnmpc.driver.client import ArmClient, ArmState
 from reach_nnmpc.driver.driver_loop import CommandRejectedError, DriverLoop, SafeAction
-from reach_nnmpc.driver.joints import JointSpec, joint_by_name, with_overrides
 from reach_nnmpc.driver.link import SerialLink
 from reach_nnmpc.nodes.params import ParameterError, declare_and_get
 from reach_nnmpc.nodes.runner import run_node

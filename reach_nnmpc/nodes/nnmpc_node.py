@@ -83,7 +83,7 @@ def build_config(p: dict[str, Any]) -> MPCConfig:
         elif n != defaults.n_joints:
             raise ParameterError(f"parameter {key!r} must be given for {n} joints (defaults are for 4)")
     if n != defaults.n_joints:
-        from reach_nnmpc.driver.joints import joint_by_name
+        from reach_nnmpc.arm import joint_by_name
 
         try:
             specs = [joint_by_name(j) for j in p["joints"]]

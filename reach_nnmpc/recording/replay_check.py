@@ -45,10 +45,10 @@ from typing import Any
 
 import numpy as np
 
+from reach_nnmpc.arm import JointSpec, joint_by_name
 from reach_nnmpc.driver.client import HEALTH_PACKETS, ArmClient, ArmState
 from reach_nnmpc.driver.decoder import StreamDecoder
 from reach_nnmpc.driver.driver_loop import CommandRejectedError, DriverLoop, SafeAction
-from reach_nnmpc.driver.joints import JointSpec, joint_by_name
 from reach_nnmpc.driver.link import SerialLink
 from reach_nnmpc.driver.protocol import PacketID
 from reach_nnmpc.recording import replay as replay_port

@@ -40,8 +40,8 @@ from dataclasses import dataclass, field, replace
 from types import TracebackType
 from typing import Literal
 
+from reach_nnmpc.arm import ALPHA5_JOINTS, JointSpec
 from reach_nnmpc.driver.decoder import StreamDecoder
-from reach_nnmpc.driver.joints import ALPHA5_JOINTS, JointSpec
 from reach_nnmpc.driver.protocol import (
     ALPHA5_DEVICE_IDS,
     FORBIDDEN_PACKET_IDS,

@@ -27,7 +27,7 @@ At that speed the arm moves 0.037 rad per 50 ms period, against a margin of 0.25
 stops, unless the joint cannot hold its load at all (e.g. a randomised wrist with a weak current→torque map and the
 wrench: then it rests on the stop, and the collect summary counts it).
 
-The output is clipped to the driver's torque limits (the current limits of driver/joints.py times Kt·Gr·η), so
+The output is clipped to the driver's torque limits (the current limits of arm.py times Kt·Gr·η), so
 every command is a current the driver would send unclamped. Inputs are the *measured* q and q̇, as a driver-side
 excitation would see them. Deterministic for a seed.
 """
@@ -40,7 +40,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from reach_nnmpc.driver.joints import CONTROLLED_JOINTS, joint_by_name
+from reach_nnmpc.arm import CONTROLLED_JOINTS, joint_by_name
 
 Vec4 = tuple[float, float, float, float]
 

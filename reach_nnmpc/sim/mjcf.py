@@ -25,7 +25,7 @@ How water is applied (the design choice of issue 3):
   ``gravcomp = (m_added + ρV)/(m + m_added)``: the added mass adds inertia but no weight, buoyancy acts at the COM.
   Its quadratic drag −½ρ·Cd·A·|v|·v is applied by the arm through ``xfrc_applied``.
 
-Limits are ``limited="true"`` hard stops at the position limits (ref §1.4 via driver/joints.py), with a stiff
+Limits are ``limited="true"`` hard stops at the position limits (ref §1.4 via arm.py), with a stiff
 constraint (time constant 2 steps) so that full torque cannot push through them. Contacts are disabled: the arm has
 no other collision source in this model.
 """
@@ -36,7 +36,7 @@ import math
 
 import numpy as np
 
-from reach_nnmpc.driver.joints import CONTROLLED_JOINTS
+from reach_nnmpc.arm import CONTROLLED_JOINTS
 from reach_nnmpc.sim.params import DH_ROWS, TCP_DISTANCE, ArmParams
 from reach_nnmpc.sim.payloads import Payload
 

@@ -41,7 +41,7 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
-from reach_nnmpc.driver.joints import CONTROLLED_JOINTS, joint_by_name
+from reach_nnmpc.arm import CONTROLLED_JOINTS, joint_by_name
 from reach_nnmpc.driver.protocol import Mode
 from reach_nnmpc.sim.mjcf import LINK_BODIES, PAYLOAD_BODY, TCP_SITE, build_mjcf
 from reach_nnmpc.sim.params import ArmParams, Mount
@@ -49,7 +49,7 @@ from reach_nnmpc.sim.payloads import Payload, load_payload
 from reach_nnmpc.sim.plant import DeviceReading
 
 CONTROLLED_DEVICE_IDS: tuple[int, ...] = (0x05, 0x04, 0x03, 0x02)
-"""Device ids of E, D, C, B, in the order of :data:`reach_nnmpc.driver.joints.CONTROLLED_JOINTS`."""
+"""Device ids of E, D, C, B, in the order of :data:`reach_nnmpc.arm.CONTROLLED_JOINTS`."""
 JAW_DEVICE_ID = 0x01
 BROADCAST_ID = 0xFF
 

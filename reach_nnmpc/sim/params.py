@@ -10,7 +10,7 @@ are SolidWorks-signed (+∫xy dm); :meth:`ArmParams.inertia_tensor` returns the 
 −datasheet, ref §2.1 "Sign convention").
 
 The values the driver also uses (torque per amp Kt·Gr·η, current limits, position and velocity limits) are read
-from :mod:`reach_nnmpc.driver.joints`, so that the nominal plant and the driver agree exactly (ref §5.1 lists
+from :mod:`reach_nnmpc.arm`, so that the nominal plant and the driver agree exactly (ref §5.1 lists
 23.5 N·m/A without η; the driver's convention includes η, DS Table 4: 20.2 / 7.10 N·m/A). The randomised plant
 then draws the true map within the reference's 11–23.5 N·m/A band, which the driver does not know.
 """
@@ -23,7 +23,7 @@ from typing import Literal
 
 import numpy as np
 
-from reach_nnmpc.driver.joints import ALPHA5_JOINTS, CONTROLLED_JOINTS, joint_by_name
+from reach_nnmpc.arm import ALPHA5_JOINTS, CONTROLLED_JOINTS, joint_by_name
 
 Vec3 = tuple[float, float, float]
 Vec4 = tuple[float, float, float, float]
@@ -101,23 +101,23 @@ class ArmParams:
     viscous_friction: Vec4 = (2.4, 2.2, 0.8, 0.36)  # N·m·s/rad, ref §2.4/§5.1 (FKD real data); ±50%
     coulomb_friction: Vec4 = (0.3, 0.3, 0.1, 0.1)  # N·m, ref §5.1 (FKD, RKD dead-band); 0–3× (B 0–2×)
     quadratic_drag: Vec4 = (0.08, 0.07, 0.006, 0.0)  # N·m·s², ref §3.2/§5.1 (strip theory); ×/÷2
-    # --- actuators: ref §2.3 and driver/joints.py ------------------------------------------------------------------
+    # --- actuators: ref §2.3 and arm.py -----------------------------------------------------------------------
     torque_limit: Vec4 = (9.0, 9.0, 9.0, 0.6)  # N·m output saturation, ref §5.1 (URDF effort 9, OSU 0.6 for B)
     torque_per_amp: Vec4 = field(default_factory=lambda: _per_joint("torque_per_amp"))  # N·m/A, Kt·Gr·η DS Table 4
-    current_limit_ma: Vec4 = field(default_factory=lambda: _per_joint("current_limit_ma"))  # mA, joints.py clamps
+    current_limit_ma: Vec4 = field(default_factory=lambda: _per_joint("current_limit_ma"))  # mA, arm.py clamps
     # Driver dead-band τ = k·(I − sat(I, ±I_s)), ref §2.3 [RKD]. RKD's 43 mA largely *is* the static friction that
     # the Coulomb row already models (ref §5.1 cites "RKD dead-band" for Fc), so the nominal plant keeps a small
     # 10 mA (the UVMS B variant, ref §2.3) and the randomised plant spans 0–43 mA (E/D/C) and 0–20 mA (B, UVMS).
     current_deadband_ma: Vec4 = (10.0, 10.0, 10.0, 10.0)
     motor_resistance: Vec4 = (3.22, 3.22, 3.22, 38.6)  # Ω, DS Table 4
     back_emf_constant: Vec4 = (0.0116, 0.0116, 0.0116, 0.0545)  # V/(rad/s) at the motor, Kv DS Table 4
-    gear_ratio: Vec4 = field(default_factory=lambda: _per_joint("gear_ratio"))  # DS Table 4 via joints.py
+    gear_ratio: Vec4 = field(default_factory=lambda: _per_joint("gear_ratio"))  # DS Table 4 via arm.py
     # Supply voltage: not published (ref Open gap 1); 15 V (BlueROV2 4S battery) gives ω_max = V/(Kv·Gr) =
     # 0.74 rad/s for E/D/C and 0.81 rad/s for B (ref §1.5 [derived]); randomised within the ref's 15–24 V.
     supply_voltage: float = 15.0
     velocity_limit: Vec4 = field(default_factory=lambda: _per_joint("velocity_limit"))  # rad/s, velocity-mode clamp
     position_min: Vec4 = field(default_factory=lambda: _per_joint("position_min"))  # rad, ref §1.4/§5.1 (RDML)
-    position_max: Vec4 = field(default_factory=lambda: _per_joint("position_max"))  # rad, via joints.py
+    position_max: Vec4 = field(default_factory=lambda: _per_joint("position_max"))  # rad, via arm.py
     # --- inner loops of the firmware (VELOCITY / POSITION / HOLD modes): not published; our approximation --------
     # Velocity PI in output torque units, converted to mA with the nominal Kt·Gr·η (what the firmware believes).
     # E/D/C: ~25 rad/s velocity bandwidth on D (J ≈ 0.19 kg·m², Fv 2.2) and a ~7 rad/s integral corner that
@@ -133,7 +133,7 @@ class ArmParams:
     velocity_window: float = 0.05  # s, velocity = Δ(encoder)/window: 0.035 rad/s resolution (assumed)
     current_noise_ma: float = 1.0  # mA 1σ on the reported current (assumed)
     # --- jaws (axis A, device 0x01): kinematic only, see mujoco_arm.py ---------------------------------------------
-    jaw_min_mm: float = float(_JAWS.position_min)  # mm, URDF axis_a 0–15 mm (ref §1.3) via joints.py
+    jaw_min_mm: float = float(_JAWS.position_min)  # mm, URDF axis_a 0–15 mm (ref §1.3) via arm.py
     jaw_max_mm: float = float(_JAWS.position_max)
     jaw_velocity_limit: float = float(_JAWS.velocity_limit)  # mm/s, ref §1.5 (3 mm/s)
     jaw_current_limit_ma: float = float(_JAWS.current_limit_ma)

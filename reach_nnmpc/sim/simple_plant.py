@@ -2,7 +2,7 @@
 
 Each device is one inertia with viscous friction, driven by the torque its quadrature current makes:
 
-    τ = I[mA] · Kt · Gr · η / 1000            (bpl-protocol.md §4; constants from driver.joints.ALPHA5_JOINTS)
+    τ = I[mA] · Kt · Gr · η / 1000            (bpl-protocol.md §4; constants from arm.ALPHA5_JOINTS)
     J · q̈ = τ − b · q̇                          (J: armature, b: viscous Fv, reach-alpha5-physics.md §5.1)
 
 The arm's inner loops are not published, so velocity and position modes are approximations built on the same
@@ -25,7 +25,7 @@ import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
-from reach_nnmpc.driver.joints import ALPHA5_JOINTS, CONTROLLED_JOINTS, JointSpec
+from reach_nnmpc.arm import ALPHA5_JOINTS, CONTROLLED_JOINTS, JointSpec
 from reach_nnmpc.driver.protocol import Mode
 from reach_nnmpc.sim.plant import DeviceReading
 

@@ -1,14 +1,30 @@
-"""Per-joint constants of the Reach Alpha 5: device ids, torque<->current conversion and limits.
+"""The Reach Alpha 5 as the whole stack sees it: joint specs (device ids, limits, Kt, Gr, η, current limits) and the
+ONE torque <-> current conversion.
 
 Defaults come from ../shared/reference/reach-alpha5-physics.md (datasheet "DS" Table 4 for Kt, Gr and eta; RDML
 joint_limits.yaml for position limits). Every value can be overridden from parameters (config/*.yaml).
+
+Torque → current "exactly as the driver does" is :meth:`JointSpec.command_current_ma`: mA = τ / (Kt·Gr·η) · 1000,
+clamped to the current limit, then rounded to float32 because that is what the CURRENT packet carries
+(:func:`wire_float32`). The torque the arm then applies is :meth:`JointSpec.current_ma_to_torque` of that current
+(:meth:`JointSpec.applied_torque` does both). The driver, ``collect`` and the ROS-free closed loop all go through
+these, so a simulated run and a run through the serial driver send the same currents.
+
+This module sits below every package (it imports nothing of reach_nnmpc): the driver, the simulator, the model and
+the controller all read the arm from here.
 """
 
 from __future__ import annotations
 
 import math
+import struct
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
+
+
+def wire_float32(value: float) -> float:
+    """``value`` as the wire carries it: rounded to IEEE float32 (the protocol's little-endian '<f' encoding)."""
+    return float(struct.unpack("<f", struct.pack("<f", value))[0])
 
 
 @dataclass(frozen=True, slots=True)
@@ -44,8 +60,18 @@ class JointSpec:
         return max(-self.current_limit_ma, min(self.current_limit_ma, current))
 
     def current_ma_to_torque(self, current_ma: float) -> float:
-        """The torque a measured current corresponds to, by the same linear map (friction not included)."""
+        """The torque a current corresponds to, by the same linear map (friction not included): the inverse of the
+        conversion, for a measured current and for the current sent (the applied torque)."""
         return current_ma / 1000.0 * self.torque_per_amp
+
+    def command_current_ma(self, torque_nm: float) -> float:
+        """The CURRENT setpoint the driver sends for ``torque_nm``: :meth:`torque_to_current_ma` (clamped; raises on
+        NaN/inf) rounded to float32 as it is encoded on the wire."""
+        return wire_float32(self.torque_to_current_ma(torque_nm))
+
+    def applied_torque(self, torque_nm: float) -> float:
+        """The torque the arm applies when ``torque_nm`` is commanded: clamped, through the float32 wire current."""
+        return self.current_ma_to_torque(self.command_current_ma(torque_nm))
 
 
 # Kt / Gr / eta: DS Table 4 (E, D, C share one actuator type; B and the jaws another).
