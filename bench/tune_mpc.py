@@ -28,9 +28,9 @@ from typing import Any
 
 import numpy as np
 
+from reach_nnmpc.loop.closed_loop import MPCPolicy, mujoco_plant, run_closed_loop
 from reach_nnmpc.model.modelfile import load_model, packaged_model_path
 from reach_nnmpc.mpc.cases import PAPER_CASES
-from reach_nnmpc.mpc.closed_loop import MPCPolicy, mujoco_plant, run_closed_loop
 from reach_nnmpc.mpc.config import MPCConfig
 from reach_nnmpc.mpc.controller import NNMPC
 

@@ -88,13 +88,13 @@ class _ConstantPolicy:
         pass
 
     def __call__(self, t: float, q: np.ndarray, dq: np.ndarray, r: np.ndarray) -> tuple[np.ndarray, Any]:
-        from reach_nnmpc.mpc.closed_loop import StepInfo
+        from reach_nnmpc.loop.closed_loop import StepInfo
 
         return np.array([1.234567, -2.5, 100.0, 0.0123457]), StepInfo()
 
 
 def test_the_closed_loop_sends_and_records_the_driver_s_currents() -> None:
-    from reach_nnmpc.mpc.closed_loop import run_closed_loop
+    from reach_nnmpc.loop.closed_loop import run_closed_loop
 
     plant = _RecordingPlant()
     result = run_closed_loop(plant, _ConstantPolicy(), np.ones(4), 0.1)  # type: ignore[arg-type]

@@ -19,14 +19,14 @@ import pytest
 pytest.importorskip("mujoco")
 pytest.importorskip("nlopt")
 
-from reach_nnmpc.mpc.adaptation import WeightAdaptation
-from reach_nnmpc.mpc.closed_loop import (
+from reach_nnmpc.loop.closed_loop import (
     ClosedLoopResult,
     MPCPolicy,
     PIDPolicy,
     mujoco_plant,
     run_closed_loop,
 )
+from reach_nnmpc.mpc.adaptation import WeightAdaptation
 from reach_nnmpc.mpc.config import MPCConfig
 from reach_nnmpc.mpc.controller import NNMPC
 from reach_nnmpc.mpc.pid import JointPID

@@ -13,7 +13,7 @@ from rosbags.typesys import Stores, get_typestore
 
 from reach_nnmpc.arm import ALPHA5_JOINTS, CONTROLLED_JOINTS
 from reach_nnmpc.cli import main
-from reach_nnmpc.commands.collect import (
+from reach_nnmpc.loop.collect import (
     APPLIED_TOPIC,
     COMMANDS_TOPIC,
     EPOCH_NS,

@@ -567,7 +567,7 @@ class _CountingPolicy:
         self.k = 0
 
     def __call__(self, t: float, q: np.ndarray, dq: np.ndarray, r: np.ndarray) -> tuple[np.ndarray, object]:
-        from reach_nnmpc.mpc.closed_loop import StepInfo
+        from reach_nnmpc.loop.closed_loop import StepInfo
 
         self.k += 1
         return np.full(4, 0.1 * self.k), StepInfo()
@@ -577,7 +577,7 @@ class _CountingPolicy:
 def test_closed_loop_default_timing_is_the_ros_loops(latency: object, first_apply: float) -> None:
     """Default ("period"): the command from the state at t_k starts at t_(k+1) (driver command_sync: cycle)."""
     from reach_nnmpc.arm import joint_by_name
-    from reach_nnmpc.mpc.closed_loop import run_closed_loop
+    from reach_nnmpc.loop.closed_loop import run_closed_loop
 
     plant = _StubPlant()
     kwargs = {} if latency == "period" else {"latency": latency}

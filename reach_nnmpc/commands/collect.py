@@ -2,50 +2,18 @@
 
 ``reach-nnmpc collect --duration S --out DIR [--payload NAME] [--seed N] [--port P] [--rate 20]``
 
-* Default (no ``--port``): **lockstep, in process**. A :class:`~reach_nnmpc.sim.mujoco_arm.MujocoArm` with
-  parameters randomised from ``--seed`` (``--nominal`` for the reference set) is stepped at dt = 1/rate with the
-  command held over the period, exactly as the driver would do it: read every device (position, velocity, current),
-  compute the excitation from the measured state, convert N·m → mA with arm.py (clamped, float32 as on
-  the wire), send CURRENT setpoints, advance. Stamps are simulated time from a fixed epoch, so the bag is
-  deterministic for a seed.
-* The excitation (:mod:`reach_nnmpc.sim.excitation`) rides on the nominal unloaded static torque g(q) − b(q)
-  (``--mount``), the knowledge a controller has; the payload stays unknown to it.
-* ``--port P``: the same excitation drives a real or emulated arm through
-  :class:`~reach_nnmpc.driver.client.ArmClient` in real time (stamps = wall clock); the arm is put back into the
-  driver's safe hold (VELOCITY 0) at the end or on Ctrl-C.
-
-``DIR`` becomes a rosbag2 bag directory (``metadata.yaml`` + MCAP, via :mod:`reach_nnmpc.recording.writer`) with
-``/joint_states`` (all five joints: rad, jaws m; effort N·m from the measured current), ``/effort_controller/commands``
-(the requested N·m) and ``/driver_node/applied_effort`` (the N·m actually sent after clamping). After the bag is
-closed, ``collect_summary.json`` (speed-up, per-joint coverage of the range, limit violations) and
-``collect_plot.png`` (q, q̇, u per joint) are written next to it; bag readers ignore them.
+Without ``--port`` a randomised MuJoCo arm is stepped in lockstep (deterministic for a seed); with it, a real or
+emulated arm is driven in real time. What is recorded and how: :mod:`reach_nnmpc.loop.collect`. Exit 1 when the
+run violated a joint limit.
 """
 
 from __future__ import annotations
 
 import argparse
-import contextlib
-import json
-import math
-import sys
-import time
-from collections.abc import Sequence
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
-from reach_nnmpc.arm import ALPHA5_JOINTS, CONTROLLED_JOINTS, JointSpec, joint_by_name
-from reach_nnmpc.driver.protocol import Mode
-
-JOINT_STATES_TOPIC = "/joint_states"
-COMMANDS_TOPIC = "/effort_controller/commands"
-APPLIED_TOPIC = "/driver_node/applied_effort"
-EPOCH_NS = 1_700_000_000 * 1_000_000_000  # fixed start of simulated time (2023-11-14T22:13:20Z): deterministic bags
-SUMMARY_FILE = "collect_summary.json"
-PLOT_FILE = "collect_plot.png"
-COVERAGE_BINS = 100  # coverage = share of 1%-of-range bins visited
+from reach_nnmpc.loop.collect import CollectOptions, collect
 
 
 def register(subparsers: Any, name: str) -> None:
@@ -64,259 +32,7 @@ def register(subparsers: Any, name: str) -> None:
     p.set_defaults(func=run)
 
 
-# --- recording ----------------------------------------------------------------------------------------------------
-class _Recorder:
-    """The three topics, serialized with rclpy (no init needed) into a BagWriter."""
-
-    def __init__(self, directory: Path) -> None:
-        from rclpy.serialization import serialize_message
-        from sensor_msgs.msg import JointState
-        from std_msgs.msg import Float64MultiArray
-
-        from reach_nnmpc.recording.writer import BagWriter, qos_profiles_yaml
-
-        self._serialize = serialize_message
-        self._joint_state = JointState
-        self._array = Float64MultiArray
-        self.bag = BagWriter(directory)
-        reliable = qos_profiles_yaml([{"reliability": "reliable", "depth": 10}])
-        self.bag.add_topic(JOINT_STATES_TOPIC, "sensor_msgs/msg/JointState", reliable)
-        self.bag.add_topic(COMMANDS_TOPIC, "std_msgs/msg/Float64MultiArray", reliable)
-        self.bag.add_topic(APPLIED_TOPIC, "std_msgs/msg/Float64MultiArray", reliable)
-
-    def joint_state(self, stamp_ns: int, names: Sequence[str], position: Sequence[float],
-                    velocity: Sequence[float], effort: Sequence[float]) -> None:
-        msg = self._joint_state()
-        msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(int(stamp_ns), 1_000_000_000)
-        msg.name = list(names)
-        msg.position = [float(v) for v in position]
-        msg.velocity = [float(v) for v in velocity]
-        msg.effort = [float(v) for v in effort]
-        self.bag.write(JOINT_STATES_TOPIC, self._serialize(msg), stamp_ns)
-
-    def commands(self, stamp_ns: int, requested: Sequence[float] | np.ndarray, applied: Sequence[float]) -> None:
-        for topic, values in ((COMMANDS_TOPIC, requested), (APPLIED_TOPIC, applied)):
-            msg = self._array()
-            msg.data = [float(v) for v in values]
-            self.bag.write(topic, self._serialize(msg), stamp_ns)
-
-    def close(self) -> None:
-        self.bag.close()
-
-
-@dataclass
-class _Trace:
-    """What the summary and the plot need, one row per control period."""
-
-    t: list[float] = field(default_factory=list)
-    q: list[np.ndarray] = field(default_factory=list)  # measured
-    dq: list[np.ndarray] = field(default_factory=list)
-    u: list[np.ndarray] = field(default_factory=list)  # applied N·m
-    q_true: list[np.ndarray] = field(default_factory=list)  # lockstep only
-    guard: list[np.ndarray] = field(default_factory=list)
-    missed: int = 0  # port mode: periods without a complete state
-
-
-def _specs() -> list[JointSpec]:
-    return [joint_by_name(name) for name in CONTROLLED_JOINTS]
-
-
-def _nominal_gravity(mount: str) -> Any:
-    """q → the nominal, unloaded arm's static torque g(q) − b(q) [N·m] (the excitation's feed-forward)."""
-    from reach_nnmpc.sim.mujoco_arm import MujocoArm
-    from reach_nnmpc.sim.params import ArmParams
-
-    model = MujocoArm(ArmParams.nominal(), None, mount="inverted" if mount == "inverted" else "upright")
-    return model.holding_torque
-
-
-def _progress(total: int, disable: bool) -> Any:
-    from tqdm import tqdm
-
-    return tqdm(total=total, unit="period", disable=disable, mininterval=0.5, file=sys.stderr,
-                desc="collect", dynamic_ncols=True)
-
-
-# --- lockstep -------------------------------------------------------------------------------------------------------
-def collect_lockstep(args: argparse.Namespace, recorder: _Recorder, trace: _Trace) -> dict[str, Any]:
-    from reach_nnmpc.sim.excitation import RandomExcitation
-    from reach_nnmpc.sim.mujoco_arm import CONTROLLED_DEVICE_IDS, MujocoArm
-    from reach_nnmpc.sim.params import ArmParams
-
-    params = ArmParams.nominal() if args.nominal else ArmParams.randomised(args.seed)
-    arm = MujocoArm(params=params, payload=args.payload, seed=args.seed, mount=args.mount)
-    dt = 1.0 / args.rate
-    excitation = RandomExcitation(args.seed, dt=dt, gravity=_nominal_gravity(args.mount))
-    specs = _specs()
-    all_specs = list(ALPHA5_JOINTS)
-    names = [j.name for j in all_specs]
-    periods = round(args.duration * args.rate)
-    start_time = arm.time
-    with _progress(periods, args.no_progress) as bar:
-        for k in range(periods):
-            t = start_time + k * dt
-            stamp = EPOCH_NS + round((t - start_time) * 1e9)
-            readings = [arm.read(j.device_id) for j in all_specs]
-            position = [r.position / 1000.0 if j.prismatic else r.position for j, r in zip(all_specs, readings,
-                                                                                              strict=True)]
-            velocity = [r.velocity / 1000.0 if j.prismatic else r.velocity for j, r in zip(all_specs, readings,
-                                                                                              strict=True)]
-            effort = [j.current_ma_to_torque(r.current_ma) for j, r in zip(all_specs, readings, strict=True)]
-            recorder.joint_state(stamp, names, position, velocity, effort)
-            q, dq = np.array(position[:4]), np.array(velocity[:4])
-            requested = excitation.command(t - start_time, q, dq)
-            currents = [s.command_current_ma(float(u)) for s, u in zip(specs, requested, strict=True)]
-            for dev, current in zip(CONTROLLED_DEVICE_IDS, currents, strict=True):
-                arm.set_setpoint(dev, Mode.CURRENT, current)
-            applied = [s.current_ma_to_torque(c) for s, c in zip(specs, currents, strict=True)]
-            recorder.commands(stamp, requested, applied)
-            trace.t.append(t - start_time)
-            trace.q.append(q)
-            trace.dq.append(dq)
-            trace.u.append(np.array(applied))
-            trace.q_true.append(arm.joint_positions())
-            trace.guard.append(excitation.guard_active.copy())
-            arm.advance(dt)
-            bar.update(1)
-    return {
-        "mode": "lockstep",
-        "params": "nominal" if args.nominal else f"randomised(seed={args.seed})",
-        "payload": args.payload,
-        "mount": args.mount,
-        "physics_timestep_s": arm.timestep,
-    }
-
-
-# --- real time over a port ------------------------------------------------------------------------------------------
-MAX_MISSED_PERIODS = 5
-"""Periods without a fresh state after which ``collect --port`` holds the arm until the state is fresh again."""
-
-
-def collect_port(args: argparse.Namespace, recorder: _Recorder, trace: _Trace) -> dict[str, Any]:
-    from reach_nnmpc.driver.client import ArmClient
-    from reach_nnmpc.driver.link import SerialLink
-    from reach_nnmpc.sim.excitation import RandomExcitation
-
-    dt = 1.0 / args.rate
-    excitation = RandomExcitation(args.seed, dt=dt, gravity=_nominal_gravity(args.mount))
-    specs = _specs()
-    link = SerialLink(args.port)
-    link.open()
-    client = ArmClient(link)
-    periods = round(args.duration * args.rate)
-    index = [client.names.index(name) for name in CONTROLLED_JOINTS]
-    start = time.monotonic()
-    missed_in_a_row = 0
-    holding = False
-    try:
-        with _progress(periods, args.no_progress) as bar:
-            for k in range(periods):
-                state = client.poll_state(timeout=min(0.04, 0.8 * dt))
-                if state is None or not all(state.fresh[i] for i in index):
-                    # Never act on a stale state. One miss keeps the last command (a period is short); a run of
-                    # misses holds the arm, as driver_node's watchdog does: the joint-limit guard is blind then.
-                    trace.missed += 1
-                    missed_in_a_row += 1
-                    if missed_in_a_row >= MAX_MISSED_PERIODS and not holding:
-                        with contextlib.suppress(OSError):
-                            client.hold_position()
-                        holding = True
-                else:
-                    missed_in_a_row = 0
-                    holding = False
-                    stamp = int(state.stamp * 1e9)
-                    recorder.joint_state(stamp, state.names, state.position, state.velocity, state.effort)
-                    q = np.array([state.position[i] for i in index])
-                    dq = np.array([state.velocity[i] for i in index])
-                    t = time.monotonic() - start
-                    requested = excitation.command(t, q, dq)
-                    currents = client.send_torques(CONTROLLED_JOINTS, [float(u) for u in requested])
-                    applied = [s.current_ma_to_torque(c) for s, c in zip(specs, currents, strict=True)]
-                    recorder.commands(time.time_ns(), requested, applied)
-                    trace.t.append(t)
-                    trace.q.append(q)
-                    trace.dq.append(dq)
-                    trace.u.append(np.array(applied))
-                    trace.guard.append(excitation.guard_active.copy())
-                bar.update(1)
-                delay = start + (k + 1) * dt - time.monotonic()
-                if delay > 0:
-                    time.sleep(delay)
-    finally:
-        try:
-            client.hold_position()  # the driver's safe action
-        finally:
-            link.close()
-    return {"mode": "port", "port": args.port, "missed_periods": trace.missed}
-
-
-# --- summary and plot -----------------------------------------------------------------------------------------------
-def summarize(trace: _Trace, duration: float, wall: float) -> dict[str, Any]:
-    """Speed-up, per-joint coverage of the position range and limit violations."""
-    q = np.array(trace.q).reshape(-1, 4)
-    dq = np.array(trace.dq).reshape(-1, 4)
-    u = np.array(trace.u).reshape(-1, 4)
-    truth = np.array(trace.q_true).reshape(-1, 4) if trace.q_true else q
-    guard = np.array(trace.guard).reshape(-1, 4)
-    joints: dict[str, Any] = {}
-    total_violations = 0
-    for j, spec in enumerate(_specs()):
-        lo, hi = spec.position_min, spec.position_max
-        bins = np.floor((q[:, j] - lo) / (hi - lo) * COVERAGE_BINS).astype(int)
-        visited = np.unique(bins[(bins >= 0) & (bins < COVERAGE_BINS)])
-        violations = int(np.count_nonzero((truth[:, j] < lo) | (truth[:, j] > hi) | (q[:, j] < lo) | (q[:, j] > hi)))
-        total_violations += violations
-        joints[spec.name] = {
-            "limits_rad": [lo, hi],
-            "visited_rad": [float(q[:, j].min()), float(q[:, j].max())] if len(q) else [math.nan, math.nan],
-            "coverage": len(visited) / COVERAGE_BINS,
-            "limit_violations": violations,
-            "max_abs_velocity": float(np.abs(dq[:, j]).max()) if len(dq) else math.nan,
-            "rms_torque_nm": float(np.sqrt(np.mean(u[:, j] ** 2))) if len(u) else math.nan,
-            "max_abs_torque_nm": float(np.abs(u[:, j]).max()) if len(u) else math.nan,
-            "torque_limit_nm": spec.torque_limit,
-            "guard_active_fraction": float(guard[:, j].mean()) if len(guard) else math.nan,
-        }
-    return {
-        "duration_s": duration,
-        "samples": len(trace.t),
-        "wall_s": wall,
-        "speedup": duration / wall if wall > 0 else math.inf,
-        "limit_violations": total_violations,
-        "joints": joints,
-    }
-
-
-def plot(trace: _Trace, path: Path) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    t = np.array(trace.t)
-    q, dq, u = (np.array(v).reshape(-1, 4) for v in (trace.q, trace.dq, trace.u))
-    fig, axes = plt.subplots(3, 4, figsize=(18, 9), sharex=True, squeeze=False)
-    for j, spec in enumerate(_specs()):
-        for row, (values, label) in enumerate(((q, "q [rad]"), (dq, "q̇ [rad/s]"), (u, "u [N·m]"))):
-            ax = axes[row][j]
-            ax.plot(t, values[:, j], lw=0.5)
-            ax.grid(True, lw=0.3)
-            if row == 0:
-                ax.set_title(spec.name)
-                for bound in (spec.position_min, spec.position_max):
-                    ax.axhline(bound, color="r", lw=0.8, ls="--")
-            if row == 2:
-                for bound in (-spec.torque_limit, spec.torque_limit):
-                    ax.axhline(bound, color="r", lw=0.8, ls="--")
-                ax.set_xlabel("t [s]")
-            if j == 0:
-                ax.set_ylabel(label)
-    fig.tight_layout()
-    fig.savefig(path, dpi=90)
-    plt.close(fig)
-
-
-def _print_summary(summary: dict[str, Any]) -> None:
+def print_summary(summary: dict[str, Any]) -> None:
     print(f"collected {summary['duration_s']:.1f} s ({summary['samples']} periods) in {summary['wall_s']:.1f} s "
           f"wall: {summary['speedup']:.1f}x real time; limit violations: {summary['limit_violations']}")
     print(f"{'joint':8} {'limits [rad]':>16} {'visited [rad]':>16} {'coverage':>9} {'|dq|max':>8} "
@@ -328,28 +44,9 @@ def _print_summary(summary: dict[str, Any]) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    if not (args.duration > 0 and math.isfinite(args.duration)):
-        raise ValueError("--duration must be a positive number of seconds")
-    if not (args.rate > 0 and math.isfinite(args.rate)):
-        raise ValueError("--rate must be positive")
-    if args.port is None:
-        from reach_nnmpc.sim.payloads import load_payload
-
-        load_payload(args.payload)  # fail on a bad name before creating the bag
-    out = Path(args.out)
-    recorder = _Recorder(out)
-    trace = _Trace()
-    started = time.perf_counter()
-    try:
-        info = collect_port(args, recorder, trace) if args.port else collect_lockstep(args, recorder, trace)
-    finally:
-        recorder.close()
-    wall = time.perf_counter() - started
-    simulated = len(trace.t) / args.rate if args.port is None else args.duration
-    summary = {**summarize(trace, simulated, wall), **info, "seed": args.seed, "rate_hz": args.rate,
-               "bag": str(out), "message_counts": recorder.bag.message_counts}
-    (out / SUMMARY_FILE).write_text(json.dumps(summary, indent=2) + "\n", encoding="utf-8")
-    if not args.no_plot and trace.t:
-        plot(trace, out / PLOT_FILE)
-    _print_summary(summary)
+    summary = collect(CollectOptions(
+        duration=args.duration, out=Path(args.out), payload=args.payload, seed=args.seed, port=args.port,
+        rate=args.rate, nominal=args.nominal, mount=args.mount, progress=not args.no_progress,
+        plot=not args.no_plot))
+    print_summary(summary)
     return 0 if summary["limit_violations"] == 0 else 1

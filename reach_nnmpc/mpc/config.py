@@ -9,7 +9,7 @@ Defaults (tuned in the tier-2 closed loop, MuJoCo arm + the shipped model; see `
   21.76, 7.822, 12.0], R = [0.6, 1.0, 1.563, 23.03], P = [307.9, 263.0, 1333.8, 60.0], ``model_correction`` 0.5, with
   the one-period delay compensated (``delay_steps`` = 1) and the default model retrained on the excitation with fast
   torque steps. Found by random searches (log-uniform perturbations, ~150 candidates in all) in the tier-2 loop with
-  the ROS loop's timing (``closed_loop.run_closed_loop`` default: the command from the state at t_k holds over
+  the ROS loop's timing (``loop.closed_loop.run_closed_loop`` default: the command from the state at t_k holds over
   [t_(k+1), t_(k+2)]), MuJoCo arm (nominal physics, sensor-noise seeds 0–3) + the shipped model, COBYLA at 110
   evaluations, scored on the slowest joint's 2 % settling time and the overshoot over the paper's two payload cases
   and the unloaded step. R for E (×1.5) and D (×3) was raised afterwards: in the ROS demo the shoulder hunted at ~2.5
