@@ -1,4 +1,5 @@
-# driver_node parameters. `/**/driver_node:` matches the node in any namespace (ros2-conventions.md §1.1).
+# driver_node parameters (the defaults of reach_nnmpc/interfaces.py; test/test_interfaces.py checks they agree).
+# `/**/driver_node:` matches the node in any namespace (ros2-conventions.md §1.1).
 /**/driver_node:
   ros__parameters:
     port: /dev/ttyUSB0
@@ -11,6 +12,7 @@
     safe_action: hold            # hold | disable | zero_current
     reply_timeout: 0.035         # s to wait for the 15 replies of one cycle
     capture_serial: false        # publish raw bytes on ~/serial/rx, ~/serial/tx (for replay)
+    diagnostics_period: 1.0      # s between /diagnostics
     # Per-joint torque<->current constants in `joints` order; empty = datasheet defaults (arm.py):
     # mA = torque / (kt * gear_ratio * efficiency) * 1000, clamped to +-current_limit_ma.
     kt: []

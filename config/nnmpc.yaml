@@ -1,5 +1,5 @@
 # nnmpc_node parameters (reach_nnmpc/nodes/nnmpc_node.py). Empty lists keep MPCConfig's tuned defaults
-# (reach_nnmpc/mpc/config.py), which are repeated here for reference.
+# (reach_nnmpc/mpc/config.py), which are repeated here for reference (test/test_interfaces.py checks they agree).
 /**/nnmpc_node:
   ros__parameters:
     model_path: ""                  # "" = the packaged reach_nnmpc/data/default_model.npz

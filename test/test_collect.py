@@ -13,14 +13,8 @@ from rosbags.typesys import Stores, get_typestore
 
 from reach_nnmpc.arm import ALPHA5_JOINTS, CONTROLLED_JOINTS
 from reach_nnmpc.cli import main
-from reach_nnmpc.loop.collect import (
-    APPLIED_TOPIC,
-    COMMANDS_TOPIC,
-    EPOCH_NS,
-    JOINT_STATES_TOPIC,
-    PLOT_FILE,
-    SUMMARY_FILE,
-)
+from reach_nnmpc.interfaces import APPLIED_EFFORT_TOPIC, EFFORT_COMMANDS_TOPIC, JOINT_STATES_TOPIC
+from reach_nnmpc.loop.collect import EPOCH_NS, PLOT_FILE, SUMMARY_FILE
 
 from waits import wait_for
 
@@ -54,8 +48,8 @@ def test_bag_has_the_expected_topics_and_counts(bag: Path) -> None:
         assert reader.start_time == EPOCH_NS  # simulated time from the fixed epoch
     assert topics == {
         JOINT_STATES_TOPIC: ("sensor_msgs/msg/JointState", periods),
-        COMMANDS_TOPIC: ("std_msgs/msg/Float64MultiArray", periods),
-        APPLIED_TOPIC: ("std_msgs/msg/Float64MultiArray", periods),
+        EFFORT_COMMANDS_TOPIC: ("std_msgs/msg/Float64MultiArray", periods),
+        APPLIED_EFFORT_TOPIC: ("std_msgs/msg/Float64MultiArray", periods),
     }
 
 
@@ -71,8 +65,8 @@ def test_messages_carry_all_joints_in_si_units(bag: Path) -> None:
         scale = 1e-3 if joint.prismatic else 1.0  # jaws in m
         assert np.all(positions[:, k] >= joint.position_min * scale)
         assert np.all(positions[:, k] <= joint.position_max * scale)
-    applied = np.array([msg.data for _, msg in messages[APPLIED_TOPIC]])  # type: ignore[attr-defined]
-    requested = np.array([msg.data for _, msg in messages[COMMANDS_TOPIC]])  # type: ignore[attr-defined]
+    applied = np.array([msg.data for _, msg in messages[APPLIED_EFFORT_TOPIC]])  # type: ignore[attr-defined]
+    requested = np.array([msg.data for _, msg in messages[EFFORT_COMMANDS_TOPIC]])  # type: ignore[attr-defined]
     assert applied.shape == requested.shape == (len(states), len(CONTROLLED_JOINTS))
     limits = np.array([j.torque_limit for j in ALPHA5_JOINTS[:4]])
     assert np.all(np.abs(applied) <= limits + 1e-6)

@@ -13,11 +13,12 @@ from rosbags.typesys import Stores, get_typestore
 import reach_nnmpc.recording.replay as replay
 from reach_nnmpc.driver.decoder import StreamDecoder
 from reach_nnmpc.driver.protocol import DeviceID, PacketID, encode_float_packet, encode_packet
+from reach_nnmpc.interfaces import SERIAL_RX_TOPIC, SERIAL_TX_TOPIC
 from reach_nnmpc.recording.writer import BagWriter
 
 TS = get_typestore(Stores.ROS2_JAZZY)
 T0 = 1_700_000_000_000_000_000
-RX, TX = replay.DEFAULT_RX_TOPIC, replay.DEFAULT_TX_TOPIC
+RX, TX = SERIAL_RX_TOPIC, SERIAL_TX_TOPIC
 DEVICES = (DeviceID(1), DeviceID(2), DeviceID(3))
 
 

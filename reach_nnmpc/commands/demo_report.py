@@ -10,15 +10,11 @@ import numpy as np
 import numpy.typing as npt
 
 from reach_nnmpc.arm import CONTROLLED_JOINTS
+from reach_nnmpc.interfaces import APPLIED_EFFORT_TOPIC, JOINT_STATES_TOPIC, STATUS_TOPIC
 from reach_nnmpc.mpc.metrics import StepMetrics, step_metrics
 from reach_nnmpc.recording.reader import BagReader
 
 FloatArray = npt.NDArray[np.float64]
-
-STATE_TOPIC = "/joint_states"
-COMMAND_TOPIC = "/effort_controller/commands"
-APPLIED_TOPIC = "/driver_node/applied_effort"
-STATUS_TOPIC = "/nnmpc_node/status"
 
 
 @dataclass
@@ -77,13 +73,13 @@ def analyse_bag(bag: Path, *, target: Any, duration: float, controller: str, pay
     applied: list[tuple[float, list[float]]] = []
     solve_ms: list[float] = []
     fallbacks = 0
-    for message in reader.messages([STATE_TOPIC, APPLIED_TOPIC, STATUS_TOPIC]):
+    for message in reader.messages([JOINT_STATES_TOPIC, APPLIED_EFFORT_TOPIC, STATUS_TOPIC]):
         decoded = reader.decode(message)
         t = message.log_time_ns * 1e-9
-        if message.topic == STATE_TOPIC:
+        if message.topic == JOINT_STATES_TOPIC:
             index = {n: i for i, n in enumerate(decoded.name)}
             states.append((t, [decoded.position[index[n]] for n in joints]))
-        elif message.topic == APPLIED_TOPIC:
+        elif message.topic == APPLIED_EFFORT_TOPIC:
             applied.append((t, list(decoded.data)))
         else:
             values = _status_values(decoded)
@@ -91,7 +87,7 @@ def analyse_bag(bag: Path, *, target: Any, duration: float, controller: str, pay
                 solve_ms.append(float(values["solve_ms"]))
             fallbacks = max(fallbacks, int(float(values.get("fallbacks", 0))))
     if not applied:
-        raise RuntimeError(f"{bag}: no command was applied to the arm ({APPLIED_TOPIC} is empty)")
+        raise RuntimeError(f"{bag}: no command was applied to the arm ({APPLIED_EFFORT_TOPIC} is empty)")
     if not states:
         raise RuntimeError(f"{bag}: no joint states were recorded")
     t0 = applied[0][0]

@@ -38,10 +38,8 @@ import numpy as np
 
 from reach_nnmpc.arm import ALPHA5_JOINTS, CONTROLLED_JOINTS, JointSpec, joint_by_name
 from reach_nnmpc.driver.protocol import Mode
+from reach_nnmpc.interfaces import APPLIED_EFFORT_TOPIC, EFFORT_COMMANDS_TOPIC, JOINT_STATES_TOPIC
 
-JOINT_STATES_TOPIC = "/joint_states"
-COMMANDS_TOPIC = "/effort_controller/commands"
-APPLIED_TOPIC = "/driver_node/applied_effort"
 EPOCH_NS = 1_700_000_000 * 1_000_000_000  # fixed start of simulated time (2023-11-14T22:13:20Z): deterministic bags
 SUMMARY_FILE = "collect_summary.json"
 PLOT_FILE = "collect_plot.png"
@@ -81,8 +79,8 @@ class _Recorder:
         self.bag = BagWriter(directory)
         reliable = qos_profiles_yaml([{"reliability": "reliable", "depth": 10}])
         self.bag.add_topic(JOINT_STATES_TOPIC, "sensor_msgs/msg/JointState", reliable)
-        self.bag.add_topic(COMMANDS_TOPIC, "std_msgs/msg/Float64MultiArray", reliable)
-        self.bag.add_topic(APPLIED_TOPIC, "std_msgs/msg/Float64MultiArray", reliable)
+        self.bag.add_topic(EFFORT_COMMANDS_TOPIC, "std_msgs/msg/Float64MultiArray", reliable)
+        self.bag.add_topic(APPLIED_EFFORT_TOPIC, "std_msgs/msg/Float64MultiArray", reliable)
 
     def joint_state(self, stamp_ns: int, names: Sequence[str], position: Sequence[float],
                     velocity: Sequence[float], effort: Sequence[float]) -> None:
@@ -95,7 +93,7 @@ class _Recorder:
         self.bag.write(JOINT_STATES_TOPIC, self._serialize(msg), stamp_ns)
 
     def commands(self, stamp_ns: int, requested: Sequence[float] | np.ndarray, applied: Sequence[float]) -> None:
-        for topic, values in ((COMMANDS_TOPIC, requested), (APPLIED_TOPIC, applied)):
+        for topic, values in ((EFFORT_COMMANDS_TOPIC, requested), (APPLIED_EFFORT_TOPIC, applied)):
             msg = self._array()
             msg.data = [float(v) for v in values]
             self.bag.write(topic, self._serialize(msg), stamp_ns)

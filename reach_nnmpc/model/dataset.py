@@ -31,18 +31,22 @@ import numpy as np
 import numpy.typing as npt
 
 from reach_nnmpc.arm import CONTROLLED_JOINTS
+from reach_nnmpc.interfaces import (
+    APPLIED_EFFORT_TOPIC,
+    DIAGNOSTICS_TOPIC,
+    DRIVER_STATUS_NAME,
+    EFFORT_COMMANDS_TOPIC,
+    JOINT_STATES_TOPIC,
+)
 from reach_nnmpc.model.modelfile import fingerprint_arrays
 
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int64]
 
-JOINT_STATES_TOPIC = "/joint_states"
-COMMAND_TOPICS: tuple[str, ...] = ("/driver_node/applied_effort", "/effort_controller/commands")
+COMMAND_TOPICS: tuple[str, ...] = (APPLIED_EFFORT_TOPIC, EFFORT_COMMANDS_TOPIC)  # in order of preference
 DEFAULT_DT = 0.05
 
 Hold = Literal["auto", "interval", "state"]
-DIAGNOSTICS_TOPIC = "/diagnostics"
-DRIVER_STATUS = "reach_nnmpc/driver"
 
 
 class DatasetError(ValueError):
@@ -379,7 +383,7 @@ def _driver_command_sync(reader: Any, topics: dict[str, str]) -> str | None:
         return None
     for msg in reader.messages(topics=[DIAGNOSTICS_TOPIC]):
         for status in reader.decode(msg).status:
-            if status.name == DRIVER_STATUS:
+            if status.name == DRIVER_STATUS_NAME:
                 for kv in status.values:
                     if kv.key == "command_sync":
                         return str(kv.value)

@@ -1,17 +1,23 @@
 """driver_node: the Reach Alpha 5 on a serial port, as ROS topics.
 
-Parameters                          Topics
-  port            /dev/ttyUSB0        pub  /joint_states                 sensor_msgs/JointState (reliable, 10)
-  baud            115200              pub  ~/applied_effort              std_msgs/Float64MultiArray (N·m sent)
-  rate_hz         20.0                pub  /diagnostics                  diagnostic_msgs/DiagnosticArray (1 Hz)
-  joints          [axis_e, d, c, b]   pub  ~/serial/rx, ~/serial/tx      std_msgs/UInt8MultiArray (capture_serial)
-  publish_jaws    true                sub  effort_controller/commands    std_msgs/Float64MultiArray (N·m, reliable)
-  command_timeout 0.25 s
-  command_sync    cycle (send at the next cycle: fixed one-period delay) | immediate (send on arrival)
-  safe_action     hold | disable | zero_current
-  reply_timeout   0.035 s
-  capture_serial  false
-  kt, gear_ratio, efficiency, current_limit_ma   per-joint lists in `joints` order (empty = datasheet defaults)
+Parameters (defaults: reach_nnmpc.interfaces.DRIVER_PARAMETERS = config/driver.yaml)
+  port, baud            the serial device (or a pyserial URL such as replay://BAG) and its baud rate
+  rate_hz               state requests per second; one cycle = send the pending command, poll every joint
+  joints, publish_jaws  the controlled joints in effort-command order; whether the jaws (axis_a) are reported
+  command_timeout       s without an effort command → safe_action
+  command_sync          cycle (send at the next cycle: a fixed one-period delay) | immediate (send on arrival)
+  safe_action           hold | disable | zero_current
+  reply_timeout         s to wait for the replies of one cycle
+  capture_serial        publish the raw bytes (for replay)
+  diagnostics_period    s between /diagnostics
+  kt, gear_ratio, efficiency, current_limit_ma   per-joint lists in `joints` order (empty = datasheet values)
+
+Topics (names: reach_nnmpc.interfaces)
+  pub  /joint_states                 sensor_msgs/JointState (reliable, 10)
+  pub  ~/applied_effort              std_msgs/Float64MultiArray (N·m sent)
+  pub  /diagnostics                  diagnostic_msgs/DiagnosticArray (every diagnostics_period)
+  pub  ~/serial/rx, ~/serial/tx      std_msgs/UInt8MultiArray (capture_serial)
+  sub  effort_controller/commands    std_msgs/Float64MultiArray (N·m, reliable)
 
 Everything that computes lives in reach_nnmpc.driver (no ROS); this file only wires it to topics.
 """
@@ -27,7 +33,6 @@ from typing import Any
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.node import Node
-from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, UInt8MultiArray
 
@@ -35,10 +40,21 @@ from reach_nnmpc.arm import JointSpec, joint_by_name, with_overrides
 from reach_nnmpc.driver.client import ArmClient, ArmState
 from reach_nnmpc.driver.driver_loop import CommandRejectedError, DriverLoop, SafeAction
 from reach_nnmpc.driver.link import SerialLink
+from reach_nnmpc.interfaces import (
+    APPLIED_EFFORT,
+    DIAGNOSTICS,
+    DRIVER_NODE,
+    DRIVER_PARAMETERS,
+    DRIVER_STATUS_NAME,
+    EFFORT_COMMANDS,
+    JOINT_STATES,
+    SERIAL_RX,
+    SERIAL_TX,
+)
 from reach_nnmpc.nodes.params import ParameterError, declare_and_get
 from reach_nnmpc.nodes.runner import run_node
 
-JOINT_CONSTANTS = ("kt", "gear_ratio", "efficiency", "current_limit_ma")
+JOINT_CONSTANTS = ("kt", "gear_ratio", "efficiency", "current_limit_ma")  # per-joint overrides of arm.JointSpec
 
 
 def controlled_joint_specs(names: Sequence[str], overrides: dict[str, Sequence[float]]) -> list[JointSpec]:
@@ -67,24 +83,8 @@ def controlled_joint_specs(names: Sequence[str], overrides: dict[str, Sequence[f
 
 class DriverNode(Node):
     def __init__(self, **node_options: Any) -> None:
-        super().__init__("driver_node", **node_options)
-        p = declare_and_get(
-            self,
-            {
-                "port": "/dev/ttyUSB0",
-                "baud": 115200,
-                "rate_hz": 20.0,
-                "joints": ["axis_e", "axis_d", "axis_c", "axis_b"],
-                "publish_jaws": True,
-                "command_timeout": 0.25,
-                "command_sync": "cycle",
-                "safe_action": "hold",
-                "reply_timeout": 0.035,
-                "capture_serial": False,
-                "diagnostics_period": 1.0,
-                **{key: Parameter.Type.DOUBLE_ARRAY for key in JOINT_CONSTANTS},
-            },
-        )
+        super().__init__(DRIVER_NODE, **node_options)
+        p = declare_and_get(self, DRIVER_PARAMETERS)
         if not p["rate_hz"] > 0:
             raise ParameterError(f"rate_hz must be positive, got {p['rate_hz']}")
         self.controlled = controlled_joint_specs(p["joints"], {k: p[k] for k in JOINT_CONSTANTS})
@@ -99,13 +99,13 @@ class DriverNode(Node):
             raise ParameterError(f"command_sync must be 'cycle' or 'immediate', got {p['command_sync']!r}")
         self.command_sync = p["command_sync"]
 
-        self.state_pub = self.create_publisher(JointState, "/joint_states", 10)
-        self.applied_pub = self.create_publisher(Float64MultiArray, "~/applied_effort", 10)
-        self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        self.state_pub = self.create_publisher(JointState, JOINT_STATES, 10)
+        self.applied_pub = self.create_publisher(Float64MultiArray, APPLIED_EFFORT, 10)
+        self.diag_pub = self.create_publisher(DiagnosticArray, DIAGNOSTICS, 10)
         self.rx_pub = self.tx_pub = None
         if p["capture_serial"]:
-            self.rx_pub = self.create_publisher(UInt8MultiArray, "~/serial/rx", 100)
-            self.tx_pub = self.create_publisher(UInt8MultiArray, "~/serial/tx", 100)
+            self.rx_pub = self.create_publisher(UInt8MultiArray, SERIAL_RX, 100)
+            self.tx_pub = self.create_publisher(UInt8MultiArray, SERIAL_TX, 100)
 
         if not p["diagnostics_period"] > 0:
             raise ParameterError(f"diagnostics_period must be positive, got {p['diagnostics_period']}")
@@ -129,7 +129,7 @@ class DriverNode(Node):
         self._rate_window: list[float] = []
         self.link.open_or_retry()
 
-        self.create_subscription(Float64MultiArray, "effort_controller/commands", self._on_command, 10)
+        self.create_subscription(Float64MultiArray, EFFORT_COMMANDS, self._on_command, 10)
         self.create_timer(1.0 / p["rate_hz"], self._on_cycle)
         self.create_timer(p["diagnostics_period"], self._publish_diagnostics)
         self.get_logger().info(
@@ -249,7 +249,7 @@ class DriverNode(Node):
         }
         status = DiagnosticStatus(
             level=level,
-            name="reach_nnmpc/driver",
+            name=DRIVER_STATUS_NAME,
             message=message,
             hardware_id=self.port,
             values=[KeyValue(key=k, value=v) for k, v in values.items()],
@@ -270,7 +270,7 @@ class DriverNode(Node):
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    return run_node("driver_node", DriverNode, argv)
+    return run_node(DRIVER_NODE, DriverNode, argv)
 
 
 if __name__ == "__main__":

@@ -1,16 +1,16 @@
 """logger_node: record topics into a rosbag2 MCAP bag (``ros2 bag play``, rosbags, Foxglove, PlotJuggler open it).
 
-Parameters                                         Topics
-  output_dir          ./bags/reach_nnmpc_<time>      sub  every topic (or `topics`)  serialized (raw=True), QoS
-  topics              [] = every topic, new ones          matched to the publishers' offered QoS
-                      picked up as they appear       pub  /diagnostics               diagnostic_msgs/DiagnosticArray
-  exclude_topics      []  (fnmatch patterns)                 messages, bytes, topics, dropped, errors, path
-  split_bytes         0 = never
-  split_seconds       0.0 = never
-  compression         zstd | lz4 | none
-  discovery_period_s  1.0
-  diagnostics_period_s 1.0
-  queue_depth         100  (history depth of each subscription)
+Parameters (defaults: reach_nnmpc.interfaces.LOGGER_PARAMETERS; config/logger.yaml)
+  output_dir           the bag directory ("" = ./bags/reach_nnmpc_<time>)
+  topics               topics to record (empty = every topic, new ones picked up as they appear)
+  exclude_topics       fnmatch patterns never recorded
+  split_bytes, split_seconds   start a new .mcap at this size / after this much log time (0 = never)
+  compression          zstd | lz4 | none
+  discovery_period_s, diagnostics_period_s, queue_depth (history depth of each subscription)
+
+Topics
+  sub  every topic (or `topics`)  serialized (raw=True), QoS matched to the publishers' offered QoS
+  pub  /diagnostics               diagnostic_msgs/DiagnosticArray: messages, bytes, topics, dropped, errors, path
 
 log_time = receive time (node clock), publish_time = the publisher's source timestamp. SIGINT, SIGTERM and
 exceptions close the bag (summary, statistics, metadata.yaml); an unwritable output path or a full disk is an
@@ -34,12 +34,12 @@ import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
-from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 from rclpy.subscription import Subscription
 from rclpy.topic_endpoint_info import TopicEndpointInfo
 
+from reach_nnmpc.interfaces import DIAGNOSTICS, LOGGER_NODE, LOGGER_PARAMETERS, LOGGER_STATUS_NAME
 from reach_nnmpc.nodes.params import ParameterError, declare_and_get
 from reach_nnmpc.recording.schemas import SchemaNotFoundError
 from reach_nnmpc.recording.writer import INFINITE_DURATION, BagWriteError, BagWriter, qos_profiles_yaml
@@ -103,21 +103,8 @@ def wanted(topic: str, include: Sequence[str], exclude: Sequence[str]) -> bool:
 
 class LoggerNode(Node):
     def __init__(self, **node_options: Any) -> None:
-        super().__init__("logger_node", **node_options)
-        p = declare_and_get(
-            self,
-            {
-                "output_dir": "",
-                "topics": Parameter.Type.STRING_ARRAY,
-                "exclude_topics": Parameter.Type.STRING_ARRAY,
-                "split_bytes": 0,
-                "split_seconds": 0.0,
-                "compression": "zstd",
-                "discovery_period_s": 1.0,
-                "diagnostics_period_s": 1.0,
-                "queue_depth": 100,
-            },
-        )
+        super().__init__(LOGGER_NODE, **node_options)
+        p = declare_and_get(self, LOGGER_PARAMETERS)
         if p["compression"] not in ("zstd", "lz4", "none"):
             raise ParameterError(f"parameter 'compression' must be zstd, lz4 or none, got {p['compression']!r}")
         for key in ("discovery_period_s", "diagnostics_period_s"):
@@ -142,7 +129,7 @@ class LoggerNode(Node):
         self.errors = 0
         self.failure: BagWriteError | None = None
         self._t0 = time.monotonic()
-        self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        self.diag_pub = self.create_publisher(DiagnosticArray, DIAGNOSTICS, 10)
         self.create_timer(p["discovery_period_s"], self.discover)
         self.create_timer(p["diagnostics_period_s"], self.publish_diagnostics)
         self.get_logger().info(f"recording to {self.output}")
@@ -217,7 +204,7 @@ class LoggerNode(Node):
         values.update({f"messages:{t}": n for t, n in self.bag.message_counts.items()})
         status = DiagnosticStatus(
             level=level,
-            name="logger_node: recording",
+            name=LOGGER_STATUS_NAME,
             message=str(self.failure) if self.failure else f"{len(self.subs)} topics to {self.output}",
             hardware_id=str(self.output),
             values=[KeyValue(key=k, value=str(v)) for k, v in values.items()],

@@ -1,23 +1,26 @@
 """nnmpc_node: the NNMPC on ROS topics. Everything that computes lives in reach_nnmpc.mpc (no ROS).
 
-Parameters                                     Topics
-  model_path      "" = packaged default_model    sub  /joint_states               sensor_msgs/JointState (sensor QoS)
-  joints          [axis_e, axis_d, axis_c, axis_b] sub  ~/reference              sensor_msgs/JointState (by name)
-  horizon         7                              pub  effort_controller/commands  std_msgs/Float64MultiArray (reliable)
-  dt              0.05 s                         pub  ~/status                    diagnostic_msgs/DiagnosticStatus
-  q1, q2, r, p    per-joint weight lists         pub  ~/predicted                 trajectory_msgs/JointTrajectory
-  u_min, u_max    per-joint torque bounds N·m    pub  /diagnostics                diagnostic_msgs/DiagnosticArray
-  solver          cobyla | slsqp
-  max_evals       110           max_solve_ms  18.0        rhobeg 0.1        xtol 1e-3
-  blocks          [] (= MPCConfig's move blocking, [1, 2, 4])      model_correction 0.5
+Parameters (defaults: MPCConfig for the controller's, reach_nnmpc.interfaces.NNMPC_NODE_PARAMETERS for the node's
+own; config/nnmpc.yaml repeats both)
+  model_path      the model file ("" = the packaged default model)
+  joints, horizon, dt, solver (cobyla | slsqp), max_evals, max_solve_ms, rhobeg, xtol, model_correction
+  q1, q2, r, p    per-joint weight lists;  u_min, u_max  per-joint torque bounds [N·m]
+  blocks          move blocking (empty = MPCConfig's)
   torque_integral_gain, torque_integral_limit   per-joint lists (the torque-offset integrator, mpc/controller.py)
-  torque_integral_deadband 0.005 rad            torque_integral_speed 0.05 rad/s
-  delay_steps     1             command delay compensated, in periods: 1 = the driver's ``command_sync: cycle``
-                                (the default), 0 = ``command_sync: immediate``
-  adaptation      false         (the on-line weight law of mpc/adaptation.py)
-  controller      nnmpc | pid   (pid: the baseline mpc/pid.py, same topics and torque bounds, no model)
-  state_timeout   0.25 s        reference  [] (empty: hold the first measured position)
-  diagnostics_period 1.0 s
+  torque_integral_deadband [rad], torque_integral_speed [rad/s]
+  delay_steps     command delay compensated, in periods: 1 = the driver's ``command_sync: cycle`` (its default),
+                  0 = ``command_sync: immediate``
+  adaptation      the on-line weight law of mpc/adaptation.py
+  controller      nnmpc | pid (pid: the baseline mpc/pid.py, same topics and torque bounds, no model)
+  state_timeout [s], reference (empty: hold the first measured position), diagnostics_period [s]
+
+Topics (names: reach_nnmpc.interfaces)
+  sub  /joint_states               sensor_msgs/JointState (sensor QoS)
+  sub  ~/reference                 sensor_msgs/JointState (by name)
+  pub  effort_controller/commands  std_msgs/Float64MultiArray (reliable)
+  pub  ~/status                    diagnostic_msgs/DiagnosticStatus
+  pub  ~/predicted                 trajectory_msgs/JointTrajectory
+  pub  /diagnostics                diagnostic_msgs/DiagnosticArray
 
 Empty weight / bound lists keep ``MPCConfig``'s tuned defaults.
 
@@ -48,12 +51,24 @@ import numpy as np
 from builtin_interfaces.msg import Duration
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.node import Node
-from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
+from reach_nnmpc.interfaces import (
+    DIAGNOSTICS,
+    EFFORT_COMMANDS,
+    JOINT_STATES,
+    NNMPC_CONTROLLER_STATUS_NAME,
+    NNMPC_NODE,
+    NNMPC_NODE_PARAMETERS,
+    NNMPC_SOLVER_STATUS_NAME,
+    PREDICTED,
+    REFERENCE,
+    STATUS,
+    EmptyList,
+)
 from reach_nnmpc.mpc.adaptation import WeightAdaptation
 from reach_nnmpc.mpc.config import MPCConfig, MPCConfigError
 from reach_nnmpc.mpc.controller import NNMPC, MPCResult
@@ -63,6 +78,22 @@ from reach_nnmpc.nodes.params import ParameterError, declare_and_get
 from reach_nnmpc.nodes.runner import run_node
 
 PER_JOINT = ("q1", "q2", "r", "p", "u_min", "u_max", "torque_integral_gain", "torque_integral_limit")
+SCALARS = ("horizon", "dt", "solver", "max_evals", "max_solve_ms", "rhobeg", "xtol", "model_correction",
+           "delay_steps", "torque_integral_deadband", "torque_integral_speed")
+"""MPCConfig fields that are node parameters as they are; the per-joint lists and ``blocks`` default to empty
+(= MPCConfig's value, which depends on the number of joints)."""
+
+
+def parameter_defaults(config: MPCConfig | None = None) -> dict[str, Any]:
+    """nnmpc_node's parameter table: the controller's from ``config`` (MPCConfig's defaults), then the node's own."""
+    config = config or MPCConfig()
+    return {
+        "joints": list(config.joints),
+        **{key: getattr(config, key) for key in SCALARS},
+        **{key: EmptyList(float) for key in PER_JOINT},
+        "blocks": EmptyList(int),
+        **NNMPC_NODE_PARAMETERS,
+    }
 
 
 def build_config(p: dict[str, Any]) -> MPCConfig:
@@ -100,29 +131,8 @@ def build_config(p: dict[str, Any]) -> MPCConfig:
 class NNMPCNode(Node):
     def __init__(self, **node_kwargs: Any) -> None:
         """``node_kwargs`` go to ``rclpy.node.Node`` (tests pass ``context`` and ``parameter_overrides``)."""
-        super().__init__("nnmpc_node", **node_kwargs)
-        p = declare_and_get(self, {
-            "model_path": "",
-            "joints": ["axis_e", "axis_d", "axis_c", "axis_b"],
-            "horizon": 7,
-            "dt": 0.05,
-            **{key: Parameter.Type.DOUBLE_ARRAY for key in PER_JOINT},
-            "solver": "cobyla",
-            "max_evals": MPCConfig().max_evals,
-            "max_solve_ms": MPCConfig().max_solve_ms,
-            "rhobeg": MPCConfig().rhobeg,
-            "xtol": MPCConfig().xtol,
-            "blocks": Parameter.Type.INTEGER_ARRAY,
-            "model_correction": MPCConfig().model_correction,
-            "delay_steps": MPCConfig().delay_steps,
-            "torque_integral_deadband": MPCConfig().torque_integral_deadband,
-            "torque_integral_speed": MPCConfig().torque_integral_speed,
-            "adaptation": False,
-            "controller": "nnmpc",
-            "state_timeout": 0.25,
-            "reference": Parameter.Type.DOUBLE_ARRAY,
-            "diagnostics_period": 1.0,
-        })
+        super().__init__(NNMPC_NODE, **node_kwargs)
+        p = declare_and_get(self, parameter_defaults())
         if not p["state_timeout"] > 0:
             raise ParameterError(f"parameter 'state_timeout' must be > 0, got {p['state_timeout']}")
         if not p["diagnostics_period"] > 0:
@@ -160,13 +170,13 @@ class NNMPCNode(Node):
         self._window: list[MPCResult] = []
         self.last_result: MPCResult | None = None
 
-        self.cmd_pub = self.create_publisher(Float64MultiArray, "effort_controller/commands",
+        self.cmd_pub = self.create_publisher(Float64MultiArray, EFFORT_COMMANDS,
                                              QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE))
-        self.status_pub = self.create_publisher(DiagnosticStatus, "~/status", 10)
-        self.pred_pub = self.create_publisher(JointTrajectory, "~/predicted", 10)
-        self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
-        self.create_subscription(JointState, "/joint_states", self._on_state, qos_profile_sensor_data)
-        self.create_subscription(JointState, "~/reference", self._on_reference, 10)
+        self.status_pub = self.create_publisher(DiagnosticStatus, STATUS, 10)
+        self.pred_pub = self.create_publisher(JointTrajectory, PREDICTED, 10)
+        self.diag_pub = self.create_publisher(DiagnosticArray, DIAGNOSTICS, 10)
+        self.create_subscription(JointState, JOINT_STATES, self._on_state, qos_profile_sensor_data)
+        self.create_subscription(JointState, REFERENCE, self._on_reference, 10)
         self.create_timer(float(p["diagnostics_period"]), self._publish_diagnostics)
         self.get_logger().info(f"model {model_path}, solver {self.config.solver}, joints {list(self.joints)}, "
                                f"N={self.config.horizon}, dt={self.config.dt}")
@@ -256,7 +266,7 @@ class NNMPCNode(Node):
         }
         if self.pid is None:
             # the controller's memory after this solve, at full precision: a replay of a recording that starts
-            # mid-run restores it instead of guessing (reach_nnmpc/recording/replay_check.py)
+            # mid-run restores it instead of guessing (reach_nnmpc/replay/controller.py)
             memory = {"integral": self.controller.integral, "torque_offset": self.controller.torque_offset,
                       "bias": self.controller.bias}
             for key, vector in memory.items():
@@ -264,7 +274,7 @@ class NNMPCNode(Node):
         if self.controller.adaptation is not None and self.controller.adaptation.gain.size:
             values["adaptation_gain"] = ",".join(f"{g:.3f}" for g in self.controller.adaptation.gain)
         self.status_pub.publish(DiagnosticStatus(
-            level=level, name="nnmpc_node: solver", hardware_id="nnmpc",
+            level=level, name=NNMPC_SOLVER_STATUS_NAME, hardware_id="nnmpc",
             message=res.status if res.fallback is None else f"fallback {res.fallback}: {res.fallback_reason}",
             values=[KeyValue(key=k, value=v) for k, v in values.items()]))
 
@@ -308,7 +318,7 @@ class NNMPCNode(Node):
             level, message = DiagnosticStatus.WARN, "solver fallbacks in the last period"
         else:
             level, message = DiagnosticStatus.OK, "ok"
-        status = DiagnosticStatus(level=level, name="nnmpc_node: controller", hardware_id="nnmpc",
+        status = DiagnosticStatus(level=level, name=NNMPC_CONTROLLER_STATUS_NAME, hardware_id="nnmpc",
                                   message=message, values=[KeyValue(key=k, value=v) for k, v in values.items()])
         array = DiagnosticArray(status=[status])
         array.header.stamp = self.get_clock().now().to_msg()
@@ -336,7 +346,7 @@ def _layout(n: int) -> Any:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    return run_node("nnmpc_node", NNMPCNode, argv)
+    return run_node(NNMPC_NODE, NNMPCNode, argv)
 
 
 if __name__ == "__main__":

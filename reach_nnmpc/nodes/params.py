@@ -14,12 +14,15 @@ from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
+from reach_nnmpc.interfaces import EmptyList
+
 _ARRAY_TYPES = {
     Parameter.Type.DOUBLE_ARRAY: float,
     Parameter.Type.INTEGER_ARRAY: int,
     Parameter.Type.STRING_ARRAY: str,
     Parameter.Type.BOOL_ARRAY: bool,
 }
+_EMPTY_LIST_TYPES = {element: kind for kind, element in _ARRAY_TYPES.items()}
 
 
 class ParameterError(ValueError):
@@ -44,15 +47,17 @@ def _coerce_scalar(name: str, value: Any, kind: type) -> Any:
 
 
 def declare_and_get(node: Node, defaults: Mapping[str, Any]) -> dict[str, Any]:
-    """Declare every parameter (value default, or a ``Parameter.Type`` for an empty typed array) and read it back.
+    """Declare every parameter (a value default, or an ``EmptyList`` / ``Parameter.Type`` array type for a list that
+    defaults to empty) and read it back.
 
-    List defaults must be non-empty (their element type is the expected type); use a ``Parameter.Type`` array type
-    for a list that defaults to empty.
+    List defaults must be non-empty (their element type is the expected type).
     """
     values: dict[str, Any] = {}
     dynamic = ParameterDescriptor(dynamic_typing=True)  # coerce ints to doubles ourselves, with clear errors
     for name, default in defaults.items():
         element: type | None
+        if isinstance(default, EmptyList):
+            default = _EMPTY_LIST_TYPES[default.element]
         if isinstance(default, Parameter.Type):
             node.declare_parameter(name, None, dynamic)
             element = _ARRAY_TYPES[default]

@@ -36,11 +36,10 @@ from typing import Any
 import serial
 from serial.serialutil import PortNotOpenError, SerialBase, SerialException
 
+from reach_nnmpc.interfaces import SERIAL_RX_TOPIC, SERIAL_TX_TOPIC
 from reach_nnmpc.recording.reader import BagReader
 
 __all__ = [
-    "DEFAULT_RX_TOPIC",
-    "DEFAULT_TX_TOPIC",
     "Mismatch",
     "ReplayMismatchError",
     "Serial",
@@ -49,8 +48,6 @@ __all__ = [
     "register",
 ]
 
-DEFAULT_RX_TOPIC = "/driver_node/serial/rx"
-DEFAULT_TX_TOPIC = "/driver_node/serial/tx"
 SCHEME = "replay"
 _UINT8_ARRAY = "std_msgs/msg/UInt8MultiArray"
 
@@ -102,7 +99,7 @@ def _array_bytes(value: Any) -> bytes:
 
 
 def load_serial_capture(
-    bag: str | Path, rx_topic: str = DEFAULT_RX_TOPIC, tx_topic: str = DEFAULT_TX_TOPIC
+    bag: str | Path, rx_topic: str = SERIAL_RX_TOPIC, tx_topic: str = SERIAL_TX_TOPIC
 ) -> SerialCapture:
     """The rx / tx traffic of a bag (``tx`` empty if ``tx_topic`` was not recorded)."""
     reader = BagReader(bag)
@@ -145,8 +142,8 @@ class Serial(SerialBase):
         self._written: list[bytes] = []
         self.pace = "time"
         self.speed = 1.0
-        self.rx_topic = DEFAULT_RX_TOPIC
-        self.tx_topic = DEFAULT_TX_TOPIC
+        self.rx_topic = SERIAL_RX_TOPIC
+        self.tx_topic = SERIAL_TX_TOPIC
         self.mismatches: list[Mismatch] = []
         self.bag: Path | None = None
         self.is_open: bool = False
@@ -181,8 +178,8 @@ class Serial(SerialBase):
         unknown = set(options) - {"topic", "tx_topic", "speed", "pace"}
         if unknown:
             raise SerialException(f"replay://: unknown option(s) {', '.join(sorted(unknown))}")
-        self.rx_topic = options.get("topic", [DEFAULT_RX_TOPIC])[-1]
-        self.tx_topic = options.get("tx_topic", [DEFAULT_TX_TOPIC])[-1]
+        self.rx_topic = options.get("topic", [SERIAL_RX_TOPIC])[-1]
+        self.tx_topic = options.get("tx_topic", [SERIAL_TX_TOPIC])[-1]
         self.pace = options.get("pace", ["time"])[-1]
         if self.pace not in ("time", "tx"):
             raise SerialException(f"replay://: pace must be time or tx, got {self.pace!r}")

@@ -51,6 +51,20 @@ from reach_nnmpc.driver.decoder import StreamDecoder
 from reach_nnmpc.driver.driver_loop import CommandRejectedError, DriverLoop, SafeAction
 from reach_nnmpc.driver.link import SerialLink
 from reach_nnmpc.driver.protocol import PacketID
+from reach_nnmpc.interfaces import (
+    APPLIED_EFFORT_TOPIC,
+    DIAGNOSTICS_TOPIC,
+    DRIVER_PARAMETERS,
+    DRIVER_STATUS_NAME,
+    EFFORT_COMMANDS_TOPIC,
+    JOINT_STATES_TOPIC,
+    NNMPC_NODE_PARAMETERS,
+    PREDICTED_TOPIC,
+    REFERENCE_TOPIC,
+    SERIAL_RX_TOPIC,
+    SERIAL_TX_TOPIC,
+    STATUS_TOPIC,
+)
 from reach_nnmpc.recording import replay as replay_port
 from reach_nnmpc.recording.reader import BagMessage, BagReader
 
@@ -64,16 +78,6 @@ __all__ = [
     "replay_driver",
 ]
 
-RX_TOPIC = replay_port.DEFAULT_RX_TOPIC
-TX_TOPIC = replay_port.DEFAULT_TX_TOPIC
-STATE_TOPIC = "/joint_states"
-APPLIED_TOPIC = "/driver_node/applied_effort"
-COMMAND_TOPIC = "/effort_controller/commands"
-DIAGNOSTICS_TOPIC = "/diagnostics"
-STATUS_TOPIC = "/nnmpc_node/status"
-PREDICTED_TOPIC = "/nnmpc_node/predicted"
-REFERENCE_TOPIC = "/nnmpc_node/reference"
-DRIVER_STATUS_NAME = "reach_nnmpc/driver"
 
 STATE_RTOL = 2.0**-23
 """Relative tolerance of decoded values: one float32 ulp (the replay is expected to be bit-identical: 0)."""
@@ -290,27 +294,29 @@ def _close(a: float, b: float) -> bool:
 def replay_driver(
     bag: str | Path,
     *,
-    command_timeout: float = 0.25,
-    safe_action: str = "hold",
-    recorded_reply_timeout: float = 0.035,
+    command_timeout: float = DRIVER_PARAMETERS["command_timeout"],
+    safe_action: str = DRIVER_PARAMETERS["safe_action"],
+    recorded_reply_timeout: float = DRIVER_PARAMETERS["reply_timeout"],
     replay_reply_timeout: float = 0.01,
     joints: Sequence[JointSpec] | None = None,
 ) -> DriverReplayReport:
     """Run the driver through the bag's serial capture and compare everything it produces with the recording.
 
     driver_node does not record its parameters, so the defaults of driver_node are assumed (``command_timeout``,
-    ``safe_action``, ``recorded_reply_timeout``, datasheet joint constants); the joints are those of the recorded
-    /joint_states (controlled = the rotary ones, jaws reported if present). ``replay_reply_timeout`` only bounds the
-    wall time a partial poll waits in lockstep (nothing more arrives until the next write).
+    ``safe_action``, ``recorded_reply_timeout``: ``interfaces.DRIVER_PARAMETERS``; datasheet joint constants); the
+    joints are those of the recorded /joint_states (controlled = the rotary ones, jaws reported if present).
+    ``replay_reply_timeout`` only bounds the wall time a partial poll waits in lockstep (nothing more arrives until
+    the next write).
     """
     bag = Path(bag)
     report = DriverReplayReport(str(bag))
     reader = BagReader(bag)
-    for topic in (RX_TOPIC, TX_TOPIC):
+    for topic in (SERIAL_RX_TOPIC, SERIAL_TX_TOPIC):
         if topic not in reader.topics:
             raise ValueError(f"{bag}: no {topic} (record with driver_node capture_serial:=true)")
-    msgs = _read(reader, (RX_TOPIC, TX_TOPIC, STATE_TOPIC, APPLIED_TOPIC, COMMAND_TOPIC, DIAGNOSTICS_TOPIC))
-    rx, tx, states = msgs[RX_TOPIC], msgs[TX_TOPIC], msgs[STATE_TOPIC]
+    msgs = _read(reader, (SERIAL_RX_TOPIC, SERIAL_TX_TOPIC, JOINT_STATES_TOPIC, APPLIED_EFFORT_TOPIC,
+                          EFFORT_COMMANDS_TOPIC, DIAGNOSTICS_TOPIC))
+    rx, tx, states = msgs[SERIAL_RX_TOPIC], msgs[SERIAL_TX_TOPIC], msgs[JOINT_STATES_TOPIC]
     tx_bytes = [_bytes(m.value) for m in tx]
     report.writes_recorded = len(tx)
     if not tx:
@@ -392,11 +398,11 @@ def replay_driver(
     cmd_steps = [s for s in steps if s.kind == "command"]
     cmd_t = [s.t for s in cmd_steps]
     applied_of: dict[int, _Msg] = {}
-    for msg in msgs[APPLIED_TOPIC]:
+    for msg in msgs[APPLIED_EFFORT_TOPIC]:
         c = bisect.bisect_left(cmd_t, msg.t) - 1
         if c >= 0 and c not in applied_of:
             applied_of[c] = msg
-    commands = msgs[COMMAND_TOPIC]
+    commands = msgs[EFFORT_COMMANDS_TOPIC]
     next_command = 0
     carried: list[list[float]] = []  # commands that reached the driver after the write they were logged before
 
@@ -474,14 +480,14 @@ def replay_driver(
                 candidates.append(values)
             applied_msg = applied_of.get(c)
             if candidates:
-                torques, source = candidates[-1], COMMAND_TOPIC
+                torques, source = candidates[-1], EFFORT_COMMANDS_TOPIC
                 if len(candidates) > 1 and applied_msg is not None:
                     recorded = _floats(applied_msg.value.data)
                     chosen = min(range(len(candidates)), key=lambda i: (max(  # ties: the newest, as the driver
                         abs(a - b) for a, b in zip(candidates[i], recorded, strict=False)), -i))
                     torques, carried = candidates[chosen], candidates[chosen + 1:]
             if torques is None and applied_msg is not None:
-                torques, source = _floats(applied_msg.value.data), APPLIED_TOPIC
+                torques, source = _floats(applied_msg.value.data), APPLIED_EFFORT_TOPIC
             if torques is None:
                 report.differences.append(Difference("schedule", step.tx_index, rel(step.t), "command",
                                                      "a recorded command for this write", "none recorded"))
@@ -728,7 +734,7 @@ def replay_controller(
     reference: Sequence[float] | None = None,
     tolerance: float | None = None,
     config_overrides: Mapping[str, Any] | None = None,
-    state_timeout: float = 0.25,
+    state_timeout: float = NNMPC_NODE_PARAMETERS["state_timeout"],
 ) -> ControllerReplayReport:
     """Feed the recorded states and reference to ``NNMPC`` and compare its commands with the recorded ones.
 
@@ -776,13 +782,14 @@ def replay_controller(
             model = bag.parent / Path(str(model)).name
     report = ControllerReplayReport(str(bag), str(model))
     reader = BagReader(bag)
-    msgs = _read(reader, (COMMAND_TOPIC, STATUS_TOPIC, PREDICTED_TOPIC, STATE_TOPIC, REFERENCE_TOPIC, APPLIED_TOPIC))
-    commands, statuses, predicted = msgs[COMMAND_TOPIC], msgs[STATUS_TOPIC], msgs[PREDICTED_TOPIC]
+    msgs = _read(reader, (EFFORT_COMMANDS_TOPIC, STATUS_TOPIC, PREDICTED_TOPIC, JOINT_STATES_TOPIC, REFERENCE_TOPIC,
+                          APPLIED_EFFORT_TOPIC))
+    commands, statuses, predicted = msgs[EFFORT_COMMANDS_TOPIC], msgs[STATUS_TOPIC], msgs[PREDICTED_TOPIC]
     if not commands:
-        raise ValueError(f"{bag}: no {COMMAND_TOPIC} recorded")
+        raise ValueError(f"{bag}: no {EFFORT_COMMANDS_TOPIC} recorded")
     if not predicted:
         raise ValueError(f"{bag}: no {PREDICTED_TOPIC} recorded: the solved states cannot be identified")
-    states_by_stamp = {_stamp(m.value): m for m in msgs[STATE_TOPIC]}
+    states_by_stamp = {_stamp(m.value): m for m in msgs[JOINT_STATES_TOPIC]}
 
     # configuration from the bag
     first = predicted[0].value
@@ -831,7 +838,7 @@ def replay_controller(
     if not solves:
         report.notes.append("no solve could be identified in the bag")
         return report
-    applied_t = [m.t for m in msgs[APPLIED_TOPIC]]
+    applied_t = [m.t for m in msgs[APPLIED_EFFORT_TOPIC]]
     before = bisect.bisect_left(applied_t, solves[0].command.t) if applied_t else 0
     report.solves_unrecorded_before = before
     # exact: every input of every compared solve is recorded — the clock and evaluation count of each solve, and
@@ -887,7 +894,7 @@ def replay_controller(
         if previous is not None and solve.now - previous.now > state_timeout:
             controller.reset()
         elif previous is not None or before:
-            _restore_memory(controller, previous, msgs[APPLIED_TOPIC], solve)
+            _restore_memory(controller, previous, msgs[APPLIED_EFFORT_TOPIC], solve)
         gain = _recorded_gain(solve.status)
         if isinstance(controller.adaptation, _RecordedGain):
             controller.adaptation.recorded = gain
