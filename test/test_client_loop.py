@@ -519,8 +519,8 @@ def test_concurrent_writes_never_interleave() -> None:
 
 
 def test_replay_urls_work_without_importing_the_handler_first(tmp_path: Path) -> None:
-    # In a fresh interpreter: SerialLink imports the project's replay:// handler itself, so the open fails on the
-    # missing bag, not on an unknown URL scheme.
+    # In a fresh interpreter: importing reach_nnmpc names the replay:// handler's package in pyserial's
+    # protocol_handler_packages, so the open fails on the missing bag, not on an unknown URL scheme.
     code = (
         "import serial, sys\n"
         "from reach_nnmpc.driver.link import SerialLink\n"

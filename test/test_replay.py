@@ -29,14 +29,10 @@ from reach_nnmpc.driver.protocol import Packet, PacketID
 from reach_nnmpc.model.fast import FastMLP
 from reach_nnmpc.model.modelfile import load_model, save_model
 from reach_nnmpc.recording.reader import BagReader
-from reach_nnmpc.recording.replay_check import (
-    MEMORY_KEYS,
-    RECONSTRUCTED_ATOL,
-    DriverReplayReport,
-    replay_controller,
-    replay_driver,
-)
 from reach_nnmpc.recording.writer import BagWriter
+from reach_nnmpc.replay.controller import MEMORY_KEYS, RECONSTRUCTED_ATOL, replay_controller
+from reach_nnmpc.replay.driver import replay_driver
+from reach_nnmpc.replay.report import DriverReplayReport
 
 DATA = Path(__file__).resolve().parent / "data"
 BAGS = ("unloaded", "wrench", "faults")

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import sys
 import time
 from pathlib import Path
 
@@ -10,11 +11,11 @@ import pytest
 import serial
 from rosbags.typesys import Stores, get_typestore
 
-import reach_nnmpc.recording.replay as replay
 from reach_nnmpc.driver.decoder import StreamDecoder
 from reach_nnmpc.driver.protocol import DeviceID, PacketID, encode_float_packet, encode_packet
 from reach_nnmpc.interfaces import SERIAL_RX_TOPIC, SERIAL_TX_TOPIC
 from reach_nnmpc.recording.writer import BagWriter
+from reach_nnmpc.replay import protocol_replay as replay
 
 TS = get_typestore(Stores.ROS2_JAZZY)
 T0 = 1_700_000_000_000_000_000
@@ -145,6 +146,15 @@ def test_bad_urls_are_serial_exceptions(bag: Path, tmp_path: Path) -> None:
         serial.serial_for_url(f"replay://{bag}?topic=/other")
     with pytest.raises(serial.SerialException, match="pace"):
         serial.serial_for_url(f"replay://{bag}?pace=fast")
+
+
+def test_replay_is_found_the_way_pyserial_looks_for_url_handlers(bag: Path) -> None:
+    # serial_for_url imports <package>.protocol_<scheme> for each package of protocol_handler_packages: the handler is
+    # the module reach_nnmpc.replay.protocol_replay itself, under its own name (no sys.modules alias)
+    assert "reach_nnmpc.replay" in serial.protocol_handler_packages
+    port = serial.serial_for_url(f"replay://{bag}", do_not_open=True)
+    assert type(port) is replay.Serial and replay.__name__ == "reach_nnmpc.replay.protocol_replay"
+    assert [name for name in sys.modules if name.endswith("protocol_replay")] == [replay.__name__]
 
 
 def test_serial_link_reads_through_the_replay_port(bag: Path) -> None:

@@ -60,7 +60,8 @@ DURATION=$DURATION "$PY" - <<'EOF'
 import hashlib, json, os, subprocess, sys
 from pathlib import Path
 from reach_nnmpc.recording.reader import BagReader
-from reach_nnmpc.recording.replay_check import replay_controller, replay_driver
+from reach_nnmpc.replay.controller import replay_controller
+from reach_nnmpc.replay.driver import replay_driver
 
 data = Path("test/data")
 model_sha = hashlib.sha256((data / "model.npz").read_bytes()).hexdigest()

@@ -3,8 +3,9 @@
 The driver replay feeds the bag's serial capture to SerialLink + ArmClient + DriverLoop through the ``replay://``
 port in lockstep and compares every write, state, applied torque and counter with the recording; the controller
 replay (``--controller``) feeds the recorded states and reference to the NNMPC and compares its commands
-(``reach_nnmpc.recording.replay_check`` says how, and with what tolerance). ``--check``: exit 1 when the driver
-replay shows any difference or the controller replay is not within its tolerance.
+(``reach_nnmpc.replay.driver`` and ``reach_nnmpc.replay.controller`` say how, and with what tolerance).
+``--check``: exit 1 when the driver replay shows any difference or the controller replay is not within its
+tolerance.
 """
 
 from __future__ import annotations
@@ -32,7 +33,8 @@ def register(subparsers: Any, name: str) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from reach_nnmpc.recording.replay_check import replay_controller, replay_driver
+    from reach_nnmpc.replay.controller import replay_controller
+    from reach_nnmpc.replay.driver import replay_driver
 
     if not args.bag.exists():
         raise FileNotFoundError(f"no bag at {args.bag}")

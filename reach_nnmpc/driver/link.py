@@ -4,7 +4,9 @@ This module moves bytes and nothing else; framing and meaning live in protocol.p
 in client.py (the split pyserial's URL handlers and nmea_navsat_driver use: the transport knows no protocol).
 
 Link settings are fixed by the arm: 115200 baud, 8N1, no flow control (bpl-protocol.md §3.3). The port is opened with
-``serial.serial_for_url`` so ``loop://``, ``socket://`` and the project's ``replay://BAG`` handler work unchanged.
+``serial.serial_for_url`` so ``loop://``, ``socket://`` and any URL handler registered with pyserial work unchanged.
+This module registers none and imports nothing above it: the project's ``replay://BAG`` handler is named in pyserial's
+``protocol_handler_packages`` by ``reach_nnmpc/__init__.py``, and pyserial imports it when such a URL is opened.
 
 Failure model: any OSError / SerialException (pyserial's is an OSError) on read or write marks the link down and
 closes the port. It is reopened by path, at most once per ``reconnect_interval``, from ``ensure_open()``, which
@@ -15,7 +17,6 @@ the byte stream restarted (mid-frame: bpl-protocol.md §5.4) and reset its decod
 from __future__ import annotations
 
 import contextlib
-import importlib
 import threading
 import time
 from collections.abc import Callable
@@ -34,17 +35,6 @@ except ImportError:  # pragma: no cover - Windows
 BAUD_RATE = 115200
 BITS_PER_BYTE_8N1 = 10  # start + 8 data + stop: 115200 baud carries 11,520 byte/s (bpl-protocol.md §3.4)
 WRITE_PAUSE_S = 1e-4  # the vendor library sleeps 0.1 ms after each write: "back-to-back writes fail" (§5.10)
-
-
-# The project's own pyserial URL handlers, imported on first use so the driver needs no import-order care.
-_PROJECT_URL_HANDLERS = {"replay": "reach_nnmpc.recording.replay"}
-
-
-def _register_url_handler(port: str) -> None:
-    scheme, separator, _ = port.partition("://")
-    module = _PROJECT_URL_HANDLERS.get(scheme.lower()) if separator else None
-    if module is not None:
-        importlib.import_module(module)  # registers itself in serial.protocol_handler_packages
 
 
 class LinkDownError(ConnectionError):
@@ -117,6 +107,11 @@ class SerialLink:
         return self._serial is not None
 
     @property
+    def serial(self) -> Any:
+        """The open pyserial port (``serial.SerialBase``), None while the link is down."""
+        return self._serial
+
+    @property
     def epoch(self) -> int:
         """Number of successful opens so far; changes whenever the byte stream restarts."""
         return self._epoch
@@ -133,7 +128,6 @@ class SerialLink:
             if self._serial is not None:
                 return
             self._last_attempt = time.monotonic()
-            _register_url_handler(self.port)
             try:
                 port = serial.serial_for_url(
                     self.port,

@@ -4,7 +4,7 @@ The driver publishes what it reads and writes on ``~/serial/rx`` and ``~/serial/
 one message per ``read()`` / ``write()`` call). This port feeds the recorded rx bytes back to whoever opens it, at
 their recorded times, and compares every write with the recorded tx message of the same index::
 
-    import reach_nnmpc.recording.replay  # registers the replay:// scheme with pyserial
+    import reach_nnmpc  # names reach_nnmpc.replay in serial.protocol_handler_packages (any reach_nnmpc import does)
     port = serial.serial_for_url("replay://test/data/unloaded?speed=1.0", timeout=0.01)
 
 URL: ``replay://<bag directory or .mcap>`` (``replay:///abs/path`` for an absolute path), options:
@@ -18,13 +18,13 @@ URL: ``replay://<bag directory or .mcap>`` (``replay:///abs/path`` for an absolu
 
 Registration follows pyserial's own mechanism: ``serial.protocol_handler_packages`` lists packages searched
 for ``<package>.protocol_<scheme>`` modules with a ``Serial`` class (as ``serial/urlhandler/protocol_loop.py``).
-This module adds itself as such a package, with ``protocol_replay`` an alias of itself.
+``reach_nnmpc/__init__.py`` appends ``reach_nnmpc.replay`` to the list, so ``replay://`` finds this module,
+``reach_nnmpc.replay.protocol_replay``; pyserial imports it on the first ``serial_for_url("replay://...")``.
 """
 
 from __future__ import annotations
 
 import bisect
-import sys
 import threading
 import time
 import urllib.parse
@@ -33,11 +33,11 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import serial
 from serial.serialutil import PortNotOpenError, SerialBase, SerialException
 
 from reach_nnmpc.interfaces import SERIAL_RX_TOPIC, SERIAL_TX_TOPIC
 from reach_nnmpc.recording.reader import BagReader
+from reach_nnmpc.replay.recorded import array_bytes
 
 __all__ = [
     "Mismatch",
@@ -45,7 +45,6 @@ __all__ = [
     "Serial",
     "SerialCapture",
     "load_serial_capture",
-    "register",
 ]
 
 SCHEME = "replay"
@@ -91,13 +90,6 @@ class SerialCapture:
     tx: list[tuple[int, bytes]]
 
 
-def _array_bytes(value: Any) -> bytes:
-    data = value.data
-    if isinstance(data, bytes | bytearray | memoryview):
-        return bytes(data)
-    return bytes(bytearray(int(b) & 0xFF for b in data))
-
-
 def load_serial_capture(
     bag: str | Path, rx_topic: str = SERIAL_RX_TOPIC, tx_topic: str = SERIAL_TX_TOPIC
 ) -> SerialCapture:
@@ -113,7 +105,7 @@ def load_serial_capture(
     tx: list[tuple[int, bytes]] = []
     wanted = [t for t in (rx_topic, tx_topic) if t in topics]
     for msg in reader.messages(wanted):
-        (rx if msg.topic == rx_topic else tx).append((msg.publish_time_ns, _array_bytes(reader.decode(msg))))
+        (rx if msg.topic == rx_topic else tx).append((msg.publish_time_ns, array_bytes(reader.decode(msg))))
     return SerialCapture(rx, tx)
 
 
@@ -342,13 +334,3 @@ class Serial(SerialBase):
         if self.mismatches or unsent:
             raise ReplayMismatchError(self.mismatches, unsent)
 
-
-def register() -> None:
-    """Make ``serial.serial_for_url("replay://...")`` find this module (idempotent; done on import)."""
-    module = sys.modules[__name__]
-    sys.modules.setdefault(f"{__name__}.protocol_{SCHEME}", module)
-    if __name__ not in serial.protocol_handler_packages:
-        serial.protocol_handler_packages.append(__name__)
-
-
-register()

@@ -1,0 +1,198 @@
+"""What a bag says the driver did, for the driver replay (:mod:`reach_nnmpc.replay.driver`).
+
+- ``read_recording``: the driver's topics of a bag (serial capture, states, commands, applied torques, its
+  /diagnostics) in the driver's own order;
+- ``schedule``: one step per recorded poll write and per command write;
+- ``trim_to_the_capture``: when the logger subscribed after the driver's first writes, what the capture misses;
+- ``port_traffic``: the capture re-timed for the replay port in lockstep (``pace=tx``): recorded rx message *i* is
+  released when the driver has made the number of writes made before it was read, bytes read by the next cycle's
+  drain with the next request (see ``_release_counts``).
+"""
+
+from __future__ import annotations
+
+import bisect
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from reach_nnmpc.arm import ALPHA5_JOINTS, JointSpec, joint_by_name
+from reach_nnmpc.driver.client import HEALTH_PACKETS
+from reach_nnmpc.driver.decoder import StreamDecoder
+from reach_nnmpc.driver.protocol import PacketID
+from reach_nnmpc.interfaces import (
+    APPLIED_EFFORT_TOPIC,
+    DIAGNOSTICS_TOPIC,
+    DRIVER_STATUS_NAME,
+    EFFORT_COMMANDS_TOPIC,
+    JOINT_STATES_TOPIC,
+    SERIAL_RX_TOPIC,
+    SERIAL_TX_TOPIC,
+)
+from reach_nnmpc.recording.reader import BagReader
+from reach_nnmpc.replay import protocol_replay
+from reach_nnmpc.replay.recorded import RecordedMessage, array_bytes, key_values, read_messages
+from reach_nnmpc.replay.report import Difference, DriverReplayReport
+
+DRAIN_WINDOW_NS = 2_000_000
+"""A read this close before a request write is that cycle's drain of late bytes."""
+
+
+# --- the recording -------------------------------------------------------------------------------------------------
+
+
+@dataclass
+class DriverRecording:
+    """The driver's side of a bag, each topic in the driver's own order."""
+
+    rx: list[RecordedMessage]
+    tx: list[RecordedMessage]
+    tx_bytes: list[bytes]
+    states: list[RecordedMessage]
+    applied: list[RecordedMessage]
+    commands: list[RecordedMessage]
+    diagnostics: list[tuple[int, dict[str, str]]]  # (publish time, driver_node's status values)
+    t0: int  # the first serial message of the capture
+    prefix_missing: bool = False  # the capture began after the driver's first writes
+
+    def rel(self, t: int) -> float:
+        """Seconds since the first serial message of the capture."""
+        return (t - self.t0) / 1e9
+
+
+def read_recording(bag: Path, report: DriverReplayReport) -> DriverRecording:
+    reader = BagReader(bag)
+    for topic in (SERIAL_RX_TOPIC, SERIAL_TX_TOPIC):
+        if topic not in reader.topics:
+            raise ValueError(f"{bag}: no {topic} (record with driver_node capture_serial:=true)")
+    msgs = read_messages(reader, (SERIAL_RX_TOPIC, SERIAL_TX_TOPIC, JOINT_STATES_TOPIC, APPLIED_EFFORT_TOPIC,
+                                  EFFORT_COMMANDS_TOPIC, DIAGNOSTICS_TOPIC))
+    rx, tx = msgs[SERIAL_RX_TOPIC], msgs[SERIAL_TX_TOPIC]
+    report.writes_recorded = len(tx)
+    if not tx:
+        raise ValueError(f"{bag}: the serial capture holds no writes")
+    diagnostics = [(m.t, v) for m in msgs[DIAGNOSTICS_TOPIC] if (v := _driver_values(m.value)) is not None]
+    return DriverRecording(rx, tx, [array_bytes(m.value) for m in tx], msgs[JOINT_STATES_TOPIC],
+                           msgs[APPLIED_EFFORT_TOPIC], msgs[EFFORT_COMMANDS_TOPIC], diagnostics,
+                           min(m.t for m in (*rx[:1], *tx[:1])))
+
+
+def _driver_values(diag: Any) -> dict[str, str] | None:
+    for status in diag.status:
+        if status.name == DRIVER_STATUS_NAME:
+            return key_values(status.values)
+    return None
+
+
+def recorded_joints(recording: DriverRecording) -> list[JointSpec]:
+    """The joints of the recorded /joint_states (every joint of the arm when none was recorded)."""
+    states = recording.states
+    names = list(states[0].value.name) if states else [j.name for j in ALPHA5_JOINTS]
+    return [joint_by_name(n) for n in names]
+
+
+# --- the schedule --------------------------------------------------------------------------------------------------
+
+
+@dataclass
+class Step:
+    kind: str  # poll | command
+    tx_index: int
+    t: int
+    safe_follows: bool = False  # poll: the recorded cycle ended with the watchdog's safe-action write
+    health_device: int | None = None  # poll: the device asked for temperature/voltage on this cycle's write
+
+
+def classify(frames: bytes) -> str:
+    ids = {p.packet_id for p in StreamDecoder().feed(frames)}
+    if PacketID.REQUEST in ids:
+        return "poll"
+    if PacketID.CURRENT in ids:
+        return "command"
+    if ids and ids <= {PacketID.VELOCITY, PacketID.MODE}:
+        return "safe"
+    return "other"
+
+
+def _health_device(frames: bytes) -> int | None:
+    """The device a poll write asks for temperature and voltage (client.HEALTH_PACKETS), if any."""
+    for packet in StreamDecoder().feed(frames):
+        if packet.packet_id == PacketID.REQUEST and tuple(packet.data) == HEALTH_PACKETS:
+            return packet.device_id
+    return None
+
+
+def schedule(recording: DriverRecording, report: DriverReplayReport) -> list[Step]:
+    """One step per poll and per command write, in the recorded order."""
+    steps: list[Step] = []
+    tx_bytes = recording.tx_bytes
+    kinds = [classify(b) for b in tx_bytes]
+    for i, (kind, msg) in enumerate(zip(kinds, recording.tx, strict=True)):
+        if kind in ("poll", "command"):
+            steps.append(Step(kind, i, msg.t, kind == "poll" and i + 1 < len(kinds) and kinds[i + 1] == "safe",
+                               _health_device(tx_bytes[i]) if kind == "poll" else None))
+        elif kind == "safe":
+            if not steps or steps[-1].kind != "poll":
+                report.differences.append(Difference("schedule", i, recording.rel(msg.t), "write", "a poll before a "
+                                                     "safe action", "none"))
+        else:
+            report.notes.append(f"write #{i} ({tx_bytes[i].hex(' ')}) is neither a poll nor a command: not "
+                                "reproduced")
+    return steps
+
+
+def trim_to_the_capture(recording: DriverRecording, report: DriverReplayReport) -> None:
+    """Did the capture begin with the driver's first write? If not (the logger subscribed late), keep only the
+    diagnostics and the rx bytes of the captured cycles."""
+    tx, rx = recording.tx, recording.rx
+    tx_t = [m.t for m in tx]
+    all_diags = recording.diagnostics
+    recording.prefix_missing = any(int(v.get("link_writes", "0")) > bisect.bisect_left(tx_t, t) for t, v in all_diags)
+    if not all_diags:
+        report.notes.append("no driver /diagnostics recorded: counters not compared; the capture is assumed to "
+                            "begin with the driver's first write")
+    if not recording.prefix_missing:
+        return
+    diags = recording.diagnostics = [(t, v) for t, v in all_diags if t >= tx[0].t]
+    # the logger subscribes to rx and tx separately: bytes read before the first recorded write belong to polls whose
+    # requests were not recorded
+    kept = [m for m in rx if m.t >= tx[0].t - DRAIN_WINDOW_NS]  # the first cycle's drain read is kept
+    dropped, recording.rx = len(rx) - len(kept), kept
+    missing_writes = {int(v["link_writes"]) - bisect.bisect_left(tx_t, t) for t, v in diags if "link_writes" in v}
+    report.notes.append(f"the capture starts after the driver's first {min(missing_writes, default='?')} writes "
+                        f"(the logger subscribed late; {dropped} rx messages before the first recorded write "
+                        "dropped): counters are compared as changes, values never seen are not verifiable")
+    if len(missing_writes) > 1:
+        report.differences.append(Difference("schedule", 0, 0.0, "link_writes - recorded writes",
+                                             "constant (no write lost from the capture)", sorted(missing_writes)))
+
+
+def _release_counts(rx: Sequence[RecordedMessage], tx: Sequence[RecordedMessage], states: Sequence[RecordedMessage],
+                    reply_timeout: float) -> list[int]:
+    """For each rx message: the number of writes after which the replay port makes it readable."""
+    polls = [classify(array_bytes(m.value)) == "poll" for m in tx]
+    tx_t = [m.t for m in tx]
+    js_t = [m.t for m in states]
+    counts = []
+    for msg in rx:
+        n = bisect.bisect_right(tx_t, msg.t)
+        if 0 < n < len(tx) and polls[n - 1] and polls[n]:
+            last, following = tx_t[n - 1], tx_t[n]
+            ended = bisect.bisect_left(js_t, msg.t) > bisect.bisect_right(js_t, last)  # its state came before
+            in_poll = bisect.bisect_left(js_t, following) > bisect.bisect_right(js_t, msg.t)  # its state comes after
+            # a poll that published nothing: the drain is the read just before the next request
+            drain_read = following - msg.t < 2e6 and msg.t - last > reply_timeout * 1e9
+            if ended or (not in_poll and drain_read):
+                n += 1  # read by the next cycle's drain: release it with the next request
+        counts.append(n)
+    return counts
+
+
+def port_traffic(recording: DriverRecording, reply_timeout: float) -> protocol_replay.SerialCapture:
+    """The capture re-timed for the port in pace=tx: rx message i released after its write count (see above)."""
+    counts = _release_counts(recording.rx, recording.tx, recording.states, reply_timeout)
+    return protocol_replay.SerialCapture(
+        rx=[(10 * n + 5, array_bytes(m.value)) for n, m in zip(counts, recording.rx, strict=True)],
+        tx=[(10 * (i + 1), b) for i, b in enumerate(recording.tx_bytes)],
+    )

@@ -1,0 +1,145 @@
+"""What a replay found: the reports of the driver and the controller replays, and how they print.
+
+A report lists every :class:`Difference` between the replay and the recording, with the counts of what was
+compared; ``ok`` says whether the replay passed, ``format()`` is the text ``reach-nnmpc replay`` prints and
+``as_dict()`` its ``--json``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+COMMAND_ATOL = 1e-6
+"""N·m: the controller replay tolerance when the recording holds everything the solve depends on (exact mode)."""
+
+
+@dataclass(frozen=True)
+class Difference:
+    """One place where the replay differs from the recording."""
+
+    kind: str  # write | state | missing_state | extra_state | applied | counter | unsent | schedule | command
+    index: int  # write index, state index (recorded /joint_states order), diagnostics index, solve index
+    time_s: float  # seconds since the first serial message of the capture (controller: since the first solve)
+    field: str  # e.g. position[axis_d], bytes, crc_errors, u[axis_e]
+    expected: Any
+    got: Any
+
+    def __str__(self) -> str:
+        return f"{self.kind} #{self.index} t={self.time_s:.3f}s {self.field}: expected {self.expected}, got {self.got}"
+
+
+def _format_diffs(differences: Sequence[Difference], limit: int) -> list[str]:
+    lines = [f"  {d}" for d in differences[:limit]]
+    if len(differences) > limit:
+        lines.append(f"  ... and {len(differences) - limit} more")
+    return lines
+
+
+@dataclass
+class DriverReplayReport:
+    bag: str
+    writes_recorded: int = 0
+    writes_made: int = 0
+    polls: int = 0
+    commands: int = 0
+    command_sources: dict[str, int] = field(default_factory=dict)
+    states_recorded: int = 0
+    states_compared: int = 0
+    values_compared: int = 0
+    values_unverifiable: int = 0
+    max_state_diff: float = 0.0
+    applied_compared: int = 0
+    diagnostics_compared: int = 0
+    port_mismatches: int = 0
+    clock_adjustments: int = 0  # watchdog decisions within WATCHDOG_JITTER_S of the timeout, taken as recorded
+    decoder_totals: dict[str, int] = field(default_factory=dict)
+    recorded_decoder_totals: dict[str, int] = field(default_factory=dict)  # first → last recorded diagnostics
+    replayed_decoder_totals: dict[str, int] = field(default_factory=dict)  # the replay over the same cycles
+    notes: list[str] = field(default_factory=list)
+    differences: list[Difference] = field(default_factory=list)
+
+    @property
+    def ok(self) -> bool:
+        return not self.differences
+
+    def as_dict(self) -> dict[str, Any]:
+        out = asdict(self)
+        out["ok"] = self.ok
+        return out
+
+    def format(self, limit: int = 20) -> str:
+        lines = [
+            f"driver replay of {self.bag}: {'OK' if self.ok else f'{len(self.differences)} difference(s)'}",
+            f"  writes {self.writes_made} made / {self.writes_recorded} recorded (polls {self.polls}, commands "
+            f"{self.commands} from {self.command_sources}); port mismatches {self.port_mismatches}",
+            f"  states {self.states_compared} compared of {self.states_recorded} recorded, {self.values_compared} "
+            f"values (max |diff| {self.max_state_diff:g}, {self.values_unverifiable} not verifiable), applied "
+            f"torques {self.applied_compared}, diagnostics {self.diagnostics_compared}, watchdog clock "
+            f"adjustments {self.clock_adjustments}",
+            f"  decoder (replay, whole capture): {self.decoder_totals}",
+        ]
+        if self.recorded_decoder_totals:
+            lines.append(f"  decoder between the first and last recorded /diagnostics: recorded "
+                         f"{self.recorded_decoder_totals}, replayed {self.replayed_decoder_totals}")
+        lines += [f"  note: {n}" for n in self.notes]
+        lines += _format_diffs(self.differences, limit)
+        return "\n".join(lines)
+
+
+@dataclass
+class ControllerReplayReport:
+    bag: str
+    model: str
+    mode: str = "reconstructed"  # exact: every input of every solve is in the bag; reconstructed: see notes
+    tolerance: float = COMMAND_ATOL
+    allowed_outliers: float = 0.0  # fraction of compared solves that may exceed the tolerance
+    solves_recorded: int = 0
+    solves_compared: int = 0
+    solves_unrecorded_before: int = 0
+    budget_inferred: int = 0  # solves stopped by the wall-time budget, re-run with the evaluation count inferred
+    budget_ambiguous: int = 0
+    budget_unmatched: int = 0
+    max_abs_diff: float = 0.0
+    max_abs_diff_per_joint: list[float] = field(default_factory=list)
+    p95_abs_diff: float = 0.0
+    max_gain_diff: float = 0.0
+    config: dict[str, Any] = field(default_factory=dict)
+    solves: list[dict[str, Any]] = field(default_factory=list)  # per solve: nfev recorded / replayed, evals, diff
+    notes: list[str] = field(default_factory=list)
+    differences: list[Difference] = field(default_factory=list)
+
+    @property
+    def outlier_solves(self) -> int:
+        return len({d.index for d in self.differences if d.kind == "command"})
+
+    @property
+    def ok(self) -> bool:
+        if self.solves_compared == 0:
+            return False
+        if any(d.kind != "command" for d in self.differences):
+            return False
+        return self.outlier_solves <= self.allowed_outliers * self.solves_compared
+
+    def as_dict(self) -> dict[str, Any]:
+        out = asdict(self)
+        out["ok"] = self.ok
+        out["outlier_solves"] = self.outlier_solves
+        return out
+
+    def format(self, limit: int = 20) -> str:
+        lines = [
+            f"controller replay of {self.bag} ({self.mode}, model {self.model}): {'OK' if self.ok else 'DIFFERS'}: "
+            f"{self.outlier_solves} of {self.solves_compared} solves beyond {self.tolerance:g} N·m (allowed "
+            f"{self.allowed_outliers:.0%})",
+            f"  solves {self.solves_compared} compared of {self.solves_recorded} recorded "
+            f"({self.solves_unrecorded_before} before the capture); budget inferred {self.budget_inferred} "
+            f"(ambiguous {self.budget_ambiguous}, unmatched {self.budget_unmatched})",
+            f"  |u - recorded| max {self.max_abs_diff:.3g} N·m (per joint "
+            f"{', '.join(f'{v:.3g}' for v in self.max_abs_diff_per_joint)}), p95 {self.p95_abs_diff:.3g}; "
+            f"adaptation gain max diff {self.max_gain_diff:.3g}",
+        ]
+        lines += [f"  note: {n}" for n in self.notes]
+        lines += _format_diffs(self.differences, limit)
+        return "\n".join(lines)
