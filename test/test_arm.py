@@ -97,7 +97,7 @@ def test_the_closed_loop_sends_and_records_the_driver_s_currents() -> None:
     from reach_nnmpc.loop.closed_loop import run_closed_loop
 
     plant = _RecordingPlant()
-    result = run_closed_loop(plant, _ConstantPolicy(), np.ones(4), 0.1)  # type: ignore[arg-type]
+    result = run_closed_loop(plant, _ConstantPolicy(), np.ones(4), 0.1)
     specs = {s.device_id: s for s in (joint_by_name(n) for n in CONTROLLED_JOINTS)}
     torques = dict(zip(specs, [1.234567, -2.5, 100.0, 0.0123457], strict=True))
     assert plant.setpoints

@@ -24,8 +24,7 @@ DEMO_KEYS = {"settling_time_s", "overshoot_pct", "steady_state_error", "rmse", "
 @pytest.fixture(scope="module")
 def demo_run(tmp_path_factory: pytest.TempPathFactory) -> tuple[dict, Path]:
     out = tmp_path_factory.mktemp("demo")
-    env = dict(os.environ, FASTDDS_BUILTIN_TRANSPORTS="UDPv4", MPLBACKEND="Agg")
-    env["ROS_DOMAIN_ID"] = str(60 + os.getpid() % 40)
+    env = dict(os.environ, MPLBACKEND="Agg")  # the session's ROS_DOMAIN_ID and UDPv4 (test/conftest.py)
     result = subprocess.run(
         [sys.executable, "-m", "reach_nnmpc.cli", "demo", "--payload", "wrench", "--duration", "4",
          "--out", str(out), "--json"],

@@ -15,7 +15,6 @@ import pytest
 
 rclpy = pytest.importorskip("rclpy")
 
-from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from rclpy.node import Node  # noqa: E402
 from sensor_msgs.msg import JointState  # noqa: E402
 from std_msgs.msg import Float64MultiArray  # noqa: E402
@@ -27,31 +26,32 @@ from reach_nnmpc.nodes.params import ParameterError  # noqa: E402
 from reach_nnmpc.sim.emulator import ArmEmulator  # noqa: E402
 from reach_nnmpc.sim.simple_plant import SimplePlant  # noqa: E402
 
+from ros_harness import RosHarness, ros_session  # noqa: E402
+
 pytestmark = pytest.mark.ros
 CONTROLLED = ("axis_e", "axis_d", "axis_c", "axis_b")
 
 
 @dataclass
 class Harness:
+    """driver_node on an emulator's pty and a probe node, spun together by one RosHarness."""
+
+    ros: RosHarness
     emulator: ArmEmulator
     driver: DriverNode
     probe: Node
-    executor: SingleThreadedExecutor
     states: list[tuple[float, JointState]] = field(default_factory=list)
     applied: list[list[float]] = field(default_factory=list)
 
+    @property
+    def executor(self) -> Any:
+        return self.ros.executor
+
     def spin_for(self, seconds: float) -> None:
-        end = time.monotonic() + seconds
-        while time.monotonic() < end:
-            self.executor.spin_once(timeout_sec=0.01)
+        self.ros.spin_for(seconds)
 
     def spin_until(self, condition: Callable[[], bool], timeout: float) -> bool:
-        end = time.monotonic() + timeout
-        while time.monotonic() < end:
-            if condition():
-                return True
-            self.executor.spin_once(timeout_sec=0.01)
-        return condition()
+        return self.ros.spin_until(condition, timeout)
 
 
 def _start(context: Any, port: str, **parameters: Any) -> DriverNode:
@@ -64,27 +64,19 @@ def _start(context: Any, port: str, **parameters: Any) -> DriverNode:
 @contextlib.contextmanager
 def running_driver(emulator: ArmEmulator, **parameters: Any) -> Iterator[Harness]:
     """driver_node on ``emulator``'s pty and a probe node, in one executor; everything torn down after."""
-    context = rclpy.Context()
-    rclpy.init(context=context)
-    port = emulator.start()
-    driver = _start(context, port, **parameters)
-    probe = Node("driver_probe", context=context)
-    executor = SingleThreadedExecutor(context=context)
-    executor.add_node(driver)
-    executor.add_node(probe)
-    h = Harness(emulator, driver, probe, executor)
-    probe.create_subscription(JointState, "/joint_states", lambda m: h.states.append((time.monotonic(), m)), 50)
-    probe.create_subscription(
-        Float64MultiArray, "/driver_node/applied_effort", lambda m: h.applied.append(list(m.data)), 50
-    )
-    try:
-        yield h
-    finally:
-        executor.shutdown()
-        driver.destroy_node()
-        probe.destroy_node()
-        emulator.stop()
-        rclpy.shutdown(context=context)
+    with ros_session() as ros:
+        port = emulator.start()
+        try:
+            h = Harness(ros, emulator, ros.add(_start(ros.context, port, **parameters)), ros.node("driver_probe"))
+            h.probe.create_subscription(JointState, "/joint_states", lambda m: h.states.append((time.monotonic(), m)),
+                                        50)
+            h.probe.create_subscription(
+                Float64MultiArray, "/driver_node/applied_effort", lambda m: h.applied.append(list(m.data)), 50
+            )
+            yield h
+        finally:
+            ros.close()  # the driver first: its safe action on shutdown still reaches the emulator
+            emulator.stop()
 
 
 @pytest.fixture
@@ -158,30 +150,25 @@ def test_stale_command_trips_the_watchdog_into_hold(harness: Harness) -> None:
     assert harness.driver.loop.counters.watchdog_trips == 1  # once per lapse, not every cycle
 
 
-def test_malformed_parameters_are_clear_errors() -> None:
-    context = rclpy.Context()
-    rclpy.init(context=context)
-    try:
-        with pytest.raises(ParameterError, match="rate_hz"):
-            _start(context, "/dev/null", rate_hz="fast")
-        with pytest.raises(ParameterError, match="current_limit_ma"):
-            _start(context, "/dev/null", current_limit_ma=[100.0, 100.0])
-        with pytest.raises(ParameterError, match="safe_action"):
-            _start(context, "/dev/null", safe_action="panic")
-        with pytest.raises(ParameterError, match="unknown joint"):
-            _start(context, "/dev/null", joints=["axis_e", "elbow"])
-        with pytest.raises(ParameterError, match="command_timeout"):
-            _start(context, "/dev/null", command_timeout=0.0)
-        with pytest.raises(ParameterError, match="baud"):
-            _start(context, "/dev/null", baud=0)
-        with pytest.raises(ParameterError, match="unique"):
-            _start(context, "/dev/null", joints=["axis_e", "axis_e"])
-        with pytest.raises(ParameterError, match="ceiling"):
-            _start(context, "/dev/null", current_limit_ma=[450.0, 450.0, 45000.0, 85.0])
-        with pytest.raises(ParameterError, match="command_sync"):
-            _start(context, "/dev/null", command_sync="later")
-    finally:
-        rclpy.shutdown(context=context)
+def test_malformed_parameters_are_clear_errors(ros: RosHarness) -> None:
+    with pytest.raises(ParameterError, match="rate_hz"):
+        _start(ros.context, "/dev/null", rate_hz="fast")
+    with pytest.raises(ParameterError, match="current_limit_ma"):
+        _start(ros.context, "/dev/null", current_limit_ma=[100.0, 100.0])
+    with pytest.raises(ParameterError, match="safe_action"):
+        _start(ros.context, "/dev/null", safe_action="panic")
+    with pytest.raises(ParameterError, match="unknown joint"):
+        _start(ros.context, "/dev/null", joints=["axis_e", "elbow"])
+    with pytest.raises(ParameterError, match="command_timeout"):
+        _start(ros.context, "/dev/null", command_timeout=0.0)
+    with pytest.raises(ParameterError, match="baud"):
+        _start(ros.context, "/dev/null", baud=0)
+    with pytest.raises(ParameterError, match="unique"):
+        _start(ros.context, "/dev/null", joints=["axis_e", "axis_e"])
+    with pytest.raises(ParameterError, match="ceiling"):
+        _start(ros.context, "/dev/null", current_limit_ma=[450.0, 450.0, 45000.0, 85.0])
+    with pytest.raises(ParameterError, match="command_sync"):
+        _start(ros.context, "/dev/null", command_sync="later")
 
 
 def _diagnostics(harness: Harness) -> list[Any]:

@@ -22,6 +22,8 @@ from reach_nnmpc.interfaces import (
 )
 from reach_nnmpc.mpc.config import MPCConfig
 
+from ros_harness import RosHarness
+
 CONFIG = Path(__file__).resolve().parent.parent / "config"
 
 LAUNCH_ONLY: dict[str, dict[str, Any]] = {LOGGER_NODE: {"exclude_topics": ["/parameter_events"]}}
@@ -90,3 +92,19 @@ def test_recorded_names_are_the_nodes_names_resolved() -> None:
     assert resolve(interfaces.EFFORT_COMMANDS, NNMPC_NODE, "/arm") == "/arm/effort_controller/commands"
     assert resolve(interfaces.APPLIED_EFFORT, DRIVER_NODE, "/arm/") == "/arm/driver_node/applied_effort"
     assert resolve(interfaces.JOINT_STATES, DRIVER_NODE, "/arm") == "/joint_states"
+
+
+@pytest.mark.ros
+@pytest.mark.parametrize("namespace", ["/", "/arm"])
+def test_resolve_is_rclpy_s_name_resolution(ros: RosHarness, namespace: str) -> None:
+    import rclpy
+    from std_msgs.msg import Float64MultiArray
+
+    for node_name, names in ((DRIVER_NODE, (interfaces.JOINT_STATES, interfaces.APPLIED_EFFORT, interfaces.SERIAL_RX,
+                                            interfaces.DIAGNOSTICS)),
+                             (NNMPC_NODE, (interfaces.EFFORT_COMMANDS, interfaces.STATUS, interfaces.PREDICTED,
+                                           interfaces.REFERENCE))):
+        node = ros.add(rclpy.create_node(node_name, namespace=namespace, context=ros.context))
+        for name in names:
+            publisher = node.create_publisher(Float64MultiArray, name, 1)
+            assert publisher.topic_name == resolve(name, node_name, namespace), name

@@ -7,7 +7,7 @@ import signal
 import subprocess
 import sys
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from pathlib import Path
 
 import pytest
@@ -16,73 +16,56 @@ rclpy = pytest.importorskip("rclpy")
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue  # noqa: E402
 from mcap.reader import make_reader  # noqa: E402
-from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from rclpy.qos import QoSProfile, ReliabilityPolicy  # noqa: E402
 from rosbags.highlevel import AnyReader  # noqa: E402
 from rosbags.typesys import Stores, get_typestore  # noqa: E402
 from sensor_msgs.msg import JointState  # noqa: E402
 from std_msgs.msg import Float64MultiArray  # noqa: E402
 
+from reach_nnmpc.interfaces import LOGGER_STATUS_NAME  # noqa: E402
 from reach_nnmpc.nodes.logger_node import wanted  # noqa: E402
 from reach_nnmpc.recording.reader import BagReader  # noqa: E402
 
+from ros_harness import RosHarness  # noqa: E402
+
 pytestmark = pytest.mark.ros
 
-DOMAIN = 150 + os.getpid() % 80  # apart from the other tests' domains and from a default-domain stack
-ENV = {**os.environ, "FASTDDS_BUILTIN_TRANSPORTS": "UDPv4", "ROS_DOMAIN_ID": str(DOMAIN)}
-STATUS_NAME = "logger_node: recording"
 
+class LoggerWatch:
+    """The test's probe node (on the shared rclpy harness) following the logger process's /diagnostics."""
 
-class Ros:
-    def __init__(self) -> None:
-        self.context = rclpy.Context()
-        rclpy.init(context=self.context, domain_id=DOMAIN)
-        self.node = rclpy.create_node("logger_test", context=self.context)
-        self.executor = SingleThreadedExecutor(context=self.context)
-        self.executor.add_node(self.node)
+    def __init__(self, ros: RosHarness) -> None:
+        self.ros = ros
+        self.node = ros.node("logger_test")
         self.logger_status: dict[str, str] = {}
         self.node.create_subscription(DiagnosticArray, "/diagnostics", self._on_diagnostics, 50)
 
     def _on_diagnostics(self, msg: DiagnosticArray) -> None:
         for status in msg.status:
-            if status.name == STATUS_NAME:
+            if status.name == LOGGER_STATUS_NAME:
                 self.logger_status = {kv.key: kv.value for kv in status.values}
 
     def spin(self, seconds: float) -> None:
-        end = time.monotonic() + seconds
-        while time.monotonic() < end:
-            self.executor.spin_once(timeout_sec=0.01)
+        self.ros.spin_for(seconds)
 
     def wait_for(self, condition: Callable[[], bool], timeout: float, what: str) -> None:
-        end = time.monotonic() + timeout
-        while not condition():
-            if time.monotonic() > end:
-                raise AssertionError(f"timed out waiting for {what}; logger status {self.logger_status}")
-            self.executor.spin_once(timeout_sec=0.02)
+        if not self.ros.spin_until(condition, timeout):
+            raise AssertionError(f"timed out waiting for {what}; logger status {self.logger_status}")
 
     def recorded(self, topic: str) -> int:
         return int(self.logger_status.get(f"messages:{topic}", "-1"))
 
-    def close(self) -> None:
-        self.executor.shutdown()
-        self.node.destroy_node()
-        rclpy.shutdown(context=self.context)
-
 
 @pytest.fixture
-def ros(monkeypatch: pytest.MonkeyPatch) -> Iterator[Ros]:
-    monkeypatch.setenv("FASTDDS_BUILTIN_TRANSPORTS", "UDPv4")
-    monkeypatch.setenv("ROS_DOMAIN_ID", str(DOMAIN))
-    r = Ros()
-    yield r
-    r.close()
+def watch(ros: RosHarness) -> LoggerWatch:
+    return LoggerWatch(ros)
 
 
 def start_logger(*params: str) -> subprocess.Popen[str]:
     args = [sys.executable, "-m", "reach_nnmpc.nodes.logger_node", "--ros-args"]
     for p in params:
         args += ["-p", p]
-    return subprocess.Popen(args, env=ENV, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    return subprocess.Popen(args, env=dict(os.environ), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
 
 def joint_state(i: int) -> JointState:
@@ -93,7 +76,7 @@ def joint_state(i: int) -> JointState:
     return msg
 
 
-def test_records_counts_new_topics_and_survives_sigterm(ros: Ros, tmp_path: Path) -> None:
+def test_records_counts_new_topics_and_survives_sigterm(watch: LoggerWatch, tmp_path: Path) -> None:
     bag = tmp_path / "run"
     proc = start_logger(
         f"output_dir:={bag}", "discovery_period_s:=0.3", "diagnostics_period_s:=0.3",
@@ -101,18 +84,18 @@ def test_records_counts_new_topics_and_survives_sigterm(ros: Ros, tmp_path: Path
     )
     try:
         reliable = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
-        js = ros.node.create_publisher(JointState, "/joint_states", reliable)
-        cmd = ros.node.create_publisher(Float64MultiArray, "/effort_controller/commands", reliable)
-        diag = ros.node.create_publisher(DiagnosticArray, "/diagnostics", 10)
-        sensor = ros.node.create_publisher(JointState, "/sensor_states", QoSProfile(
+        js = watch.node.create_publisher(JointState, "/joint_states", reliable)
+        cmd = watch.node.create_publisher(Float64MultiArray, "/effort_controller/commands", reliable)
+        diag = watch.node.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        sensor = watch.node.create_publisher(JointState, "/sensor_states", QoSProfile(
             depth=5, reliability=ReliabilityPolicy.BEST_EFFORT))  # a reliable subscription would never match
-        ros.wait_for(lambda: ros.logger_status != {}, 30.0, "the logger's /diagnostics")
+        watch.wait_for(lambda: watch.logger_status != {}, 30.0, "the logger's /diagnostics")
         # /diagnostics: this test's own subscription and the logger's
-        ros.wait_for(lambda: js.get_subscription_count() >= 1 and cmd.get_subscription_count() >= 1
-                     and sensor.get_subscription_count() >= 1 and diag.get_subscription_count() >= 2
-                     and ros.recorded("/joint_states") == 0 and ros.recorded("/effort_controller/commands") == 0,
-                     15.0, "the logger to subscribe")
-        assert ros.logger_status["output_path"] == str(bag)
+        watch.wait_for(lambda: js.get_subscription_count() >= 1 and cmd.get_subscription_count() >= 1
+                       and sensor.get_subscription_count() >= 1 and diag.get_subscription_count() >= 2
+                       and watch.recorded("/joint_states") == 0 and watch.recorded("/effort_controller/commands") == 0,
+                       15.0, "the logger to subscribe")
+        assert watch.logger_status["output_path"] == str(bag)
 
         n, n_diag = 40, 10
         for i in range(n):  # twice the stack's rate
@@ -122,17 +105,18 @@ def test_records_counts_new_topics_and_survives_sigterm(ros: Ros, tmp_path: Path
             if i % 4 == 0:
                 diag.publish(DiagnosticArray(status=[DiagnosticStatus(name="test: phase1", values=[
                     KeyValue(key="i", value=str(i))])]))
-            ros.spin(0.025)
-        ros.wait_for(lambda: ros.recorded("/joint_states") == n and ros.recorded("/effort_controller/commands") == n,
-                     15.0, f"{n} states and commands recorded")
+            watch.spin(0.025)
+        watch.wait_for(lambda: watch.recorded("/joint_states") == n
+                       and watch.recorded("/effort_controller/commands") == n, 15.0,
+                       f"{n} states and commands recorded")
 
         # a topic that appears while recording is picked up
-        late = ros.node.create_publisher(DiagnosticStatus, "/nnmpc_node/status", reliable)
-        ros.wait_for(lambda: late.get_subscription_count() >= 1, 15.0, "the logger to discover /nnmpc_node/status")
+        late = watch.node.create_publisher(DiagnosticStatus, "/nnmpc_node/status", reliable)
+        watch.wait_for(lambda: late.get_subscription_count() >= 1, 15.0, "the logger to discover /nnmpc_node/status")
         for i in range(5):
             late.publish(DiagnosticStatus(name="nnmpc", message=str(i)))
-            ros.spin(0.02)
-        ros.wait_for(lambda: ros.recorded("/nnmpc_node/status") == 5, 15.0, "the late topic recorded")
+            watch.spin(0.02)
+        watch.wait_for(lambda: watch.recorded("/nnmpc_node/status") == 5, 15.0, "the late topic recorded")
 
         # SIGTERM in the middle of a burst
         end = time.monotonic() + 0.8
@@ -142,7 +126,7 @@ def test_records_counts_new_topics_and_survives_sigterm(ros: Ros, tmp_path: Path
             sent += 1
             if sent == n + 20:
                 proc.send_signal(signal.SIGTERM)
-            ros.spin(0.005)
+            watch.spin(0.005)
         out, err = proc.communicate(timeout=20)
     finally:
         if proc.poll() is None:
@@ -160,7 +144,7 @@ def test_records_counts_new_topics_and_survives_sigterm(ros: Ros, tmp_path: Path
     assert "/rosout" not in counts and "/parameter_events" not in counts
     statuses = [s for m in reader.messages(["/diagnostics"]) for s in reader.decode(m).status]
     assert sum(s.name == "test: phase1" for s in statuses) == n_diag
-    assert any(s.name == STATUS_NAME for s in statuses)
+    assert any(s.name == LOGGER_STATUS_NAME for s in statuses)
     assert "reliability: reliable" in reader.qos_profiles["/joint_states"]
     assert "reliability: best_effort" in reader.qos_profiles["/sensor_states"]
     assert counts["/sensor_states"] > 0  # best effort: loss is allowed, no delivery at all is not
@@ -210,26 +194,26 @@ def test_topic_selection() -> None:
     assert not wanted("/a", ["/a"], ["/a"])
 
 
-def test_sigkill_loses_at_most_the_open_chunk(ros: Ros, tmp_path: Path) -> None:
+def test_sigkill_loses_at_most_the_open_chunk(watch: LoggerWatch, tmp_path: Path) -> None:
     """A logger killed hard (SIGKILL: no handler runs) leaves no summary, but every complete chunk is kept: the
     reader recovers them by scanning (rosbags and ros2 bag play need `ros2 bag reindex` / `mcap recover` first)."""
     bag = tmp_path / "killed"
     proc = start_logger(f"output_dir:={bag}", "discovery_period_s:=0.2", "diagnostics_period_s:=0.3",
                         "exclude_topics:=[/rosout, /parameter_events, /diagnostics]")
     try:
-        js = ros.node.create_publisher(JointState, "/joint_states", QoSProfile(
+        js = watch.node.create_publisher(JointState, "/joint_states", QoSProfile(
             depth=10, reliability=ReliabilityPolicy.RELIABLE))
-        ros.wait_for(lambda: js.get_subscription_count() >= 1 and ros.recorded("/joint_states") == 0, 30.0,
-                     "the logger to subscribe")
+        watch.wait_for(lambda: js.get_subscription_count() >= 1 and watch.recorded("/joint_states") == 0, 30.0,
+                       "the logger to subscribe")
         sent = 0
         # Enough data for several 256 KiB chunks: big messages so the test stays short.
         big = joint_state(0)
         big.name = [f"joint_{k}" for k in range(2000)]
         big.position = big.velocity = big.effort = [0.5] * 2000
-        while ros.recorded("/joint_states") < 40:
+        while watch.recorded("/joint_states") < 40:
             js.publish(big)
             sent += 1
-            ros.spin(0.01)
+            watch.spin(0.01)
             assert sent < 2000, "the logger did not record"
         proc.kill()
         proc.communicate(timeout=20)

@@ -3,20 +3,14 @@
 from __future__ import annotations
 
 import contextlib
-import os
-import time
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-os.environ.setdefault("FASTDDS_BUILTIN_TRANSPORTS", "UDPv4")
-os.environ["ROS_DOMAIN_ID"] = str(150 + os.getpid() % 80)
-
 rclpy = pytest.importorskip("rclpy")
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus  # noqa: E402
-from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
 from sensor_msgs.msg import JointState  # noqa: E402
 from std_msgs.msg import Float64MultiArray  # noqa: E402
@@ -26,6 +20,8 @@ from reach_nnmpc.model.modelfile import save_model  # noqa: E402
 from reach_nnmpc.nodes import nnmpc_node  # noqa: E402
 from reach_nnmpc.nodes.nnmpc_node import NNMPCNode  # noqa: E402
 from reach_nnmpc.nodes.params import ParameterError  # noqa: E402
+
+from ros_harness import RosHarness  # noqa: E402
 
 pytestmark = pytest.mark.ros
 
@@ -37,14 +33,6 @@ def model_file(tmp_path_factory: pytest.TempPathFactory) -> Path:
     from test_mpc import make_model
 
     return save_model(tmp_path_factory.mktemp("model") / "m.npz", make_model())
-
-
-@pytest.fixture
-def context() -> Iterator[object]:
-    ctx = rclpy.context.Context()
-    rclpy.init(context=ctx)
-    yield ctx
-    ctx.try_shutdown()
 
 
 def make_node(context: object, model_file: Path, **params: object) -> NNMPCNode:
@@ -74,42 +62,29 @@ class Peer:
         self.states.publish(msg)
 
 
-def spin_until(executor: SingleThreadedExecutor, done: Callable[[], bool], timeout: float) -> bool:
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        executor.spin_once(timeout_sec=0.02)
-        if done():
-            return True
-    return done()
-
-
-def wait_for_connection(executor: SingleThreadedExecutor, peer: Peer, node: NNMPCNode) -> None:
-    assert spin_until(executor, lambda: peer.states.get_subscription_count() > 0
-                      and node.cmd_pub.get_subscription_count() > 0, 5.0), "discovery did not complete"
+def wait_for_connection(ros: RosHarness, peer: Peer, node: NNMPCNode) -> None:
+    assert ros.spin_until(lambda: peer.states.get_subscription_count() > 0
+                          and node.cmd_pub.get_subscription_count() > 0, 5.0), "discovery did not complete"
 
 
 @contextlib.contextmanager
-def node_and_peer(context: object, model_file: Path,
-                  **params: object) -> Iterator[tuple[NNMPCNode, Peer, SingleThreadedExecutor]]:
-    """The node under test and a peer in one executor; both destroyed afterwards."""
-    node = make_node(context, model_file, **params)
-    peer = Peer(context)
-    executor = SingleThreadedExecutor(context=context)
-    executor.add_node(node)
-    executor.add_node(peer.node)
+def node_and_peer(ros: RosHarness, model_file: Path, **params: object) -> Iterator[tuple[NNMPCNode, Peer]]:
+    """The node under test and a peer, spun by ``ros``; both destroyed afterwards."""
+    node = ros.add(make_node(ros.context, model_file, **params))
+    peer = Peer(ros.context)
+    ros.add(peer.node)
     try:
-        yield node, peer, executor
+        yield node, peer
     finally:
-        executor.shutdown()
-        node.destroy_node()
-        peer.node.destroy_node()
+        ros.remove(node)
+        ros.remove(peer.node)
 
 
-def test_node_commands_on_a_state(context: object, model_file: Path) -> None:
-    with node_and_peer(context, model_file) as (node, peer, executor):
-        wait_for_connection(executor, peer, node)
+def test_node_commands_on_a_state(ros: RosHarness, model_file: Path) -> None:
+    with node_and_peer(ros, model_file) as (node, peer):
+        wait_for_connection(ros, peer, node)
         peer.publish_state()
-        assert spin_until(executor, lambda: bool(peer.commands) and bool(peer.status) and bool(peer.predicted), 5.0)
+        assert ros.spin_until(lambda: bool(peer.commands) and bool(peer.status) and bool(peer.predicted), 5.0)
         command = peer.commands[0]
         assert len(command) == 4 and all(np.isfinite(command))
         assert all(-6.0 <= u <= 6.0 for u in command[:3]) and -0.55 <= command[3] <= 0.55
@@ -127,26 +102,26 @@ def test_node_commands_on_a_state(context: object, model_file: Path) -> None:
         np.testing.assert_allclose(times, 0.05 * np.arange(9), atol=1e-9)
         np.testing.assert_allclose(traj.points[0].effort, [0.0] * 4)  # nothing committed before the first solve
         np.testing.assert_allclose(traj.points[1].effort, command)  # the plan's u_0 takes effect one period later
-        assert spin_until(executor, lambda: bool(peer.diagnostics), 3.0)
+        assert ros.spin_until(lambda: bool(peer.diagnostics), 3.0)
 
 
-def test_delay_steps_parameter(context: object, model_file: Path) -> None:
-    with node_and_peer(context, model_file, delay_steps=0) as (node, peer, executor):
+def test_delay_steps_parameter(ros: RosHarness, model_file: Path) -> None:
+    with node_and_peer(ros, model_file, delay_steps=0) as (node, peer):
         assert node.config.delay_steps == 0
-        wait_for_connection(executor, peer, node)
+        wait_for_connection(ros, peer, node)
         peer.publish_state()
-        assert spin_until(executor, lambda: bool(peer.predicted), 5.0)
+        assert ros.spin_until(lambda: bool(peer.predicted), 5.0)
         assert len(peer.predicted[0].points) == 8  # no delay steps: the plan from the measured state
 
 
-def test_stale_state_stops_commands(context: object, model_file: Path) -> None:
-    with node_and_peer(context, model_file, state_timeout=0.2, diagnostics_period=0.2) as (node, peer, executor):
-        wait_for_connection(executor, peer, node)
+def test_stale_state_stops_commands(ros: RosHarness, model_file: Path) -> None:
+    with node_and_peer(ros, model_file, state_timeout=0.2, diagnostics_period=0.2) as (node, peer):
+        wait_for_connection(ros, peer, node)
         peer.publish_state(age_s=1.0)  # a state from a second ago: stale, not commanded on
-        assert spin_until(executor, lambda: node._stale_skipped == 1, 5.0)
+        assert ros.spin_until(lambda: node._stale_skipped == 1, 5.0)
         assert peer.commands == []
         peer.publish_state()
-        assert spin_until(executor, lambda: len(peer.commands) == 1, 5.0)
+        assert ros.spin_until(lambda: len(peer.commands) == 1, 5.0)
         assert node._stale_skipped == 1  # the fresh state was not counted stale
         peer.diagnostics.clear()
 
@@ -159,21 +134,21 @@ def test_stale_state_stops_commands(context: object, model_file: Path) -> None:
             return status is not None and {kv.key: kv.value for kv in status.values}["commanding"] == "false"
 
         # no new states: no new commands, diagnostics say so
-        assert spin_until(executor, not_commanding, 5.0), latest()
+        assert ros.spin_until(not_commanding, 5.0), latest()
         last = latest()
         assert last is not None and last.level == DiagnosticStatus.WARN
         assert len(peer.commands) == 1
         peer.publish_state(position=[float("nan"), 1.3, 1.1, 1.1, 0.0])  # a NaN state is rejected
-        assert spin_until(executor, lambda: node._rejected == 1, 5.0)
+        assert ros.spin_until(lambda: node._rejected == 1, 5.0)
         assert len(peer.commands) == 1
 
 
-def test_pid_baseline_mode_commands_without_a_model(context: object, model_file: Path) -> None:
+def test_pid_baseline_mode_commands_without_a_model(ros: RosHarness, model_file: Path) -> None:
     pid = {"controller": "pid", "model_path": "/nonexistent/not-needed.npz"}
-    with node_and_peer(context, model_file, **pid) as (node, peer, executor):
-        wait_for_connection(executor, peer, node)
+    with node_and_peer(ros, model_file, **pid) as (node, peer):
+        wait_for_connection(ros, peer, node)
         peer.publish_state()
-        assert spin_until(executor, lambda: bool(peer.commands) and bool(peer.status), 5.0)
+        assert ros.spin_until(lambda: bool(peer.commands) and bool(peer.status), 5.0)
         assert len(peer.commands[0]) == 4 and peer.commands[0][1] > 0  # pushes D up towards its target
         assert {kv.key: kv.value for kv in peer.status[0].values}["solver"] == "pid"
 
@@ -190,10 +165,10 @@ def test_pid_baseline_mode_commands_without_a_model(context: object, model_file:
     ({"dt": 0.1}, "dt"),
     ({"delay_steps": -1}, "delay_steps"),
 ])
-def test_bad_parameter_is_a_clear_error(context: object, model_file: Path, params: dict[str, object],
+def test_bad_parameter_is_a_clear_error(ros: RosHarness, model_file: Path, params: dict[str, object],
                                         match: str) -> None:
     with pytest.raises(ParameterError, match=match):
-        make_node(context, model_file, **params)
+        make_node(ros.context, model_file, **params)
 
 
 def test_main_exits_non_zero_on_a_bad_parameter(model_file: Path, capsys: pytest.CaptureFixture[str]) -> None:
