@@ -1,5 +1,5 @@
-"""``reach_nnmpc.arm``: the one torque → current conversion, and that the driver, ``collect`` and the ROS-free closed
-loop all send what it gives (clamped, float32 as on the wire)."""
+"""``reach_nnmpc.arm``: the one torque → current conversion, and that the driver sends what it gives (clamped,
+float32 as on the wire). The tier-2 closed loop's use of it: test_mpc.py (test_closed_loop_default_timing...)."""
 
 from __future__ import annotations
 
@@ -11,8 +11,7 @@ import numpy as np
 import pytest
 
 from reach_nnmpc.arm import ALPHA5_JOINTS, CONTROLLED_JOINTS, joint_by_name, wire_float32
-from reach_nnmpc.driver.protocol import Mode, PacketID
-from reach_nnmpc.sim.plant import DeviceReading
+from reach_nnmpc.driver.protocol import PacketID
 
 E = joint_by_name("axis_e")
 
@@ -58,50 +57,3 @@ def test_the_driver_sends_the_one_conversion() -> None:
     packets = StreamDecoder().feed(b"".join(written))
     on_wire = {p.device_id: p.float() for p in packets if p.packet_id == PacketID.CURRENT}
     assert [on_wire[s.device_id] for s in specs] == sent  # what the arm receives, bit for bit
-
-
-class _RecordingPlant:
-    def __init__(self) -> None:
-        self.time = 0.0
-        self.setpoints: list[tuple[int, float]] = []
-
-    def set_mode(self, device: int, mode: Mode) -> None:
-        pass
-
-    def set_setpoint(self, device: int, mode: Mode, value: float) -> None:
-        self.setpoints.append((device, value))
-
-    def mode(self, device: int) -> Mode:
-        return Mode.CURRENT
-
-    def advance(self, dt: float) -> None:
-        self.time += dt
-
-    def read(self, device: int) -> DeviceReading:
-        return DeviceReading(1.0, 0.0, 0.0)
-
-
-class _ConstantPolicy:
-    name = "constant"
-
-    def reset(self) -> None:
-        pass
-
-    def __call__(self, t: float, q: np.ndarray, dq: np.ndarray, r: np.ndarray) -> tuple[np.ndarray, Any]:
-        from reach_nnmpc.loop.closed_loop import StepInfo
-
-        return np.array([1.234567, -2.5, 100.0, 0.0123457]), StepInfo()
-
-
-def test_the_closed_loop_sends_and_records_the_driver_s_currents() -> None:
-    from reach_nnmpc.loop.closed_loop import run_closed_loop
-
-    plant = _RecordingPlant()
-    result = run_closed_loop(plant, _ConstantPolicy(), np.ones(4), 0.1)
-    specs = {s.device_id: s for s in (joint_by_name(n) for n in CONTROLLED_JOINTS)}
-    torques = dict(zip(specs, [1.234567, -2.5, 100.0, 0.0123457], strict=True))
-    assert plant.setpoints
-    for device, current in plant.setpoints:
-        assert current == specs[device].command_current_ma(torques[device])  # float32, clamped
-    expected_u = [specs[d].applied_torque(torques[d]) for d in specs]
-    assert all(list(row) == expected_u for row in result.u)

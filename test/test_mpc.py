@@ -581,11 +581,14 @@ def test_closed_loop_default_timing_is_the_ros_loops(latency: object, first_appl
 
     plant = _StubPlant()
     kwargs = {} if latency == "period" else {"latency": latency}
-    run_closed_loop(plant, _CountingPolicy(), np.ones(4), 0.2, **kwargs)  # type: ignore[arg-type]
+    result = run_closed_loop(plant, _CountingPolicy(), np.ones(4), 0.2, **kwargs)  # type: ignore[arg-type]
     e = joint_by_name("axis_e")
     sent = [(t, v) for t, dev, v in plant.setpoints if dev == e.device_id and v != 0.0]
     assert sent[0][0] == pytest.approx(first_apply)
     assert e.current_ma_to_torque(sent[0][1]) == pytest.approx(0.1, rel=1e-3)  # the first command computed
+    # the currents are the driver's (reach_nnmpc.arm: clamped, float32 as on the wire), and so are the recorded u
+    assert [v for _, v in sent] == [e.command_current_ma(0.1 * k) for k in range(1, len(sent) + 1)]
+    assert list(result.u[:, 0]) == [e.applied_torque(0.1 * k) for k in range(1, len(result.u) + 1)]
     if latency == "period":
         assert all(v != 0.0 for t, dev, v in plant.setpoints)  # nothing forced to zero current at the start
         assert [t for t, _ in sent] == pytest.approx([0.05 * k for k in range(1, 5)])
