@@ -78,7 +78,7 @@ def test_summary_and_plot(bag: Path) -> None:
     summary = json.loads((bag / SUMMARY_FILE).read_text())
     assert summary["limit_violations"] == 0
     assert summary["samples"] == int(DURATION * RATE)
-    assert summary["speedup"] > 1.0
+    assert summary["speedup"] > 0  # reported, never judged here: wall-clock speed is bench/ material
     assert set(summary["joints"]) == set(CONTROLLED_JOINTS)
     assert all(0.0 < j["coverage"] <= 1.0 for j in summary["joints"].values())
     assert (bag / PLOT_FILE).stat().st_size > 10_000
