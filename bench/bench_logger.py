@@ -35,7 +35,7 @@ from reach_nnmpc.recording.writer import BagWriter
 
 ROOT = Path(__file__).resolve().parents[1]
 STACK_RATE = 20 + 20 + 1 + 40  # messages/s
-DOMAIN = 150 + os.getpid() % 80
+DOMAIN = int(os.environ.get("ROS_DOMAIN_ID") or 150 + os.getpid() % 80)  # the caller's domain when set
 
 
 def joint_state(i: int) -> JointState:

@@ -6,7 +6,8 @@
     topics: []                   # topics to record; [] = every topic, new ones picked up as they appear
     exclude_topics: [/parameter_events]   # fnmatch patterns never recorded
     split_bytes: 0               # start a new .mcap at this size (0 = never)
-    split_seconds: 0.0           # ... or after this much log time (0 = never)
+    split_seconds: 60.0          # ... or after this much log time (0 = never): a crash touches only the last file
+    flush_period_s: 0.5          # longest a message waits in memory: what a hard kill or power cut can lose
     compression: zstd            # zstd | lz4 | none (MCAP chunk compression)
     discovery_period_s: 1.0      # how often to look for new topics
     diagnostics_period_s: 1.0    # /diagnostics period

@@ -21,6 +21,7 @@ COMMANDS: tuple[tuple[str, str], ...] = (
     ("bench", "bench"),
     ("demo", "demo"),
     ("replay", "replay"),
+    ("bag", "bag"),
 )
 
 

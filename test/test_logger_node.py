@@ -194,36 +194,56 @@ def test_topic_selection() -> None:
     assert not wanted("/a", ["/a"], ["/a"])
 
 
-def test_sigkill_loses_at_most_the_open_chunk(watch: LoggerWatch, tmp_path: Path) -> None:
-    """A logger killed hard (SIGKILL: no handler runs) leaves no summary, but every complete chunk is kept: the
-    reader recovers them by scanning (rosbags and ros2 bag play need `ros2 bag reindex` / `mcap recover` first)."""
+def test_sigkill_loses_only_what_was_not_on_disk_and_bag_recover_finishes_the_bag(
+    watch: LoggerWatch, tmp_path: Path
+) -> None:
+    """A logger killed hard (SIGKILL: no handler runs) leaves an unfinished file. Everything it reported on disk
+    (``messages_on_disk``: chunks are written out by age, ``flush_period_s``) survives; ``reach-nnmpc bag recover``
+    makes the bag one rosbags opens; a logger started again on the same ``output_dir`` records on after it."""
     bag = tmp_path / "killed"
-    proc = start_logger(f"output_dir:={bag}", "discovery_period_s:=0.2", "diagnostics_period_s:=0.3",
-                        "exclude_topics:=[/rosout, /parameter_events, /diagnostics]")
+    proc = start_logger(f"output_dir:={bag}", "discovery_period_s:=0.2", "diagnostics_period_s:=0.2",
+                        "flush_period_s:=0.3", "exclude_topics:=[/rosout, /parameter_events, /diagnostics]")
     try:
         js = watch.node.create_publisher(JointState, "/joint_states", QoSProfile(
             depth=10, reliability=ReliabilityPolicy.RELIABLE))
         watch.wait_for(lambda: js.get_subscription_count() >= 1 and watch.recorded("/joint_states") == 0, 30.0,
                        "the logger to subscribe")
         sent = 0
-        # Enough data for several 256 KiB chunks: big messages so the test stays short.
-        big = joint_state(0)
-        big.name = [f"joint_{k}" for k in range(2000)]
-        big.position = big.velocity = big.effort = [0.5] * 2000
-        while watch.recorded("/joint_states") < 40:
-            js.publish(big)
+        while int(watch.logger_status.get("messages_on_disk", "0")) < 40:
+            js.publish(joint_state(sent))
             sent += 1
             watch.spin(0.01)
-            assert sent < 2000, "the logger did not record"
+            assert sent < 5000, f"the logger wrote nothing to disk: {watch.logger_status}"
+        on_disk = int(watch.logger_status["messages_on_disk"])
         proc.kill()
         proc.communicate(timeout=20)
     finally:
         if proc.poll() is None:
             proc.kill()
             proc.communicate()
-    reader = BagReader(bag)
-    assert reader.recovered  # no summary: it was scanned
-    kept = reader.message_counts.get("/joint_states", 0)
-    assert 0 < kept <= sent
-    for message in reader.messages(["/joint_states"]):
-        assert len(reader.decode(message).name) == 2000  # what was kept decodes whole
+    with pytest.raises(Exception, match="magic"):  # unfinished: rosbags refuses it as it stands
+        AnyReader([bag], default_typestore=get_typestore(Stores.ROS2_JAZZY)).open()
+    result = subprocess.run([sys.executable, "-m", "reach_nnmpc.cli", "bag", "recover", str(bag)],
+                            capture_output=True, text=True, timeout=60)
+    assert result.returncode == 0, result.stderr
+    with AnyReader([bag], default_typestore=get_typestore(Stores.ROS2_JAZZY)) as any_reader:
+        positions = [any_reader.deserialize(raw, c.msgtype).position[0] for c, _, raw in any_reader.messages()]
+    assert on_disk <= len(positions) <= sent
+    assert positions == [pytest.approx(0.01 * i) for i in range(len(positions))]  # a prefix: nothing lost inside
+
+    # the next logger on the same output_dir records on into the same bag
+    again = start_logger(f"output_dir:={bag}", "discovery_period_s:=0.2", "diagnostics_period_s:=0.2",
+                         "exclude_topics:=[/rosout, /parameter_events, /diagnostics]")
+    try:
+        watch.logger_status = {}
+        watch.wait_for(lambda: watch.recorded("/joint_states") == len(positions), 30.0, "the second logger")
+        js.publish(joint_state(sent))
+        watch.wait_for(lambda: watch.recorded("/joint_states") == len(positions) + 1, 15.0, "one more state")
+        again.send_signal(signal.SIGTERM)
+        _, err = again.communicate(timeout=20)
+    finally:
+        if again.poll() is None:
+            again.kill()
+            again.communicate()
+    assert again.returncode == 0, err
+    assert BagReader(bag).message_counts["/joint_states"] == len(positions) + 1

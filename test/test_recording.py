@@ -334,3 +334,157 @@ def test_reader_recovers_a_file_without_summary(tmp_path: Path) -> None:
     assert [m.log_time_ns for m in recovered] == sorted(m.log_time_ns for m in recovered)
     for message in recovered:
         reader.decode(message)
+
+
+# ---- crash safety and recovery ---------------------------------------------------------------------------------
+
+
+def _rosbags_count(bag: Path) -> dict[str, int]:
+    counts: dict[str, int] = {}
+    with AnyReader([bag], default_typestore=TS) as reader:
+        for connection, _, raw in reader.messages():
+            reader.deserialize(raw, connection.msgtype)
+            counts[connection.topic] = counts.get(connection.topic, 0) + 1
+    return counts
+
+
+def _killed_writer(bag: Path, messages: int, flush_at: int, *limits: str) -> int:
+    """A child process writes ``messages`` states, flushes once after ``flush_at`` of them, keeps writing and then
+    dies by SIGKILL (no handler, no close). Returns how many messages it said were on disk."""
+    script = textwrap.dedent(f"""
+        import os, resource, signal, sys
+        sys.path.insert(0, {str(Path(__file__).parent)!r})
+        from test_recording import joint_state
+        from reach_nnmpc.recording.writer import BagWriteError, BagWriter
+        {'; '.join(limits)}
+        bag = BagWriter({str(bag)!r}, chunk_size=16_384, max_chunk_age_s=None)
+        bag.add_topic("/joint_states", "sensor_msgs/msg/JointState")
+        try:
+            for i in range({messages}):
+                bag.write("/joint_states", joint_state(i), {T0} + i * 50_000_000)
+                if i + 1 == {flush_at}:
+                    bag.flush()
+        except BagWriteError as exc:
+            print("FAILED", exc.errno, flush=True)
+        print("ON_DISK", bag.flushed_messages, flush=True)
+        os.kill(os.getpid(), signal.SIGKILL)
+    """)
+    result = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=120)
+    assert result.returncode == -9, result.stderr
+    return int(result.stdout.split("ON_DISK")[1].split()[0])
+
+
+def test_a_killed_writer_leaves_a_bag_recover_finishes(tmp_path: Path) -> None:
+    from reach_nnmpc.recording.recover import recover_bag
+
+    bag = tmp_path / "bag"
+    on_disk = _killed_writer(bag, messages=3000, flush_at=1234)
+    assert on_disk >= 1234
+    with pytest.raises(Exception, match="magic"):  # what rosbags says about an unfinished file
+        _rosbags_count(bag)
+    report = recover_bag(bag)
+    [recovered] = report.rewritten
+    assert on_disk <= recovered.messages < 3000  # everything said to be on disk, not the chunk in memory
+    assert _rosbags_count(bag) == {"/joint_states": recovered.messages}
+    meta = yaml.safe_load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    assert meta["message_count"] == recovered.messages
+    assert meta["topics_with_message_count"][0]["topic_metadata"]["type_description_hash"].startswith("RIHS01_")
+    [mcap_file] = bag.glob("*.mcap")
+    with mcap_file.open("rb") as stream:
+        summary = make_reader(stream).get_summary()
+    assert summary is not None and summary.statistics is not None
+    assert summary.statistics.message_count == recovered.messages
+    assert not recover_bag(bag).rewritten  # idempotent: a finished bag is left alone
+    reader = BagReader(bag)
+    assert not reader.recovered
+    positions = [reader.decode(m).position[0] for m in reader.messages()]
+    assert positions == [float(i) for i in range(recovered.messages)]  # in order, none lost before the cut
+
+
+def test_chunks_are_written_out_by_age(tmp_path: Path) -> None:
+    """A message waits in memory at most max_chunk_age_s; then the chunk is on disk and metadata.yaml counts it."""
+    import time
+
+    bag = BagWriter(tmp_path / "bag", max_chunk_age_s=0.5, fsync_period_s=0.0)
+    bag.add_topic("/joint_states", "sensor_msgs/msg/JointState")
+    before = time.monotonic()
+    bag.write("/joint_states", joint_state(0), T0)
+    after = time.monotonic()
+    assert not bag.flush_if_due(before + 0.4) and bag.flushed_messages == 0
+    assert bag.flush_if_due(after + 0.5) and bag.flushed_messages == 1
+    meta = yaml.safe_load((tmp_path / "bag" / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    assert meta["message_count"] == 1
+    copy = tmp_path / "copy.mcap"  # the file as a hard kill would leave it now
+    copy.write_bytes((tmp_path / "bag" / "bag_0.mcap").read_bytes())
+    assert [m.log_time_ns for m in BagReader(copy).messages()] == [T0]
+    assert not bag.flush_if_due(after + 10.0)  # nothing new in memory: nothing to do
+    bag.close()
+
+
+def test_recovery_refuses_a_file_a_live_writer_holds(tmp_path: Path) -> None:
+    from reach_nnmpc.recording.recover import BagLockedError, recover_bag, unfinished_bags
+
+    bag = BagWriter(tmp_path / "live")
+    bag.add_topic("/joint_states", "sensor_msgs/msg/JointState")
+    bag.write("/joint_states", joint_state(0), T0)
+    bag.flush()
+    with pytest.raises(BagLockedError, match="running logger"):
+        recover_bag(tmp_path / "live")
+    assert unfinished_bags(tmp_path) == []
+    bag.close()
+    assert BagReader(tmp_path / "live").message_count == 1
+
+
+def test_a_resumed_bag_is_recovered_and_continued(tmp_path: Path) -> None:
+    bag = tmp_path / "bag"
+    on_disk = _killed_writer(bag, messages=500, flush_at=300)
+    with BagWriter(bag, resume=True) as writer:  # what the logger does on its next start in the same place
+        assert writer.resumed_from >= on_disk
+        writer.write("/joint_states", joint_state(9999), T0 + 10**12)
+        kept = writer.resumed_from
+    assert sorted(p.name for p in bag.glob("*.mcap")) == ["bag_0.mcap", "bag_1.mcap"]
+    assert _rosbags_count(bag) == {"/joint_states": kept + 1}
+    with pytest.raises(BagWriteError, match="not empty"):
+        BagWriter(bag)  # without resume an existing bag is never written into
+
+
+def test_a_full_disk_leaves_a_recoverable_bag_and_no_temporary_file(tmp_path: Path) -> None:
+    """RLIMIT_FSIZE stands in for a full disk (write(2) fails the same way, EFBIG instead of ENOSPC)."""
+    from reach_nnmpc.recording.recover import recover_bag
+
+    bag = tmp_path / "bag"
+    on_disk = _killed_writer(bag, 100_000, 500, "signal.signal(signal.SIGXFSZ, signal.SIG_IGN)",
+                             "resource.setrlimit(resource.RLIMIT_FSIZE, (150_000, resource.RLIM_INFINITY))")
+    assert not (bag / "metadata.yaml.tmp").exists()
+    report = recover_bag(bag)
+    assert report.message_count >= on_disk > 0
+    assert sum(_rosbags_count(bag).values()) == report.message_count
+
+
+def test_metadata_pointing_outside_the_bag_is_refused(tmp_path: Path) -> None:
+    from reach_nnmpc.recording.recover import recover_bag
+
+    write_stack_bag(tmp_path / "bag")
+    meta_path = tmp_path / "bag" / "metadata.yaml"
+    for name in ("../../../etc/hostname", "/etc/hostname"):
+        meta = yaml.safe_load(meta_path.read_text())
+        meta["rosbag2_bagfile_information"]["relative_file_paths"] = [name]
+        meta_path.write_text(yaml.safe_dump(meta))
+        with pytest.raises(BagReadError, match="outside the bag folder"):
+            BagReader(tmp_path / "bag")
+        with pytest.raises(ValueError, match="outside the bag folder"):
+            recover_bag(tmp_path / "bag")
+
+
+def test_bag_recover_command(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    from reach_nnmpc.cli import main
+
+    bag = tmp_path / "bag"
+    _killed_writer(bag, messages=200, flush_at=100)
+    assert main(["bag", "recover", str(bag)]) == 0
+    out = capsys.readouterr().out
+    assert "rewritten" in out and "metadata.yaml rewritten" in out
+    assert sum(_rosbags_count(bag).values()) >= 100
+    assert main(["bag", "recover", str(tmp_path / "missing")]) == 2
+    err = capsys.readouterr().err
+    assert len(err.strip().splitlines()) == 1 and "missing" in err

@@ -4,7 +4,9 @@ Parameters (defaults: reach_nnmpc.interfaces.LOGGER_PARAMETERS; config/logger.ya
   output_dir           the bag directory ("" = ./bags/reach_nnmpc_<time>)
   topics               topics to record (empty = every topic, new ones picked up as they appear)
   exclude_topics       fnmatch patterns never recorded
-  split_bytes, split_seconds   start a new .mcap at this size / after this much log time (0 = never)
+  split_bytes, split_seconds   start a new .mcap at this size / after this much log time (0 = never; by default
+                       every 60 s, so a crash touches only the last file)
+  flush_period_s       the longest a message waits in memory (0.5 s): what a hard kill or power cut can lose
   compression          zstd | lz4 | none
   discovery_period_s, diagnostics_period_s, queue_depth (history depth of each subscription)
 
@@ -14,11 +16,15 @@ Topics
 
 log_time = receive time (node clock), publish_time = the publisher's source timestamp. SIGINT, SIGTERM and
 exceptions close the bag (summary, statistics, metadata.yaml); an unwritable output path or a full disk is an
-error message and a non-zero exit. The writing lives in reach_nnmpc.recording (no ROS); this file wires it.
+error message and a non-zero exit. A hard kill or a power cut loses at most ``flush_period_s`` of messages: on its
+next start in the same place (the same ``output_dir``, or beside the default ones) the logger recovers what an
+earlier logger left unfinished, as ``reach-nnmpc bag recover`` does, and records on into the same ``output_dir``.
+The writing lives in reach_nnmpc.recording (no ROS); this file wires it.
 """
 
 from __future__ import annotations
 
+import errno
 import fnmatch
 import importlib
 import signal
@@ -41,14 +47,19 @@ from rclpy.topic_endpoint_info import TopicEndpointInfo
 
 from reach_nnmpc.interfaces import DIAGNOSTICS, LOGGER_NODE, LOGGER_PARAMETERS, LOGGER_STATUS_NAME
 from reach_nnmpc.nodes.params import ParameterError, declare_and_get
+from reach_nnmpc.recording.bag_metadata import INFINITE_DURATION, BagMetadataError, qos_profiles_yaml
+from reach_nnmpc.recording.recover import recover_bag, unfinished_bags
 from reach_nnmpc.recording.schemas import SchemaNotFoundError
-from reach_nnmpc.recording.writer import INFINITE_DURATION, BagWriteError, BagWriter, qos_profiles_yaml
+from reach_nnmpc.recording.writer import BagWriteError, BagWriter
 
 _INFINITE_NS = 2147483647 * 10**9  # rmw durations at or beyond this are "infinite"
 
 
+DEFAULT_PARENT = "./bags"
+
+
 def default_output_dir() -> str:
-    return f"./bags/reach_nnmpc_{time.strftime('%Y%m%d-%H%M%S')}"
+    return f"{DEFAULT_PARENT}/reach_nnmpc_{time.strftime('%Y%m%d-%H%M%S')}"
 
 
 def message_class(msgtype: str) -> Any:
@@ -107,22 +118,31 @@ class LoggerNode(Node):
         p = declare_and_get(self, LOGGER_PARAMETERS)
         if p["compression"] not in ("zstd", "lz4", "none"):
             raise ParameterError(f"parameter 'compression' must be zstd, lz4 or none, got {p['compression']!r}")
-        for key in ("discovery_period_s", "diagnostics_period_s"):
+        for key in ("discovery_period_s", "diagnostics_period_s", "flush_period_s"):
             if p[key] <= 0:
                 raise ParameterError(f"parameter {key!r} must be > 0, got {p[key]}")
         self.include: list[str] = [t for t in p["topics"] if t]
         self.exclude: list[str] = [t for t in p["exclude_topics"] if t]
         self.depth: int = max(1, p["queue_depth"])
         self.output = Path(p["output_dir"] or default_output_dir())
+        if not p["output_dir"]:  # the default place: finish what earlier loggers there left unfinished
+            for earlier in unfinished_bags(Path(DEFAULT_PARENT)):
+                self._recover(earlier)
         try:
             self.bag = BagWriter(
                 self.output,
                 split_bytes=p["split_bytes"] or None,
                 split_seconds=p["split_seconds"] or None,
                 compression=p["compression"],
+                max_chunk_age_s=p["flush_period_s"],
+                resume=True,
             )
+        except (BagMetadataError, SchemaNotFoundError) as exc:  # an existing output_dir that is no bag of ours
+            raise BagWriteError(errno.EEXIST, f"cannot record on into it: {exc}", str(self.output)) from None
         except ValueError as exc:  # a negative split size or duration: the parameters' fault, said as such
             raise ParameterError(str(exc)) from None
+        if self.bag.resumed_from:
+            self.get_logger().info(f"{self.output} held {self.bag.resumed_from} messages: recording on after them")
         self.subs: dict[str, tuple[Subscription, ReliabilityPolicy]] = {}
         self.skipped: dict[str, str] = {}  # topic -> why it is not recorded
         self.dropped = 0  # messages received but not written
@@ -132,6 +152,8 @@ class LoggerNode(Node):
         self.diag_pub = self.create_publisher(DiagnosticArray, DIAGNOSTICS, 10)
         self.create_timer(p["discovery_period_s"], self.discover)
         self.create_timer(p["diagnostics_period_s"], self.publish_diagnostics)
+        # Messages also arrive in bursts and then stop: the age bound must hold when nothing comes to trigger it.
+        self.create_timer(p["flush_period_s"] / 2, self._flush_if_due)
         self.get_logger().info(f"recording to {self.output}")
         self.discover()
 
@@ -172,6 +194,22 @@ class LoggerNode(Node):
         callback: Any = on_message
         return self.create_subscription(cls, topic, callback, qos, raw=True)
 
+    def _recover(self, bag: Path) -> None:
+        try:
+            report = recover_bag(bag)
+        except (OSError, ValueError) as exc:  # not ours to fix: say so and record anyway
+            self.get_logger().warning(f"could not recover the unfinished bag {bag}: {exc}")
+            return
+        self.get_logger().warning(
+            f"recovered the unfinished bag {bag}: {report.message_count} messages in {len(report.files)} file(s)")
+
+    def _flush_if_due(self) -> None:
+        try:
+            self.bag.flush_if_due()
+        except BagWriteError as exc:
+            self.failure = exc
+            raise
+
     def record(self, topic: str, data: bytes, publish_time_ns: int | None) -> None:
         try:
             self.bag.write(topic, data, self.get_clock().now().nanoseconds, publish_time_ns or None)
@@ -192,6 +230,7 @@ class LoggerNode(Node):
             level = DiagnosticStatus.ERROR if self.failure else DiagnosticStatus.WARN
         values = {
             "messages": self.bag.message_count,
+            "messages_on_disk": self.bag.flushed_messages,
             "bytes": self.bag.byte_count,
             "topics": len(self.subs),
             "dropped": self.dropped,

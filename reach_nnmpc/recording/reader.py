@@ -20,12 +20,13 @@ from pathlib import Path
 from types import TracebackType
 from typing import IO, Any, NamedTuple
 
-import yaml
 from mcap.exceptions import McapError
 from mcap.reader import make_reader
 from mcap.records import Channel, Message, Schema
 from mcap.stream_reader import StreamReader
 from mcap_ros2.decoder import DecoderFactory
+
+from reach_nnmpc.recording.bag_metadata import BagMetadataError, read_metadata
 
 __all__ = ["BagMessage", "BagReadError", "BagReader"]
 
@@ -99,14 +100,11 @@ class BagReader:
             return [self.path]
         meta_path = self.path / "metadata.yaml"
         if meta_path.is_file():
-            try:
-                loaded = yaml.safe_load(meta_path.read_text(encoding="utf-8"))
-                info = loaded["rosbag2_bagfile_information"]
-                names = [str(p) for p in info["relative_file_paths"]]
-            except (yaml.YAMLError, KeyError, TypeError) as exc:
-                raise BagReadError(meta_path, f"not a rosbag2 metadata.yaml ({exc})") from exc
-            if info.get("storage_identifier", "mcap") != "mcap":
-                raise BagReadError(meta_path, f"storage {info.get('storage_identifier')!r} is not mcap")
+            try:  # validated there: a file listed outside the bag folder is refused, never opened
+                info = read_metadata(self.path)
+            except BagMetadataError as exc:
+                raise BagReadError(meta_path, str(exc).removeprefix(f"{meta_path}: ")) from exc
+            names = [str(p) for p in info["relative_file_paths"]]
             self.metadata = info
             paths = [self.path / name for name in names]
             for p in paths:

@@ -1,6 +1,6 @@
 """A rosbag2 (Jazzy, metadata version 9) bag writer over the ``mcap`` library: no ROS imports.
 
-Layout, as ``ros2 bag record -s mcap`` writes it (``ros2-conventions.md`` §3.1)::
+Layout, as ``ros2 bag record -s mcap`` writes it (docs/recording.md §1)::
 
     <directory>/metadata.yaml            rosbag2_bagfile_information, version 9
     <directory>/<name>_0.mcap            <name> = the directory's base name
@@ -10,7 +10,13 @@ Each ``.mcap``: header profile ``ros2``; one ``ros2msg`` schema per type (text a
 :mod:`reach_nnmpc.recording.schemas`); one ``cdr`` channel per topic with metadata ``offered_qos_profiles``
 (YAML) and ``topic_type_hash``; zstd (or lz4, or no) compressed chunks with message indexes; a ``rosbag2``
 metadata record (``serialized_metadata``); summary, statistics and summary offsets written on close and on
-every split. ``metadata.yaml`` is rewritten (atomically) on every split and on close.
+every split.
+
+Crash safety (docs/recording.md §2): a chunk is written out once it holds ``chunk_size`` bytes or its first
+message is ``max_chunk_age_s`` old, whichever comes first, and then the file is synced (at most every
+``fsync_period_s``) and ``metadata.yaml`` rewritten (atomically). A writer killed hard therefore loses at most the
+chunk in progress; :mod:`reach_nnmpc.recording.recover` rewrites what it left into a finished bag. While a file is
+open it holds an exclusive ``flock``, so recovery can tell a live writer's file from a dead one's.
 
 Errors writing (unwritable directory, full disk) raise :class:`BagWriteError`, an ``OSError`` carrying the
 path; the writer never drops messages silently.
@@ -19,84 +25,49 @@ path; the writer never drops messages silently.
 from __future__ import annotations
 
 import errno
+import fcntl
 import io
 import os
 import time
-from collections.abc import Callable, Iterable, Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import TracebackType
 from typing import IO, Any
 
-import yaml
 from mcap.writer import CompressionType, IndexType, Writer
 
+from reach_nnmpc.recording.bag_metadata import (
+    INFINITE_DURATION,
+    METADATA_VERSION,
+    dump_yaml,
+    parse_qos,
+    qos_profiles_yaml,
+    write_metadata,
+)
 from reach_nnmpc.recording.schemas import MessageSchema, get_schema
 
 __all__ = [
     "DEFAULT_CHUNK_SIZE",
+    "DEFAULT_MAX_CHUNK_AGE_S",
+    "INFINITE_DURATION",
     "METADATA_VERSION",
     "BagWriteError",
     "BagWriter",
     "qos_profiles_yaml",
 ]
 
-METADATA_VERSION = 9
-DEFAULT_CHUNK_SIZE = 256 * 1024  # modest: bounds what an unflushed chunk can lose on a hard kill
+DEFAULT_CHUNK_SIZE = 256 * 1024  # modest: a chunk is the unit of compression and of loss on a hard kill
+DEFAULT_MAX_CHUNK_AGE_S = 0.5  # what a hard kill may lose at most (plus the time the kill takes to land)
+DEFAULT_FSYNC_PERIOD_S = 1.0  # how often flushed chunks are forced to the device (a power cut, not just a kill)
 SERIALIZATION_FORMAT = "cdr"
 _LIBRARY = "reach_nnmpc"
 _COMPRESSION = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4, "none": CompressionType.NONE,
                 "": CompressionType.NONE}
-# rclpy's "infinite" duration as rosbag2 writes it
-INFINITE_DURATION = {"sec": 9223372036, "nsec": 854775807}  # how rosbag2 writes an infinite QoS duration
 
 
 class BagWriteError(OSError):
     """Writing the bag failed (unwritable path, full disk...). ``filename`` is the path concerned."""
-
-
-def qos_profiles_yaml(profiles: Iterable[Mapping[str, Any]]) -> str:
-    """The ``offered_qos_profiles`` YAML text (a list of profiles) from plain dicts.
-
-    Keys as rosbag2 Jazzy writes them: ``history`` (``keep_last``/``keep_all``), ``depth``, ``reliability``
-    (``reliable``/``best_effort``), ``durability`` (``volatile``/``transient_local``), ``deadline``,
-    ``lifespan``, ``liveliness_lease_duration`` (``{sec, nsec}``), ``liveliness`` (``automatic``...),
-    ``avoid_ros_namespace_conventions``. Missing keys get rosbag2's defaults.
-    """
-    out = []
-    for profile in profiles:
-        full: dict[str, Any] = {
-            "history": "keep_last",
-            "depth": 10,
-            "reliability": "reliable",
-            "durability": "volatile",
-            "deadline": dict(INFINITE_DURATION),
-            "lifespan": dict(INFINITE_DURATION),
-            "liveliness": "automatic",
-            "liveliness_lease_duration": dict(INFINITE_DURATION),
-            "avoid_ros_namespace_conventions": False,
-        }
-        full.update(profile)
-        out.append(full)
-    return _dump_yaml(out) if out else "[]"
-
-
-def _dump_yaml(data: Any) -> str:
-    return yaml.safe_dump(data, default_flow_style=False, sort_keys=False)
-
-
-def _parse_qos(text: str, topic: str) -> list[Any]:
-    if not text.strip():
-        return []
-    try:
-        value = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        raise ValueError(f"offered QoS for {topic} is not valid YAML: {exc}") from exc
-    if value is None:
-        return []
-    if not isinstance(value, list):
-        raise ValueError(f"offered QoS for {topic} must be a YAML list of profiles, got {type(value).__name__}")
-    return value
 
 
 @dataclass
@@ -134,7 +105,8 @@ class _OpenFile:
     channels: dict[str, int] = field(default_factory=dict)
     sequences: dict[str, int] = field(default_factory=dict)
     pending: int = 0  # bytes added since the last chunk reached the stream
-    opened_at: float = field(default_factory=time.monotonic)
+    chunk_started: float | None = None  # monotonic time of the oldest message not yet written out
+    synced_at: float = field(default_factory=time.monotonic)
 
 
 def _error(exc: OSError, action: str, path: Path) -> BagWriteError:
@@ -149,8 +121,10 @@ class BagWriter:
     """Write CDR messages into a rosbag2 bag directory (MCAP storage).
 
     ``with BagWriter(dir) as bag: bag.add_topic(...); bag.write(...)``. ``directory`` must not exist yet or
-    be empty. ``split_bytes`` / ``split_seconds`` start a new ``<name>_<i>.mcap`` once the current file
-    reaches that size (the pending chunk counted uncompressed) or spans that much log time.
+    be empty, unless ``resume`` is set: then an existing bag there is first recovered (if a writer died on it)
+    and recording continues in its next file. ``split_bytes`` / ``split_seconds`` start a new
+    ``<name>_<i>.mcap`` once the current file reaches that size (the pending chunk counted uncompressed) or spans
+    that much log time. ``max_chunk_age_s`` (None: size only) bounds how long a message waits in memory.
     """
 
     def __init__(
@@ -161,8 +135,11 @@ class BagWriter:
         split_seconds: float | None = None,
         compression: str = "zstd",
         chunk_size: int = DEFAULT_CHUNK_SIZE,
+        max_chunk_age_s: float | None = DEFAULT_MAX_CHUNK_AGE_S,
+        fsync_period_s: float = DEFAULT_FSYNC_PERIOD_S,
         ros_distro: str = "jazzy",
         custom_data: Mapping[str, str] | None = None,
+        resume: bool = False,
     ) -> None:
         if compression not in _COMPRESSION:
             raise ValueError(f"compression must be one of zstd, lz4, none; got {compression!r}")
@@ -170,12 +147,18 @@ class BagWriter:
             raise ValueError("split_bytes must be positive (or None)")
         if split_seconds is not None and split_seconds <= 0:
             raise ValueError("split_seconds must be positive (or None)")
+        if max_chunk_age_s is not None and not max_chunk_age_s > 0:
+            raise ValueError("max_chunk_age_s must be positive (or None)")
+        if not fsync_period_s >= 0:
+            raise ValueError("fsync_period_s must be >= 0")
         self.path = Path(directory)
         self.name = self.path.name or "bag"
         self.split_bytes = split_bytes
         self.split_ns = None if split_seconds is None else int(split_seconds * 1e9)
         self.compression = "none" if compression == "" else compression
         self.chunk_size = int(chunk_size)
+        self.max_chunk_age_s = max_chunk_age_s
+        self.fsync_period_s = fsync_period_s
         self.ros_distro = ros_distro
         self.custom_data = dict(custom_data) if custom_data else None
         self._topics: dict[str, _Topic] = {}
@@ -183,9 +166,13 @@ class BagWriter:
         self._file: _OpenFile | None = None
         self._closed = False
         self.failed: BagWriteError | None = None
+        self.flushed_messages = 0  # messages known to have reached the file (a hard kill keeps them)
+        self.resumed_from: int = 0  # messages already in the bag when this writer resumed it
         try:
             if self.path.exists() and (not self.path.is_dir() or any(self.path.iterdir())):
-                raise BagWriteError(errno.EEXIST, "bag output directory exists and is not empty", str(self.path))
+                if not resume:
+                    raise BagWriteError(errno.EEXIST, "bag output directory exists and is not empty", str(self.path))
+                self._resume()
             self.path.mkdir(parents=True, exist_ok=True)
         except OSError as exc:
             raise _error(exc, "create", self.path) from exc
@@ -205,12 +192,14 @@ class BagWriter:
         if known is not None:
             if known.schema.name != schema.name:
                 raise ValueError(f"topic {topic} already recorded as {known.schema.name}, not {schema.name}")
-            return
-        qos = _parse_qos(text, topic)
-        info = _Topic(topic, schema, text if text.strip() else "[]", qos)
-        self._topics[topic] = info
+            if known.name in self._file_channels():
+                return
+        else:
+            qos = parse_qos(text, topic)
+            known = self._topics[topic] = _Topic(topic, schema, text if text.strip() else "[]", qos)
         current = self._file
         assert current is not None
+        info = known
         self._guard(lambda: self._register(current, info), "write")
 
     def write(self, topic: str, cdr_bytes: bytes, log_time_ns: int, publish_time_ns: int | None = None) -> None:
@@ -226,13 +215,24 @@ class BagWriter:
             self._guard(self._split, "split")
         current = self._file
         assert current is not None
+        if topic not in current.channels:  # a topic added before a resume, first seen again in this file
+            self._guard(lambda: self._register(current, info), "write")
         data = bytes(cdr_bytes)
+        now = time.monotonic()
 
         def add() -> None:
             before = current.stream.tell()
             sequence = current.sequences[topic] = current.sequences[topic] + 1
             current.mcap.add_message(current.channels[topic], log_time_ns, data, publish, sequence)
-            current.pending = 0 if current.stream.tell() != before else current.pending + len(data) + 40
+            if current.stream.tell() != before:  # the chunk filled up and was written: hand it to the OS now
+                current.stream.flush()
+                current.pending = 0
+                current.chunk_started = None
+                self.flushed_messages = self.message_count + 1
+            else:
+                current.pending += len(data) + 40
+                if current.chunk_started is None:
+                    current.chunk_started = now
 
         self._guard(add, "write")
         stats = current.stats
@@ -241,18 +241,39 @@ class BagWriter:
         stats.end_ns = log_time_ns if stats.end_ns is None else max(stats.end_ns, log_time_ns)
         info.messages += 1
         info.bytes += len(data)
+        self.flush_if_due(now)
 
-    def flush(self) -> None:
-        """Write the chunk in progress to disk (costs compression ratio; for periodic safety flushes)."""
+    def flush_if_due(self, now: float | None = None) -> bool:
+        """Flush if the oldest message in memory is ``max_chunk_age_s`` old (``now``: time.monotonic()). Call it
+        periodically when messages may stop coming; returns True if it flushed."""
+        current = self._file
+        if self.max_chunk_age_s is None or current is None or current.chunk_started is None or self._closed:
+            return False
+        now = time.monotonic() if now is None else now
+        if now - current.chunk_started < self.max_chunk_age_s:
+            return False
+        self.flush(now)
+        return True
+
+    def flush(self, now: float | None = None) -> None:
+        """Write the chunk in progress to the file, sync the file now and then, and rewrite ``metadata.yaml``
+        (costs compression ratio; the periodic safety flush)."""
         self._check_open()
         current = self._file
         assert current is not None
+        now = time.monotonic() if now is None else now
 
         def flush() -> None:
-            current.mcap.flush()
+            current.mcap.flush()  # finishes the chunk and flushes the Python buffer to the OS
             current.pending = 0
+            current.chunk_started = None
+            if now - current.synced_at >= self.fsync_period_s:
+                os.fsync(current.stream.fileno())
+                current.synced_at = now
 
         self._guard(flush, "write")
+        self.flushed_messages = self.message_count
+        self._write_metadata_yaml()
 
     def close(self) -> None:
         """Finish the current file (chunk, indexes, summary, statistics, ``rosbag2`` record) and write
@@ -266,11 +287,12 @@ class BagWriter:
         except BagWriteError as exc:
             first = exc
         try:
-            self._write_metadata_yaml()
+            self._write_metadata_yaml(sync=True)
         except BagWriteError as exc:
             first = first or exc
         if first is not None:
             raise first
+        self.flushed_messages = self.message_count
 
     def __enter__(self) -> BagWriter:
         return self
@@ -348,6 +370,9 @@ class BagWriter:
 
     # ---- internals ----------------------------------------------------------------------------------------
 
+    def _file_channels(self) -> dict[str, int]:
+        return self._file.channels if self._file is not None else {}
+
     def _check_open(self) -> None:
         if self._closed:
             raise ValueError(f"bag {self.path} is closed")
@@ -361,6 +386,31 @@ class BagWriter:
         except OSError as exc:
             self.failed = _error(exc, verb, path)
             raise self.failed from exc
+
+    def _resume(self) -> None:
+        """Continue an existing bag: recover it if a writer died on it, then take over its topics and files."""
+        from reach_nnmpc.recording.recover import recover_bag
+
+        if not self.path.is_dir() or not (
+            (self.path / "metadata.yaml").is_file() or any(self.path.glob("*.mcap"))
+        ):
+            raise BagWriteError(errno.EEXIST, "bag output directory exists, is not empty and holds no bag",
+                                str(self.path))
+        report = recover_bag(self.path)
+        info = report.metadata
+        for entry in info.get("topics_with_message_count", []):
+            meta = entry["topic_metadata"]
+            qos = meta.get("offered_qos_profiles") or []
+            topic = _Topic(meta["name"], get_schema(meta["type"]), dump_yaml(qos) if qos else "[]", list(qos))
+            topic.messages = int(entry.get("message_count", 0))
+            self._topics[topic.name] = topic
+        for entry in info.get("files", []):
+            start = int(entry["starting_time"]["nanoseconds_since_epoch"])
+            stats = _FileStats(self.path / entry["path"], start, start + int(entry["duration"]["nanoseconds"]),
+                               int(entry["message_count"]))
+            self._files.append(stats)
+        self.custom_data = self.custom_data or info.get("custom_data")
+        self.resumed_from = self.flushed_messages = self.message_count
 
     def _should_split(self, log_time_ns: int) -> bool:
         current = self._file
@@ -377,14 +427,24 @@ class BagWriter:
         self._finish_file()
         self._open_file()
         self._write_metadata_yaml()
+        self.flushed_messages = self.message_count
+
+    def _next_file_path(self) -> Path:
+        index = len(self._files)
+        while (self.path / f"{self.name}_{index}.mcap").exists():  # a resumed bag may hold stray files
+            index += 1
+        return self.path / f"{self.name}_{index}.mcap"
 
     def _open_file(self) -> None:
-        path = self.path / f"{self.name}_{len(self._files)}.mcap"
+        path = self._next_file_path()
         try:
             stream = open(path, "xb", buffering=io.DEFAULT_BUFFER_SIZE)  # noqa: SIM115 (closed in _finish_file)
         except OSError as exc:
             raise _error(exc, "create", path) from exc
         try:
+            # Held until the file is finished (the OS drops it when the process dies, however it dies): recovery
+            # leaves a locked file alone, since its writer is alive.
+            fcntl.flock(stream.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
             mcap = Writer(
                 stream,
                 chunk_size=self.chunk_size,
@@ -397,6 +457,7 @@ class BagWriter:
                 use_summary_offsets=True,
             )
             mcap.start(profile="ros2", library=f"{_LIBRARY} ({mcap_library()})")
+            stream.flush()  # the header reaches the file at once: a writer killed now leaves a recoverable file
         except OSError as exc:
             stream.close()
             raise _error(exc, "write", path) from exc
@@ -422,7 +483,7 @@ class BagWriter:
         path = current.stats.path
         try:
             current.mcap.add_metadata(
-                "rosbag2", {"serialized_metadata": _dump_yaml(self.metadata()).strip()}
+                "rosbag2", {"serialized_metadata": dump_yaml(self.metadata()).strip()}
             )
             current.mcap.finish()
             current.stream.flush()
@@ -438,14 +499,11 @@ class BagWriter:
                     self.failed = _error(exc, "close", path)
                     raise self.failed from exc
 
-    def _write_metadata_yaml(self) -> None:
-        target = self.path / "metadata.yaml"
-        tmp = self.path / "metadata.yaml.tmp"
+    def _write_metadata_yaml(self, sync: bool = False) -> None:
         try:
-            tmp.write_text(_dump_yaml({"rosbag2_bagfile_information": self.metadata()}), encoding="utf-8")
-            tmp.replace(target)
+            write_metadata(self.path, self.metadata(), sync=sync)
         except OSError as exc:
-            error = _error(exc, "write", target)
+            error = _error(exc, "write", self.path / "metadata.yaml")
             if self.failed is None:
                 self.failed = error
             raise error from exc
@@ -459,4 +517,3 @@ def mcap_library() -> str:
         return f"mcap-python/{version('mcap')}"
     except Exception:  # metadata unavailable: keep the header valid anyway
         return "mcap-python"
-
