@@ -27,13 +27,10 @@ from __future__ import annotations
 import errno
 import fnmatch
 import importlib
-import signal
 import sys
-import threading
 import time
 from collections.abc import Sequence
 from pathlib import Path
-from types import FrameType
 from typing import Any
 
 import rclpy
@@ -41,12 +38,12 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-from rclpy.signals import SignalHandlerOptions
 from rclpy.subscription import Subscription
 from rclpy.topic_endpoint_info import TopicEndpointInfo
 
 from reach_nnmpc.interfaces import DIAGNOSTICS, LOGGER_NODE, LOGGER_PARAMETERS, LOGGER_STATUS_NAME
 from reach_nnmpc.nodes.params import ParameterError, declare_and_get
+from reach_nnmpc.nodes.runner import init_without_signal_handlers, spin_until, stop_on_signals
 from reach_nnmpc.recording.bag_metadata import INFINITE_DURATION, BagMetadataError, qos_profiles_yaml
 from reach_nnmpc.recording.recover import recover_bag, unfinished_bags
 from reach_nnmpc.recording.schemas import SchemaNotFoundError
@@ -261,38 +258,33 @@ class LoggerNode(Node):
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    # rclpy handles SIGINT (KeyboardInterrupt / shutdown); SIGTERM stops the loop below, so the bag gets closed
-    rclpy.init(args=None if argv is None else list(argv), signal_handler_options=SignalHandlerOptions.SIGINT)
-    stop = threading.Event()
-
-    def on_sigterm(signum: int, frame: FrameType | None) -> None:
-        stop.set()
-
-    signal.signal(signal.SIGTERM, on_sigterm)
+    # SIGINT and SIGTERM only set a flag (nodes/runner.py says why): the bag is closed after the loop, never from
+    # a signal handler in the middle of a write.
     node: LoggerNode | None = None
     code = 0
-    try:
-        node = LoggerNode()
-        while rclpy.ok() and not stop.is_set():
-            rclpy.spin_once(node, timeout_sec=0.1)
-    except ParameterError as exc:
-        print(f"logger_node: bad parameter: {exc}", file=sys.stderr)
-        code = 2
-    except BagWriteError as exc:
-        print(f"logger_node: cannot record: {exc}", file=sys.stderr)
-        code = 1
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            try:
-                node.close()
-            except BagWriteError as exc:
-                print(f"logger_node: cannot finish the bag: {exc}", file=sys.stderr)
-                code = code or 1
-            node.destroy_node()
-        if rclpy.ok():
-            rclpy.shutdown()
+    with stop_on_signals() as stop:
+        init_without_signal_handlers(argv)
+        try:
+            node = LoggerNode()
+            spin_until(node, stop)
+        except ParameterError as exc:
+            print(f"logger_node: bad parameter: {exc}", file=sys.stderr)
+            code = 2
+        except BagWriteError as exc:
+            print(f"logger_node: cannot record: {exc}", file=sys.stderr)
+            code = 1
+        except (KeyboardInterrupt, ExternalShutdownException):
+            pass
+        finally:
+            if node is not None:
+                try:
+                    node.close()
+                except BagWriteError as exc:
+                    print(f"logger_node: cannot finish the bag: {exc}", file=sys.stderr)
+                    code = code or 1
+                node.destroy_node()
+            if rclpy.ok():
+                rclpy.shutdown()
     return code
 
 
