@@ -7,7 +7,8 @@
     rate_hz: 20.0
     joints: [axis_e, axis_d, axis_c, axis_b]   # effort command order; axis_a (jaws) is reported, not controlled
     publish_jaws: true
-    command_timeout: 0.25        # s without an effort command -> safe_action
+    command_timeout: 0.25        # s without an effort command -> safe_action; also the oldest usable state
+    max_state_age: 0.1           # s; /diagnostics WARN for older states (ERROR beyond command_timeout)
     command_sync: cycle          # cycle: sent at the next cycle (fixed one-period delay) | immediate: on arrival
     safe_action: hold            # hold | disable | zero_current
     reply_timeout: 0.035         # s to wait for the 15 replies of one cycle

@@ -88,7 +88,8 @@ DRIVER_PARAMETERS: Mapping[str, Any] = MappingProxyType({
     "rate_hz": 20.0,  # state requests per second
     "joints": list(CONTROLLED_JOINTS),  # effort command order; axis_a (jaws) is reported, not controlled
     "publish_jaws": True,
-    "command_timeout": 0.25,  # s without an effort command -> safe_action
+    "command_timeout": 0.25,  # s without an effort command -> safe_action; also the oldest usable state
+    "max_state_age": 0.1,  # s; /diagnostics WARN for older states (ERROR beyond command_timeout)
     "command_sync": "cycle",  # cycle: sent at the next cycle (a fixed one-period delay) | immediate: on arrival
     "safe_action": "hold",  # hold (VELOCITY 0) | disable | zero_current
     "reply_timeout": 0.035,  # s to wait for the replies of one cycle

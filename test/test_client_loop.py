@@ -239,8 +239,11 @@ def test_nothing_arriving_returns_none(arm: PtyArm, client: ArmClient) -> None:
     assert stats["empty_polls"] == 1 and stats["timeouts_total"] == 5
 
 
-def test_late_replies_update_values_but_are_not_fresh(arm: PtyArm, client: ArmClient) -> None:
+def test_late_replies_are_stamped_with_the_request_they_answer(arm: PtyArm, client: ArmClient) -> None:
+    """Replies held up 0.4 s on the link: the state they make is 0.4 s old, not new (the protocol has no sequence
+    numbers; the client gives each reply to the request it answers by order)."""
     arm.reply_delay = 0.4
+    first_request = time.time()
     assert client.poll_state(timeout=0.03) is None  # the replies are still on their way
 
     def all_late_replies_readable() -> bool:
@@ -251,14 +254,30 @@ def test_late_replies_update_values_but_are_not_fresh(arm: PtyArm, client: ArmCl
 
     wait_for(all_late_replies_readable, timeout=2.0)
     arm.silent = True
-    state = client.poll_state(timeout=0.05)  # drains the late replies first: values, not freshness
-    assert state is None
+    second_request = time.time()
+    state = client.poll_state(timeout=0.05)  # the first request's replies: used, with the first request's time
+    assert state is not None and state.all_fresh
+    assert first_request <= state.stamp <= second_request - 0.4  # at least the 0.4 s the arm held them back
+    assert state.stamp_of(["axis_e", "axis_d"]) == state.stamp
+    assert client.stats["late_replies"] == 15
     # the silent arm is done with the second poll's requests: no reply to them
     wait_for(lambda: arm.handled == 10, timeout=2.0)
     arm.silent, arm.reply_delay = False, 0.0
     arm.values[(0x05, PacketID.POSITION)] = 3.0
+    third_request = time.time()
     state = client.poll_state(timeout=0.5)
     assert state is not None and state.all_fresh and state.position[0] == pytest.approx(3.0)
+    # The arm never answered the second request; order alone cannot tell, so the reply is taken as the second
+    # request's (older: the safe side). The third request then goes unanswered and the state is over
+    # max_state_age: the client stops requesting until the line is quiet, gives the owed requests up, and from the
+    # next request on the stamps are right again.
+    assert state.stamp < third_request
+    assert client.poll_state(timeout=0.05) is None  # the drain: no request, nothing heard
+    assert client.stats["reply_resyncs"] == 1
+    fifth_request = time.time()
+    state = client.poll_state(timeout=0.5)
+    assert state is not None and state.all_fresh and state.stamp >= fifth_request
+    assert client.last_latency is not None and client.last_latency < 0.5
 
 
 def test_unsolicited_hardware_status_is_recorded(arm: PtyArm, client: ArmClient) -> None:

@@ -5,9 +5,9 @@ SI units (rad, m, N·m) with the JointSpec constants. No ROS here: driver_node w
 
 Every received packet goes through one dispatcher, whatever asked for it: requested replies, unsolicited
 HARDWARE_STATUS (1 Hz while a fault is set), heartbeats, and our own frames echoed by an RS-485 adapter
-(bpl-protocol.md §5.7, §5.11). Replies are matched by (device_id, packet_id) only: the protocol carries no sequence
-number, so before each request the input is drained, and whatever was late from the previous cycle updates the
-last-known values without counting as fresh.
+(bpl-protocol.md §5.7, §5.11). The protocol carries no sequence number, so each state reply is given to the request
+it answers by order (reply_matcher.py) and stamped with the time that request was written: a state is as old as the
+question it answers, however late the answer came.
 
 Every frame the client writes is built by :func:`reach_nnmpc.driver.protocol.encode_packet` (directly or through
 encode_float_packet), which refuses the destructive bootloader (0xFF) and device-id (0x64) packets (§5.9); device ids
@@ -34,6 +34,7 @@ from reach_nnmpc.driver.protocol import (
     encode_float_packet,
     encode_packet,
 )
+from reach_nnmpc.driver.reply_matcher import ReplyMatcher
 
 STATE_PACKETS: tuple[int, ...] = (PacketID.POSITION, PacketID.VELOCITY, PacketID.CURRENT)
 INFO_PACKETS: tuple[int, ...] = (
@@ -104,14 +105,24 @@ class ArmState:
     actuator (a torque-equivalent of the motor current, not a gripping force in N).
     A joint whose three replies did not all arrive this cycle has ``fresh`` False and carries its last known values
     (NaN if it never replied).
+
+    ``sent_at`` is, per joint, the time.time() at which the request was written that the oldest of its three values
+    answers (NaN: never answered); ``stamp`` is the oldest of them, the time the state describes at the latest.
     """
 
-    stamp: float  # time.time() when the last reply of this cycle was read
+    stamp: float  # time.time() of the oldest request this state's values answer
     names: tuple[str, ...]
     position: tuple[float, ...]
     velocity: tuple[float, ...]
     effort: tuple[float, ...]
     fresh: tuple[bool, ...]
+    sent_at: tuple[float, ...] = ()
+
+    def stamp_of(self, names: Sequence[str]) -> float:
+        """The oldest request time among the values of ``names`` (NaN if one of them never answered)."""
+        index = {name: i for i, name in enumerate(self.names)}
+        times = [self.sent_at[index[name]] for name in names] if self.sent_at else [self.stamp]
+        return min(times) if all(math.isfinite(t) for t in times) else math.nan
 
     @property
     def fresh_mask(self) -> tuple[bool, ...]:
@@ -162,7 +173,7 @@ class _JointCache:
     position: float = math.nan
     velocity: float = math.nan
     current_ma: float = math.nan
-    stamps: dict[int, float] = field(default_factory=dict)
+    stamps: dict[int, float] = field(default_factory=dict)  # packet id -> time.time() of the request it answers
 
 
 @dataclass(slots=True)
@@ -176,6 +187,27 @@ class _ClientCounters:
     unexpected_packets: int = 0  # from unknown devices or with ids the client does not use
     commands_sent: int = 0
     stream_restarts: int = 0  # link reopened: decoder reset, commanded modes forgotten
+    late_replies: int = 0  # state replies that answered an earlier request than the one last sent
+    reply_resyncs: int = 0  # owed requests given up after a quiet line (see _Sync)
+
+
+@dataclass(slots=True)
+class _Sync:
+    """Keeps the reply matching honest after requests the arm never answered.
+
+    Order alone cannot tell "the latency went up by 0.2 s" from "the arm missed 0.2 s of requests": either way the
+    request just written is not answered within the poll, and the matcher assumes the first (the replies come out
+    older, which is safe). If the second was true they would stay too old for good, so once replies flow, a poll
+    whose own request goes unanswered makes the matching *suspect*, and a suspect state older than
+    ``max_state_age`` starts a *drain*: polls send no request until the line has been quiet for longer than the
+    owed requests were spaced, which proves nothing more is on its way, and the owed requests are given up.
+    Requesting then resumes (*settling* until the first reply). A link that really is that slow goes through drains
+    over and over: its states come rarer, but each with its true age.
+    """
+
+    phase: str = "settling"  # settling (no reply since the start or a drain) | flowing | draining
+    suspect: bool = False
+    heard_at: float = 0.0  # time.monotonic() of the last poll that heard a state reply
 
 
 PacketCallback = Callable[[Packet], None]
@@ -184,7 +216,8 @@ PacketCallback = Callable[[Packet], None]
 class ArmClient:
     """Reach Alpha 5 over a SerialLink. Thread-safe: one lock for receiving, one for commanding."""
 
-    def __init__(self, link: SerialLink, joints: Sequence[JointSpec] = ALPHA5_JOINTS) -> None:
+    def __init__(self, link: SerialLink, joints: Sequence[JointSpec] = ALPHA5_JOINTS, *,
+                 max_reply_age: float = 1.0, max_state_age: float = 0.1) -> None:
         if not joints:
             raise ValueError("an ArmClient needs at least one joint")
         if len({j.device_id for j in joints}) != len(joints) or len({j.name for j in joints}) != len(joints):
@@ -198,6 +231,11 @@ class ArmClient:
         self._by_name = {j.name: j for j in self.joints}
         self._by_device = {j.device_id: j for j in self.joints}
         self._cache = {j.device_id: _JointCache() for j in self.joints}
+        # replies older than max_reply_age are given up: their values would be too old to use anyway
+        self._matcher = ReplyMatcher(self._by_device, horizon_s=max_reply_age)
+        self._matched: list[tuple[tuple[int, int], int, float]] = []  # (device, packet id), request seq, latency
+        self.max_state_age = max_state_age
+        self._sync = _Sync()
         self._timeouts = {j.device_id: 0 for j in self.joints}
         self._commanded_mode: dict[int, Mode] = {}
         self._status: dict[int, tuple[float, bytes]] = {}
@@ -220,56 +258,98 @@ class ArmClient:
     def poll_state(self, timeout: float = 0.04, health: str | None = None) -> ArmState | None:
         """Request POSITION, VELOCITY, CURRENT from every device and gather the replies for up to ``timeout`` s.
 
-        Returns None only when none of the requested replies arrived, and at once (without waiting) while the link
-        is down; the link reopens by itself every ``reconnect_interval``.
+        Every state reply that arrives, whichever request it answers, updates its joint (fresh this poll) with the
+        time of that request; the poll waits for the replies to the request it has just written. Returns None when
+        no state reply arrived at all, and at once (without waiting) while the link is down; the link reopens by
+        itself every ``reconnect_interval``.
         """
         with self._rx_lock:
             self._counters.polls += 1
-            self._receive(wait=False)  # late replies of the last cycle: they update values, never freshness
-            pending = {(j.device_id, pid) for j in self.joints for pid in STATE_PACKETS}
             got: set[tuple[int, int]] = set()
-            last_reply_wall = 0.0
-            frames = self._request_frames
-            if health is not None:
-                # Temperature and voltage of one device ride on the cycle's write; their replies come after the
-                # 15 state replies and are taken in by this poll or the next (2 frames, ~2 ms of wire time).
-                frames += encode_packet(self._joint(health).device_id, PacketID.REQUEST, HEALTH_PACKETS)
-            try:
-                self._write_frames(frames, record=False)
-            except LinkDownError:
-                self._counters.link_down_polls += 1
-                self._counters.empty_polls += 1
-                return None
-            sent_at = time.monotonic()
-            deadline = sent_at + timeout
-            while pending and time.monotonic() < deadline:
-                last_reply_wall = self._collect(pending, got, wait=True) or last_reply_wall
-            if pending:
+            pending = {(j.device_id, pid) for j in self.joints for pid in STATE_PACKETS}
+            latency = 0.0
+            self._matched.clear()
+            self._receive(wait=False)  # replies to earlier requests: used, with their own (older) stamps
+            self._take_matched(got, pending, -1)
+            draining = self._sync.phase == "draining"
+            seq = -1
+            if not draining:
+                frames = self._request_frames
+                if health is not None:
+                    # Temperature and voltage of one device ride on the cycle's write; their replies come after
+                    # the 15 state replies and are taken in by this poll or the next (2 frames, ~2 ms of wire time).
+                    frames += encode_packet(self._joint(health).device_id, PacketID.REQUEST, HEALTH_PACKETS)
+                sent_wall, sent_mono = time.time(), time.monotonic()  # taken before the write: never too new
+                try:
+                    self._write_frames(frames, record=False)
+                except LinkDownError:
+                    self._counters.link_down_polls += 1
+                    self._counters.empty_polls += 1
+                    return None
+                seq = self._matcher.sent(list(self._by_device), STATE_PACKETS, sent_wall, sent_mono).seq
+            deadline = time.monotonic() + timeout
+            while (pending or draining) and time.monotonic() < deadline:
+                self._receive(wait=True)
+                latency = max(latency, self._take_matched(got, pending, seq))
+            if pending and not draining:
                 # One last look without waiting: if this thread was descheduled past the deadline, the replies may
                 # be sitting in the input buffer.
-                last_reply_wall = self._collect(pending, got, wait=False) or last_reply_wall
+                self._receive(wait=False)
+                latency = max(latency, self._take_matched(got, pending, seq))
+            self._update_sync(bool(got), bool(pending) and not draining, timeout)
             if not got:
                 self._counters.empty_polls += 1
-                self._count_timeouts(pending)
+                if not draining:
+                    self._count_timeouts(pending)
                 return None
-            if pending:
-                self._count_timeouts(pending)
+            state = self._state(got)
+            if draining or pending:
+                if not draining:
+                    self._count_timeouts(pending)
                 self.last_latency = None
             else:
                 self._counters.complete_polls += 1
-                self.last_latency = time.monotonic() - sent_at
-            return self._state(last_reply_wall, got)
+                self.last_latency = latency
+            self._check_age(state)
+            return state
 
-    def _collect(self, pending: set[tuple[int, int]], got: set[tuple[int, int]], wait: bool) -> float | None:
-        """Receive once; move arrived (device, packet) keys from pending to got. Returns time.time() if any did."""
-        arrived = False
-        for packet in self._receive(wait=wait):
-            key = (packet.device_id, packet.packet_id)
-            if key in pending:
+    def _update_sync(self, heard: bool, unanswered: bool, timeout: float) -> None:
+        sync = self._sync
+        now = time.monotonic()
+        if heard:
+            sync.heard_at = now
+        if sync.phase == "draining":
+            # Quiet for longer than the owed requests were spaced (plus a reply's time): nothing more is on its way
+            if now - sync.heard_at > self._matcher.max_send_gap() + timeout:
+                self._matcher.reset()
+                sync.phase, sync.suspect = "settling", False
+                self._counters.reply_resyncs += 1
+            return
+        if sync.phase == "flowing" and unanswered:
+            sync.suspect = True
+        if heard:
+            sync.phase = "flowing"
+
+    def _check_age(self, state: ArmState) -> None:
+        sync = self._sync
+        if sync.phase == "flowing" and sync.suspect:
+            fresh = [t for t, f in zip(state.sent_at, state.fresh, strict=True) if f and math.isfinite(t)]
+            if fresh and time.time() - min(fresh) > self.max_state_age:
+                sync.phase = "draining"
+
+    def _take_matched(self, got: set[tuple[int, int]], pending: set[tuple[int, int]], seq: int) -> float:
+        """Move the replies dispatched since the last call into ``got`` (and out of ``pending`` if they answer
+        request ``seq``); returns the longest latency among those that answer it."""
+        latency = 0.0
+        for key, answered, reply_latency in self._matched:
+            got.add(key)
+            if answered == seq:
                 pending.discard(key)
-                got.add(key)
-                arrived = True
-        return time.time() if arrived else None
+                latency = max(latency, reply_latency)
+            else:
+                self._counters.late_replies += 1
+        self._matched.clear()
+        return latency
 
     def drain(self) -> int:
         """Read and dispatch whatever is waiting, without requesting anything (unsolicited status, heartbeats,
@@ -281,8 +361,8 @@ class ArmClient:
         for device_id in {device for device, _ in pending}:
             self._timeouts[device_id] += 1
 
-    def _state(self, stamp: float, got: set[tuple[int, int]]) -> ArmState:
-        position, velocity, effort, fresh = [], [], [], []
+    def _state(self, got: set[tuple[int, int]]) -> ArmState:
+        position, velocity, effort, fresh, sent_at = [], [], [], [], []
         for joint in self.joints:
             cache = self._cache[joint.device_id]
             scale = 1.0 / MM_PER_M if joint.prismatic else 1.0
@@ -290,7 +370,11 @@ class ArmClient:
             velocity.append(cache.velocity * scale)
             effort.append(joint.current_ma_to_torque(cache.current_ma))
             fresh.append(all((joint.device_id, pid) in got for pid in STATE_PACKETS))
-        return ArmState(stamp, self.names, tuple(position), tuple(velocity), tuple(effort), tuple(fresh))
+            stamps = [cache.stamps.get(pid, math.nan) for pid in STATE_PACKETS]
+            sent_at.append(min(stamps) if all(math.isfinite(t) for t in stamps) else math.nan)
+        known = [t for t in sent_at if math.isfinite(t)]
+        return ArmState(min(known) if known else math.nan, self.names, tuple(position), tuple(velocity),
+                        tuple(effort), tuple(fresh), tuple(sent_at))
 
     # --- receiving and dispatch ----------------------------------------------------------------------------------
 
@@ -299,6 +383,7 @@ class ArmClient:
         if self.link.epoch != self._rx_epoch:
             self._rx_epoch = self.link.epoch
             self.decoder.reset()
+            self._matcher.reset()  # nothing asked before the reopen will be answered
             self._counters.stream_restarts += 1
 
     def _prepare_tx(self) -> None:
@@ -342,6 +427,10 @@ class ArmClient:
             self._counters.unexpected_packets += 1
             return False
         if pid in STATE_PACKETS:
+            request = self._matcher.match(packet.device_id, pid)
+            if request is None:  # answers nothing we still wait for (given up as too old): its age is unknown
+                self._counters.unexpected_packets += 1
+                return False
             value = packet.float()
             if pid == PacketID.POSITION:
                 cache.position = value
@@ -349,7 +438,8 @@ class ArmClient:
                 cache.velocity = value
             else:
                 cache.current_ma = value
-            cache.stamps[pid] = now
+            cache.stamps[pid] = request.sent_wall
+            self._matched.append(((packet.device_id, pid), request.seq, time.monotonic() - request.sent_mono))
         elif pid == PacketID.HARDWARE_STATUS:
             self._counters.status_packets += 1
             self._status[packet.device_id] = (now, packet.data)
@@ -589,6 +679,9 @@ class ArmClient:
                 "unexpected_packets": counters.unexpected_packets,
                 "commands_sent": counters.commands_sent,
                 "stream_restarts": counters.stream_restarts,
+                "late_replies": counters.late_replies,
+                "reply_resyncs": counters.reply_resyncs,
+                "replies_lost": self._matcher.lost,
                 "link_connected": int(self.link.connected),
             }
         )

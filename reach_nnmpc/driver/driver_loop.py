@@ -6,7 +6,9 @@ velocity and current, then make sure the arm is doing something safe:
 - no command for ``command_timeout`` → the configured safe action, once, until commands come back;
 - a controlled joint without a fresh reply for ``command_timeout`` (a dead joint, a pulled cable) → the safe action
   too, and commands are refused (``stale_state``) until every controlled joint answers again: torque computed from
-  a position nobody measured is not sent.
+  a position nobody measured is not sent. "Fresh" counts from when the reply's request was written, not from when
+  the reply was read (client.py): replies that answer questions older than ``command_timeout`` are stale however
+  steadily they arrive.
 
 Why commands wait for the cycle (``submit_command``) by default, as a ros2_control read/update/write loop does: the
 controller solves on the state of cycle k and its command then holds over exactly [t_(k+1), t_(k+2)], one period
@@ -19,6 +21,7 @@ from __future__ import annotations
 
 import enum
 import math
+import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
@@ -188,13 +191,23 @@ class DriverLoop:
             took_action = True
         return CycleResult(state=state, safe_action_taken=took_action, applied=applied)
 
+    def state_age(self, state: ArmState, wall_now: float | None = None) -> float:
+        """Seconds since the oldest request the controlled joints' values answer (NaN: one never answered)."""
+        return (time.time() if wall_now is None else wall_now) - state.stamp_of(self.names)
+
     def _update_state_staleness(self, state: ArmState | None, now: float) -> bool:
-        """Track each controlled joint's last fresh reply; True when the state has just become stale."""
+        """Track when each controlled joint's freshest values were asked for; True when the state has just become
+        stale."""
         if state is not None:
-            fresh = dict(zip(state.names, state.fresh, strict=True))
+            wall = time.time()
+            index = {name: i for i, name in enumerate(state.names)}
             for name in self.names:
-                if fresh.get(name, False):
-                    self._last_fresh[name] = now
+                i = index.get(name)
+                if i is None or not state.fresh[i]:
+                    continue
+                sent = state.sent_at[i] if state.sent_at else wall
+                age = wall - sent if math.isfinite(sent) else 0.0
+                self._last_fresh[name] = max(self._last_fresh.get(name, -math.inf), now - max(0.0, age))
         for name in self.names:
             self._last_fresh.setdefault(name, now)  # the grace period starts with the first cycle
         stale = any(now - t > self.command_timeout for t in self._last_fresh.values())

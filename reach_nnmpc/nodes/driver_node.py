@@ -4,7 +4,9 @@ Parameters (defaults: reach_nnmpc.interfaces.DRIVER_PARAMETERS = config/driver.y
   port, baud            the serial device (or a pyserial URL such as replay://BAG) and its baud rate
   rate_hz               state requests per second; one cycle = send the pending command, poll every joint
   joints, publish_jaws  the controlled joints in effort-command order; whether the jaws (axis_a) are reported
-  command_timeout       s without an effort command → safe_action
+  command_timeout       s without an effort command → safe_action; also the oldest a state may be (beyond it:
+                        safe action, commands refused)
+  max_state_age         s; /diagnostics WARN when a state is older (ERROR beyond command_timeout)
   command_sync          cycle (send at the next cycle: a fixed one-period delay) | immediate (send on arrival)
   safe_action           hold | disable | zero_current
   reply_timeout         s to wait for the replies of one cycle
@@ -87,6 +89,9 @@ class DriverNode(Node):
         p = declare_and_get(self, DRIVER_PARAMETERS)
         if not p["rate_hz"] > 0:
             raise ParameterError(f"rate_hz must be positive, got {p['rate_hz']}")
+        if not 0 < p["max_state_age"] <= p["command_timeout"]:
+            raise ParameterError(f"max_state_age must be in (0, command_timeout = {p['command_timeout']}], got "
+                                 f"{p['max_state_age']}")
         self.controlled = controlled_joint_specs(p["joints"], {k: p[k] for k in JOINT_CONSTANTS})
         reported: list[JointSpec] = list(self.controlled)
         if p["publish_jaws"]:
@@ -111,7 +116,9 @@ class DriverNode(Node):
             raise ParameterError(f"diagnostics_period must be positive, got {p['diagnostics_period']}")
         try:
             self.link = SerialLink(p["port"], baud=p["baud"], on_rx=self._capture_rx, on_tx=self._capture_tx)
-            self.client = ArmClient(self.link, joints=reported)
+            # replies to requests older than this are given up (a dead joint): twice the oldest usable state
+            self.client = ArmClient(self.link, joints=reported, max_state_age=p["max_state_age"],
+                                    max_reply_age=max(1.0, 2 * p["command_timeout"]))
             self.loop = DriverLoop(
                 self.client,
                 self.controlled,
@@ -124,6 +131,8 @@ class DriverNode(Node):
             raise ParameterError(str(exc)) from None
         self.port = p["port"]
         self.rate_hz = p["rate_hz"]
+        self.max_state_age = p["max_state_age"]
+        self._ages: list[float] = []  # ages of the states published since the last diagnostics
         self._last_state: ArmState | None = None
         self._partial_at_last_diagnostics = 0
         self._rate_window: list[float] = []
@@ -156,7 +165,10 @@ class DriverNode(Node):
                 return  # a joint that never answered: publish nothing rather than NaN (diagnostics say which)
             self._last_state = result.state
             self._rate_window.append(time.monotonic())
-            self.state_pub.publish(self._joint_state_msg(result.state))
+            # Stamped with the request the oldest controlled value answers: a late reply is an old state
+            stamp = result.state.stamp_of(self.loop.names)
+            self._ages.append(time.time() - stamp)
+            self.state_pub.publish(self._joint_state_msg(result.state, stamp))
 
     def _on_command(self, msg: Float64MultiArray) -> None:
         try:
@@ -177,11 +189,11 @@ class DriverNode(Node):
             self.get_logger().info(f"first effort command applied: {applied} N·m")
         self.applied_pub.publish(Float64MultiArray(data=applied))
 
-    def _joint_state_msg(self, state: ArmState) -> JointState:
+    def _joint_state_msg(self, state: ArmState, stamp: float) -> JointState:
         msg = JointState()
-        sec = int(state.stamp)
+        sec = int(stamp)
         msg.header.stamp.sec = sec
-        msg.header.stamp.nanosec = int((state.stamp - sec) * 1e9)
+        msg.header.stamp.nanosec = min(int((stamp - sec) * 1e9), 999_999_999)
         msg.name = list(state.names)
         msg.position = [float(v) for v in state.position]
         msg.velocity = [float(v) for v in state.velocity]
@@ -213,13 +225,20 @@ class DriverNode(Node):
             joints[f"{name}_voltage_v"] = "unknown" if voltage is None else f"{voltage:.2f}"
             if flags:
                 faults.append(f"{name}: {','.join(flags)}")
+        ages, self._ages = self._ages, []
+        age = max(ages) if ages else math.nan
         level, message = DiagnosticStatus.OK, "ok"
         if not self.link.connected:
             level, message = DiagnosticStatus.ERROR, f"serial link down ({self.port})"
+        elif age > self.loop.command_timeout:
+            level, message = DiagnosticStatus.ERROR, (
+                f"states {age:.3f} s old (beyond command_timeout {self.loop.command_timeout} s): commands refused")
         elif self.loop.state_stale:
             level, message = DiagnosticStatus.ERROR, "a controlled joint is not answering: commands refused"
         elif faults:
             level, message = DiagnosticStatus.ERROR, "hardware fault: " + "; ".join(faults)
+        elif age > self.max_state_age:
+            level, message = DiagnosticStatus.WARN, f"states {age:.3f} s old (max_state_age {self.max_state_age} s)"
         elif rate < 0.8 * self.rate_hz:
             level, message = DiagnosticStatus.WARN, f"state rate {rate:.1f} Hz below {self.rate_hz} Hz"
         elif partial:
@@ -234,6 +253,9 @@ class DriverNode(Node):
             **{f"{j.name}_current_limit_ma": f"{j.current_limit_ma:.6g}" for j in self.controlled},
             "link_up": str(self.link.connected),
             "state_rate_hz": f"{rate:.2f}",
+            "state_age_s": "none published" if not ages else f"{age:.4f}",  # the oldest since the last report
+            "state_age_median_s": "none published" if not ages else f"{sorted(ages)[len(ages) // 2]:.4f}",
+            "max_state_age": str(self.max_state_age),
             "cycles": str(counters.cycles),
             "states_published": str(counters.states_published),
             "missed_cycles": str(counters.missed_cycles),

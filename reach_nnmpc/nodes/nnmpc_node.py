@@ -32,7 +32,8 @@ Set it to 0 when the driver runs ``command_sync: immediate``; a mismatch costs d
 rest the plan.
 
 Timing: one solve per new /joint_states message (a message with the same stamp as the previous one is not new).
-Stale state: a state older than ``state_timeout`` (by its stamp against this node's clock), or a state that
+Stale state: a state older than ``state_timeout`` (by its stamp against this node's clock; the driver stamps a state
+with the time of the request it answers, so a late reply is an old state), or a state that
 arrives after a gap longer than ``state_timeout``, is not commanded on: the node publishes nothing (not zero torque,
 which would drop the arm), so the driver's command watchdog (``command_timeout``) takes its safe action (position
 hold). When fresh states resume, the controller is reset (integral and warm start are stale) before solving.
@@ -166,6 +167,7 @@ class NNMPCNode(Node):
         self._last_stamp: tuple[int, int] | None = None
         self._last_rx: float | None = None
         self._stale_skipped = 0
+        self._last_stale_age: float | None = None
         self._rejected = 0
         self._window: list[MPCResult] = []
         self.last_result: MPCResult | None = None
@@ -203,13 +205,16 @@ class NNMPCNode(Node):
         if stamp == self._last_stamp and stamp != (0, 0):
             return  # not a new state
         self._last_stamp = stamp
+        # the gap counts from the last state commanded on: old states arriving steadily are no reason to carry on
         gap = None if self._last_rx is None else rx - self._last_rx
-        self._last_rx = rx
         if stamp != (0, 0):
             age = self.get_clock().now().nanoseconds * 1e-9 - (stamp[0] + stamp[1] * 1e-9)
-            if age > self.state_timeout:
+            if age > self.state_timeout:  # the driver stamps a state with the request it answers: this one is old
                 self._stale_skipped += 1
+                self._last_stale_age = age
                 return
+        self._last_rx = rx
+        self._last_stale_age = None
         q = self._pick(msg, msg.position)
         dq = self._pick(msg, msg.velocity)
         if q is None or dq is None or not (np.all(np.isfinite(q)) and np.all(np.isfinite(dq))):
@@ -312,7 +317,11 @@ class NNMPCNode(Node):
                            "cost": f"{window[-1].cost:.6g}", "max_violation": f"{window[-1].max_violation:.3g}"})
         for reason, count in sorted(self.controller.fallbacks.items()):
             values[f"fallback[{reason}]"] = str(count)
-        if stale:
+        if stale and self._last_stale_age is not None:
+            level, message = DiagnosticStatus.WARN, (
+                f"joint states too old ({self._last_stale_age:.3f} s > state_timeout {self.state_timeout} s): "
+                "not commanding")
+        elif stale:
             level, message = DiagnosticStatus.WARN, "no fresh joint state: not commanding"
         elif any(r.fallback for r in window):
             level, message = DiagnosticStatus.WARN, "solver fallbacks in the last period"
