@@ -17,10 +17,13 @@ the byte stream restarted (mid-frame: bpl-protocol.md §5.4) and reset its decod
 from __future__ import annotations
 
 import contextlib
+import errno
+import os
 import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import serial
@@ -35,6 +38,32 @@ except ImportError:  # pragma: no cover - Windows
 BAUD_RATE = 115200
 BITS_PER_BYTE_8N1 = 10  # start + 8 data + stop: 115200 baud carries 11,520 byte/s (bpl-protocol.md §3.4)
 WRITE_PAUSE_S = 1e-4  # the vendor library sleeps 0.1 ms after each write: "back-to-back writes fail" (§5.10)
+
+
+def open_failure_reason(port: str, exc: BaseException) -> str:
+    """Why ``port`` could not be opened, in a few words a user can act on (no such device, permission denied, not a
+    tty...). pyserial words these in many ways (errno sometimes lost in a message), so a plain path is also looked
+    at directly."""
+    code = getattr(exc, "errno", None)
+    if "://" not in port:
+        path = Path(port)
+        if not path.exists():
+            return "no such device" + (" (a dangling link)" if path.is_symlink() else "")
+        if path.is_dir():
+            return "not a tty (a directory)"
+        if not (path.is_char_device()):
+            return "not a tty (a regular file)" if path.is_file() else "not a tty"
+        if code in (errno.EACCES, errno.EPERM) or not os.access(path, os.R_OK | os.W_OK):
+            return "permission denied"
+    reasons = {errno.ENOENT: "no such device", errno.ENODEV: "no such device", errno.ENXIO: "no such device",
+               errno.EACCES: "permission denied", errno.EPERM: "permission denied", errno.ENOTTY: "not a tty",
+               errno.EISDIR: "not a tty (a directory)", errno.EBUSY: "device busy"}
+    if code in reasons:
+        return reasons[code]
+    text = str(exc)
+    if "Inappropriate ioctl" in text:
+        return "not a tty"
+    return text.splitlines()[0] if text else type(exc).__name__
 
 
 class LinkDownError(ConnectionError):
@@ -97,6 +126,7 @@ class SerialLink:
         self._ever_opened = False
         self._last_attempt = -float("inf")
         self._wire_free_at = 0.0  # monotonic time at which the bytes already written have left at the baud rate
+        self.open_error: str | None = None  # why the last attempt to open failed (None: open, or not tried)
         self._port_lock = threading.RLock()  # open / close / reconnect
         self._write_lock = threading.Lock()  # one frame at a time on the wire, in order
 
@@ -123,7 +153,8 @@ class SerialLink:
     # --- open / close ------------------------------------------------------------------------------------------
 
     def open(self) -> None:
-        """Open the port now; raises serial.SerialException (an OSError) if it cannot be opened."""
+        """Open the port now; raises serial.SerialException (an OSError) if it cannot be opened (``open_error``
+        then says why), ValueError for a URL pyserial does not know (``bogus://x``)."""
         with self._port_lock:
             if self._serial is not None:
                 return
@@ -141,9 +172,11 @@ class SerialLink:
                     timeout=self.read_timeout,
                     write_timeout=self.write_timeout,
                 )
-            except _PORT_ERRORS:
+            except _PORT_ERRORS as exc:
                 self.stats.open_failures += 1
+                self.open_error = open_failure_reason(self.port, exc)
                 raise
+            self.open_error = None
             self._serial = port
             self._epoch += 1
             if self._ever_opened:

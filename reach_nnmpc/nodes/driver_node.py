@@ -133,10 +133,15 @@ class DriverNode(Node):
         self.rate_hz = p["rate_hz"]
         self.max_state_age = p["max_state_age"]
         self._ages: list[float] = []  # ages of the states published since the last diagnostics
+        self._reported_open_error: str | None = None
         self._last_state: ArmState | None = None
         self._partial_at_last_diagnostics = 0
         self._rate_window: list[float] = []
-        self.link.open_or_retry()
+        try:
+            self.link.open_or_retry()
+        except ValueError as exc:  # a URL scheme pyserial does not know: the parameter is wrong, retrying is useless
+            raise ParameterError(f"port {p['port']!r}: {exc}") from None
+        self._report_open_error()
 
         self.create_subscription(Float64MultiArray, EFFORT_COMMANDS, self._on_command, 10)
         self.create_timer(1.0 / p["rate_hz"], self._on_cycle)
@@ -148,7 +153,17 @@ class DriverNode(Node):
 
     # --- topics ------------------------------------------------------------------------------------------------
 
+    def _report_open_error(self) -> None:
+        """Log why the port cannot be opened once per reason (retries go on every reconnect interval)."""
+        reason = self.link.open_error
+        if reason != self._reported_open_error:
+            self._reported_open_error = reason
+            if reason is not None:
+                self.get_logger().error(f"cannot open {self.port}: {reason}; retrying every "
+                                        f"{self.link.reconnect_interval} s")
+
     def _on_cycle(self) -> None:
+        self._report_open_error()
         try:
             result = self.loop.cycle(time.monotonic())
         except OSError as exc:  # link down while sending: the command is lost, the watchdog takes over
@@ -229,7 +244,9 @@ class DriverNode(Node):
         age = max(ages) if ages else math.nan
         level, message = DiagnosticStatus.OK, "ok"
         if not self.link.connected:
-            level, message = DiagnosticStatus.ERROR, f"serial link down ({self.port})"
+            reason = self.link.open_error
+            level, message = DiagnosticStatus.ERROR, f"serial link down ({self.port})" + (f": {reason}" if reason
+                                                                                            else "")
         elif age > self.loop.command_timeout:
             level, message = DiagnosticStatus.ERROR, (
                 f"states {age:.3f} s old (beyond command_timeout {self.loop.command_timeout} s): commands refused")
@@ -252,6 +269,7 @@ class DriverNode(Node):
             **{f"{j.name}_torque_per_amp": f"{j.torque_per_amp:.6g}" for j in self.controlled},
             **{f"{j.name}_current_limit_ma": f"{j.current_limit_ma:.6g}" for j in self.controlled},
             "link_up": str(self.link.connected),
+            "link_error": self.link.open_error or "",
             "state_rate_hz": f"{rate:.2f}",
             "state_age_s": "none published" if not ages else f"{age:.4f}",  # the oldest since the last report
             "state_age_median_s": "none published" if not ages else f"{sorted(ages)[len(ages) // 2]:.4f}",
