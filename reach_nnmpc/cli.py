@@ -11,6 +11,8 @@ import importlib
 import sys
 from collections.abc import Sequence
 
+from reach_nnmpc.commands import CommandError
+
 # (module under reach_nnmpc.commands, command name): one line per sub-command.
 COMMANDS: tuple[tuple[str, str], ...] = (
     ("sim", "sim"),
@@ -52,6 +54,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except (OSError, ValueError) as exc:  # clear one-line errors for the user's mistakes (bad port, bad file)
         print(f"reach-nnmpc {args.command}: error: {exc}", file=sys.stderr)
         return 2
+    except CommandError as exc:  # something else failed (a child process): one line saying what and where to look
+        print(f"reach-nnmpc {args.command}: failed: {exc}", file=sys.stderr)
+        return 1
 
 
 if __name__ == "__main__":

@@ -40,7 +40,7 @@ record() {
     cp "$work/$name"/bag/* "test/data/$name/"
     "$PY" - "$name" "$work/$name.summary.json" "$@" <<'EOF'
 import json, sys
-from reach_nnmpc.commands.demo import CASES
+from reach_nnmpc.mpc.cases import PAPER_CASES as CASES
 name, summary_path, *argv = sys.argv[1:]
 summary = json.load(open(summary_path))
 opts = dict(zip(argv[::2], argv[1::2]))

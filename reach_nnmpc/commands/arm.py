@@ -66,14 +66,17 @@ def _json_values(values: tuple[float, ...]) -> list[float | None]:
 
 
 def run_watch(args: argparse.Namespace) -> int:
-    if not args.rate > 0:
-        raise ValueError("--rate must be positive")
+    if not (args.rate > 0 and math.isfinite(args.rate)):  # NaN fails both comparisons: a clear error, not silence
+        raise ValueError(f"--rate must be a positive number of requests per second, got {args.rate}")
+    if not args.duration > 0:
+        raise ValueError(f"--duration must be a positive number of seconds (or inf), got {args.duration}")
     link, client = _open(args.port)
     period = 1.0 / args.rate
     start = time.monotonic()
+    end = start + args.duration
     next_tick = start
     try:
-        while time.monotonic() - start < args.duration:
+        while time.monotonic() < end:
             state = client.poll_state(timeout=min(0.9 * period, 0.05))
             if state is None:
                 print("no reply from the arm", file=sys.stderr)
@@ -96,7 +99,7 @@ def run_watch(args: argparse.Namespace) -> int:
                 )
                 print(f"{state.stamp:.3f}  {cells}", flush=True)
             next_tick += period
-            time.sleep(max(0.0, next_tick - time.monotonic()))
+            time.sleep(max(0.0, min(next_tick, end) - time.monotonic()))  # a slow --rate still ends on time
     except KeyboardInterrupt:
         pass
     finally:

@@ -27,8 +27,10 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import IO, Any
 
+from reach_nnmpc.commands import CommandError
 from reach_nnmpc.commands.demo_report import DemoReport, analyse_bag, plot_report
 from reach_nnmpc.mpc.cases import PAPER_CASES
+from reach_nnmpc.sim.payloads import load_payload
 
 
 def register(subparsers: Any, name: str) -> None:
@@ -84,8 +86,10 @@ class _Stack:
         for proc in self.processes:
             code = proc.popen.poll()
             if code is not None:
-                tail = (self.out / "logs" / f"{proc.name}.log").read_text(errors="replace")[-1500:]
-                raise RuntimeError(f"{proc.name} exited with code {code}:\n{tail}")
+                log = self.out / "logs" / f"{proc.name}.log"
+                lines = [line.strip() for line in log.read_text(errors="replace").splitlines() if line.strip()]
+                last = f" ({lines[-1][:200]})" if lines else ""
+                raise CommandError(f"{proc.name} exited with code {code}{last}; its log: {log}")
 
     def stop(self, name: str, sig: int = signal.SIGINT, timeout: float = 15.0) -> int | None:
         """Signal one process and wait; kill it (its whole session) if it does not stop."""
@@ -125,6 +129,14 @@ def run(args: argparse.Namespace) -> int:
     if not args.duration > 0:
         raise ValueError("--duration must be positive")
     out: Path = args.out or Path("out") / time.strftime("demo_%Y%m%d_%H%M%S")
+    # Everything the children would trip over is checked here first, before anything is started or written.
+    if out.exists() and (not out.is_dir() or any(out.iterdir())):
+        raise ValueError(f"--out {out}: exists and is not empty (an earlier run's?); give a new folder")
+    load_payload(args.payload)  # ValueError naming the payload and what is wrong with it
+    if args.model:
+        from reach_nnmpc.model.modelfile import load_model
+
+        load_model(args.model)  # ModelFileError (a ValueError): missing, truncated, not a model
     out.mkdir(parents=True, exist_ok=True)
     env = dict(os.environ)
     # Fast DDS's default shared-memory transport loses most messages between processes on these machines.
@@ -191,7 +203,7 @@ def _wait_for(condition: Any, timeout: float, stack: _Stack, what: str) -> None:
     while not condition():
         stack.check_alive()
         if time.monotonic() > deadline:
-            raise RuntimeError(f"timed out after {timeout} s waiting for {what}")
+            raise CommandError(f"timed out after {timeout} s waiting for {what}; logs: {stack.out / 'logs'}")
         time.sleep(0.1)
 
 
@@ -204,7 +216,7 @@ def _wait_for_first_command(stack: _Stack, out: Path, timeout: float = 60.0) -> 
         if log.exists() and b"first effort command" in log.read_bytes():
             return time.monotonic()
         time.sleep(0.05)
-    raise RuntimeError(f"the controller sent no command within {timeout} s; see {log}")
+    raise CommandError(f"the controller sent no command within {timeout} s; see {log}")
 
 
 def _print_summary(report: DemoReport, summary: dict[str, Any]) -> None:

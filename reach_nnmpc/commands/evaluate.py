@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 from typing import Any
 
@@ -19,7 +20,22 @@ def register(subparsers: Any, name: str) -> None:
     p.set_defaults(func=run)
 
 
+def _json_safe(value: Any) -> Any:
+    """NaN and inf are not JSON: null instead (a metric that could not be computed)."""
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if isinstance(value, dict):
+        return {k: _json_safe(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_json_safe(v) for v in value]
+    if hasattr(value, "tolist"):  # numpy arrays and scalars
+        return _json_safe(value.tolist())
+    return value
+
+
 def run(args: argparse.Namespace) -> int:
+    if args.horizon < 1:
+        raise ValueError(f"--horizon must be at least 1 step, got {args.horizon}")
     from reach_nnmpc.model.dataset import DatasetOptions, TransitionDataset
     from reach_nnmpc.model.evaluate import evaluate, format_table, plot_report
     from reach_nnmpc.model.modelfile import load_model
@@ -33,7 +49,7 @@ def run(args: argparse.Namespace) -> int:
     if args.plot:
         plot_report(model, data, report, args.plot)
     if args.json:
-        json.dump(report, sys.stdout, indent=1)
+        json.dump(_json_safe(report), sys.stdout, indent=1, allow_nan=False)
         print()
     else:
         print(format_table(report))

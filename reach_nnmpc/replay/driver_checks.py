@@ -32,10 +32,14 @@ APPLIED_ATOL = 1e-9
 COUNTER_KEYS: tuple[str, ...] = (
     "cycles", "missed_cycles", "partial_cycles", "commands_applied", "watchdog_trips",
     "packets", "bytes_in", "framing_errors", "length_errors", "crc_errors", "resyncs", "overflow_bytes",
-    "polls", "complete_polls", "empty_polls", "commands_sent", "status_packets", "unexpected_packets",
-    "link_writes", "link_bytes_out", "link_bytes_in", "timeouts_total",
+    "polls", "empty_polls", "commands_sent", "status_packets", "unexpected_packets",
+    "link_writes", "link_bytes_out", "link_bytes_in",
 )
-"""Driver counters compared with the recorded /diagnostics (as changes between consecutive diagnostics)."""
+"""Driver counters compared with the recorded /diagnostics (as changes between consecutive diagnostics). Not
+``complete_polls`` and the timeouts: a poll is complete when the replies to *its own* request arrive within its
+window (the client matches replies to requests), and the replay paces bytes by the driver's writes, not by the
+recorded clock, so a reply the live driver got in time may come a poll late in the replay (values and states are
+still compared, exactly)."""
 DECODER_KEYS: tuple[str, ...] = (
     "packets", "bytes_in", "framing_errors", "length_errors", "crc_errors", "resyncs", "overflow_bytes",
 )

@@ -17,6 +17,7 @@ so a failing test replays. Each kind is counted, so a test can check that the dr
 
 from __future__ import annotations
 
+import math
 import random
 import threading
 from collections import Counter
@@ -45,8 +46,10 @@ class FaultConfig:
             value = getattr(self, name)
             if not 0.0 <= value <= 1.0:
                 raise ValueError(f"{name} must be a probability in [0, 1], got {value!r}")
-        if self.latency_s < 0 or self.latency_jitter_s < 0:
-            raise ValueError("latency_s and latency_jitter_s must be >= 0")
+        for name in ("latency_s", "latency_jitter_s"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value >= 0):  # NaN compares false with everything: say so
+                raise ValueError(f"{name} must be a finite number of seconds >= 0, got {value!r}")
         for device, status in self.hardware_status.items():
             if len(status) != 4:
                 raise ValueError(f"hardware_status[{device}] must be 4 bytes [A, B, C, D], got {status!r}")

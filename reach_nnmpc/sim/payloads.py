@@ -24,6 +24,9 @@ Vec3 = tuple[float, float, float]
 Inertia6 = tuple[float, float, float, float, float, float]
 
 BUILTIN_PAYLOADS: tuple[str, ...] = ("none", "wrench", "weights")
+# The Alpha 5's rated payload, "2 kg at full reach" (a vendor spec summary; docs/physics.md): the simulator refuses
+# heavier ones rather than simulate an arm lifting what the real one cannot.
+MAX_PAYLOAD_KG = 2.0
 
 
 @dataclass(frozen=True, slots=True)
@@ -47,6 +50,8 @@ class Payload:
             raise ValueError(f"payload {self.name!r}: non-finite value")
         if self.mass <= 0 or self.volume < 0 or self.added_mass < 0 or self.drag_area < 0 or self.drag_coefficient < 0:
             raise ValueError(f"payload {self.name!r}: mass must be > 0 and volume, drag, added mass >= 0")
+        if self.mass > MAX_PAYLOAD_KG:
+            raise ValueError(f"payload {self.name!r}: {self.mass:g} kg is beyond the arm's {MAX_PAYLOAD_KG:g} kg lift")
 
     def net_weight(self, water_density: float = 1000.0, gravity: float = 9.81) -> float:
         """Apparent weight in water [N] (positive = sinks)."""
@@ -57,15 +62,34 @@ class Payload:
         return 0.5 * water_density * self.drag_coefficient * self.drag_area
 
 
+def _numbers(value: Any, key: str) -> list[float]:
+    if isinstance(value, str | bytes) or not hasattr(value, "__iter__"):
+        raise ValueError(f"payload {key}: expected a list of numbers, got {value!r}")
+    try:
+        return [float(v) for v in value]
+    except (TypeError, ValueError):
+        raise ValueError(f"payload {key}: expected numbers, got {value!r}") from None
+
+
+def _number(data: dict[str, Any], key: str, default: float) -> float:
+    value = data.get(key, default)
+    if isinstance(value, bool):
+        raise ValueError(f"payload {key}: expected a number, got {value!r}")
+    try:
+        return float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"payload {key}: expected a number, got {value!r}") from None
+
+
 def _vec3(value: Any, key: str) -> Vec3:
-    items = [float(v) for v in value]
+    items = _numbers(value, key)
     if len(items) != 3:
         raise ValueError(f"payload {key}: expected 3 numbers, got {value!r}")
     return (items[0], items[1], items[2])
 
 
 def _inertia6(value: Any) -> Inertia6:
-    items = [float(v) for v in value]
+    items = _numbers(value, "inertia")
     if len(items) == 3:
         items += [0.0, 0.0, 0.0]
     if len(items) != 6:
@@ -86,13 +110,13 @@ def payload_from_dict(data: dict[str, Any], default_name: str = "custom") -> Pay
         raise ValueError("payload: 'mass' is required")
     return Payload(
         name=str(data.get("name", default_name)),
-        mass=float(data["mass"]),
-        volume=float(data.get("volume", 0.0)),
+        mass=_number(data, "mass", 0.0),
+        volume=_number(data, "volume", 0.0),
         com_offset=_vec3(data.get("com_offset", (0.0, 0.0, 0.0)), "com_offset"),
         inertia=_inertia6(data.get("inertia", (0.0, 0.0, 0.0))),
-        drag_coefficient=float(data.get("drag_coefficient", 0.0)),
-        drag_area=float(data.get("drag_area", 0.0)),
-        added_mass=float(data.get("added_mass", 0.0)),
+        drag_coefficient=_number(data, "drag_coefficient", 0.0),
+        drag_area=_number(data, "drag_area", 0.0),
+        added_mass=_number(data, "added_mass", 0.0),
         description=str(data.get("description", "")).strip(),
     )
 
@@ -113,7 +137,15 @@ def load_payload(name_or_path: str | Path | None) -> Payload | None:
             raise ValueError(f"unknown payload {key!r}: not one of {BUILTIN_PAYLOADS} and no such file")
         text = path.read_text("utf-8")
         default_name = path.stem
-    data = yaml.safe_load(text)
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as exc:  # one line: where it broke
+        mark = getattr(exc, "problem_mark", None)
+        where = f" (line {mark.line + 1}, column {mark.column + 1})" if mark is not None else ""
+        raise ValueError(f"payload {key!r}: not valid YAML{where}: {getattr(exc, 'problem', None) or exc}") from None
     if not isinstance(data, dict):
         raise ValueError(f"payload {key!r}: the YAML must be a mapping")
-    return payload_from_dict(data, default_name)
+    try:
+        return payload_from_dict(data, default_name)
+    except ValueError as exc:
+        raise ValueError(f"{key}: {exc}") from None
