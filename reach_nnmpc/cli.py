@@ -11,7 +11,11 @@ import importlib
 import sys
 from collections.abc import Sequence
 
-from reach_nnmpc.commands import CommandError
+
+class CommandError(Exception):
+    """A command that could not finish for a reason outside the user's input (a child process failed, a wait ran
+    out): printed as one line, exit 1."""
+
 
 # (module under reach_nnmpc.commands, command name): one line per sub-command.
 COMMANDS: tuple[tuple[str, str], ...] = (
@@ -60,4 +64,8 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    # `python -m reach_nnmpc.cli` runs this file as __main__, a second copy of the module: the commands raise
+    # reach_nnmpc.cli.CommandError, so that module's main() must be the one that catches it.
+    from reach_nnmpc.cli import main as package_main
+
+    sys.exit(package_main())

@@ -13,62 +13,48 @@ import signal
 import subprocess
 import sys
 import time
-from collections.abc import Iterator
 
 import pytest
 
 rclpy = pytest.importorskip("rclpy")
 
-from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from std_msgs.msg import Float64MultiArray  # noqa: E402
 
-from reach_nnmpc.driver.joints import joint_by_name  # noqa: E402
+from reach_nnmpc.arm import joint_by_name  # noqa: E402
 from reach_nnmpc.driver.protocol import PacketID  # noqa: E402
 from reach_nnmpc.sim.emulator import ArmEmulator  # noqa: E402
 from reach_nnmpc.sim.simple_plant import SimplePlant  # noqa: E402
 
+from ros_harness import RosHarness  # noqa: E402
+
 pytestmark = pytest.mark.ros
-DOMAIN = int(os.environ.get("ROS_DOMAIN_ID") or 150 + os.getpid() % 80)
-ENV = {**os.environ, "FASTDDS_BUILTIN_TRANSPORTS": "UDPv4", "ROS_DOMAIN_ID": str(DOMAIN)}
-CONTROLLED = ("axis_e", "axis_d", "axis_c", "axis_b")
 TRIES_PER_SIGNAL = 4
+CONTROLLED = ("axis_e", "axis_d", "axis_c", "axis_b")
 
 
 class Commander:
-    """Publishes a small effort command every 50 ms while spun."""
+    """Publishes a small effort command every 50 ms while spun (on the shared harness)."""
 
-    def __init__(self) -> None:
-        self.context = rclpy.Context()
-        rclpy.init(context=self.context, domain_id=DOMAIN)
-        self.node = rclpy.create_node("stop_commander", context=self.context)
-        self.pub = self.node.create_publisher(Float64MultiArray, "effort_controller/commands", 10)
-        self.node.create_timer(0.05, lambda: self.pub.publish(Float64MultiArray(data=[0.2, 0.2, 0.2, 0.05])))
-        self.executor = SingleThreadedExecutor(context=self.context)
-        self.executor.add_node(self.node)
+    def __init__(self, ros: RosHarness) -> None:
+        self.ros = ros
+        node = ros.node("stop_commander")
+        pub = node.create_publisher(Float64MultiArray, "effort_controller/commands", 10)
+        node.create_timer(0.05, lambda: pub.publish(Float64MultiArray(data=[0.2, 0.2, 0.2, 0.05])))
 
     def spin_for(self, seconds: float) -> None:
-        end = time.monotonic() + seconds
-        while time.monotonic() < end:
-            self.executor.spin_once(timeout_sec=0.01)
-
-    def close(self) -> None:
-        self.executor.shutdown()
-        self.node.destroy_node()
-        rclpy.shutdown(context=self.context)
+        self.ros.spin_for(seconds)
 
 
 @pytest.fixture
-def commander() -> Iterator[Commander]:
-    c = Commander()
-    yield c
-    c.close()
+def commander(ros: RosHarness) -> Commander:
+    return Commander(ros)
 
 
 def _stop_once(emulator: ArmEmulator, port: str, commander: Commander, sig: int, rng: random.Random) -> None:
     proc = subprocess.Popen(
         [sys.executable, "-m", "reach_nnmpc.nodes.driver_node", "--ros-args", "-p", f"port:={port}",
          "-p", "command_timeout:=2.0"],
-        env=ENV, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        env=dict(os.environ), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
     )
     try:
         seen = len(emulator.received(PacketID.CURRENT))

@@ -7,13 +7,15 @@ import errno
 import os
 import subprocess
 import sys
-import time
 from pathlib import Path
+from typing import Any
 
 import pytest
 import serial
 
 from reach_nnmpc.driver.link import SerialLink, open_failure_reason
+
+from ros_harness import RosHarness
 
 
 @pytest.mark.parametrize(("make", "reason"), [
@@ -47,42 +49,27 @@ def test_permission_denied_is_named() -> None:
 
 
 def test_an_unknown_url_scheme_is_one_line_and_exit_2() -> None:
-    env = {**os.environ, "ROS_DOMAIN_ID": os.environ.get("ROS_DOMAIN_ID", "199")}
     result = subprocess.run([sys.executable, "-m", "reach_nnmpc.nodes.driver_node", "--ros-args", "-p",
-                             "port:=bogus://x"], capture_output=True, text=True, timeout=60, env=env)
+                             "port:=bogus://x"], capture_output=True, text=True, timeout=60)
     assert result.returncode == 2, result.stderr
     assert "Traceback" not in result.stderr
     lines = [line for line in result.stderr.splitlines() if line.strip()]
     assert len(lines) == 1 and "bogus" in lines[0] and "port" in lines[0], result.stderr
 
 
-def test_driver_node_shows_the_reason_in_diagnostics_while_it_retries(tmp_path: Path) -> None:
-    rclpy = pytest.importorskip("rclpy")
+def test_driver_node_shows_the_reason_in_diagnostics_while_it_retries(ros: RosHarness, tmp_path: Path) -> None:
     from diagnostic_msgs.msg import DiagnosticArray
-    from rclpy.executors import SingleThreadedExecutor
     from rclpy.parameter import Parameter
 
     from reach_nnmpc.nodes.driver_node import DriverNode
 
-    context = rclpy.Context()
-    rclpy.init(context=context)
-    try:
-        driver = DriverNode(context=context, parameter_overrides=[
-            Parameter("port", value=str(tmp_path / "ttyUSB9")), Parameter("diagnostics_period", value=0.2)])
-        probe = rclpy.create_node("port_probe", context=context)
-        statuses: list[object] = []
-        probe.create_subscription(DiagnosticArray, "/diagnostics", lambda m: statuses.extend(m.status), 10)
-        executor = SingleThreadedExecutor(context=context)
-        executor.add_node(driver)
-        executor.add_node(probe)
-        end = time.monotonic() + 10.0
-        while not statuses and time.monotonic() < end:
-            executor.spin_once(timeout_sec=0.02)
-        status = statuses[-1]
-        assert "serial link down" in status.message and "no such device" in status.message  # type: ignore[attr-defined]
-        values = {kv.key: kv.value for kv in status.values}  # type: ignore[attr-defined]
-        assert values["link_error"] == "no such device"
-        driver.destroy_node()
-        probe.destroy_node()
-    finally:
-        rclpy.shutdown(context=context)
+    ros.add(DriverNode(context=ros.context, parameter_overrides=[
+        Parameter("port", value=str(tmp_path / "ttyUSB9")), Parameter("diagnostics_period", value=0.2)]))
+    statuses: list[Any] = []
+    ros.node("port_probe").create_subscription(DiagnosticArray, "/diagnostics", lambda m: statuses.extend(m.status),
+                                               10)
+    assert ros.spin_until(lambda: bool(statuses), 10.0)
+    status = statuses[-1]
+    assert "serial link down" in status.message and "no such device" in status.message
+    values = {kv.key: kv.value for kv in status.values}
+    assert values["link_error"] == "no such device"

@@ -9,7 +9,6 @@ refuses the old states and sends nothing.
 from __future__ import annotations
 
 import time
-from collections.abc import Callable
 from typing import Any
 
 import pytest
@@ -17,7 +16,6 @@ import pytest
 rclpy = pytest.importorskip("rclpy")
 
 from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
-from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
 from sensor_msgs.msg import JointState  # noqa: E402
 from std_msgs.msg import Float64MultiArray  # noqa: E402
@@ -29,37 +27,23 @@ from reach_nnmpc.sim.emulator import ArmEmulator  # noqa: E402
 from reach_nnmpc.sim.faults import FaultConfig  # noqa: E402
 from reach_nnmpc.sim.simple_plant import SimplePlant  # noqa: E402
 
+from ros_harness import RosHarness  # noqa: E402
+
 pytestmark = pytest.mark.ros
 LATENCY_S = 0.3
 
 
-def _spin_until(executor: SingleThreadedExecutor, condition: Callable[[], bool], timeout: float) -> bool:
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        if condition():
-            return True
-        executor.spin_once(timeout_sec=0.01)
-    return condition()
-
-
-def test_late_replies_are_old_states_and_nothing_acts_on_them() -> None:
-    context = rclpy.Context()
-    rclpy.init(context=context)
+def test_late_replies_are_old_states_and_nothing_acts_on_them(ros: RosHarness) -> None:
     emulator = ArmEmulator(SimplePlant(), faults=FaultConfig(latency_s=LATENCY_S))
     port = emulator.start()
-    nodes: list[Any] = []
     try:
-        driver = DriverNode(context=context, parameter_overrides=[
+        driver = ros.add(DriverNode(context=ros.context, parameter_overrides=[
             Parameter("port", value=port), Parameter("command_timeout", value=0.25),
-            Parameter("diagnostics_period", value=0.3)])
-        controller = NNMPCNode(context=context, parameter_overrides=[
+            Parameter("diagnostics_period", value=0.3)]))
+        controller = ros.add(NNMPCNode(context=ros.context, parameter_overrides=[
             Parameter("controller", value="pid"), Parameter("state_timeout", value=0.25),
-            Parameter("diagnostics_period", value=0.3)])
-        probe = rclpy.create_node("stale_probe", context=context)
-        nodes = [driver, controller, probe]
-        executor = SingleThreadedExecutor(context=context)
-        for node in nodes:
-            executor.add_node(node)
+            Parameter("diagnostics_period", value=0.3)]))
+        probe = ros.node("stale_probe")
         states: list[tuple[float, float]] = []  # (received time.time(), stamp)
         statuses: list[Any] = []
         commands: list[Any] = []
@@ -77,7 +61,7 @@ def test_late_replies_are_old_states_and_nothing_acts_on_them() -> None:
 
         # (a link this slow makes the client drain and resynchronise over and over: states come rarer, each with
         # its true age)
-        assert _spin_until(executor, lambda: len(states) >= 5 and driver_error(), 20.0), (
+        assert ros.spin_until(lambda: len(states) >= 5 and driver_error(), 20.0), (
             len(states), [s.message for s in statuses])
         # every state answers a request the emulator held back 0.3 s: its stamp is at least that much before it
         # reached the probe (a causal bound, not a timing guess)
@@ -87,13 +71,11 @@ def test_late_replies_are_old_states_and_nothing_acts_on_them() -> None:
                     if kv.key == "state_age_s" and kv.value != "none published"]
         assert reported and min(reported) >= LATENCY_S
         # nothing acted on the old states: no command, no CURRENT on the wire, the controller says why
-        assert _spin_until(executor, lambda: any(
+        assert ros.spin_until(lambda: any(
             s.name == "nnmpc_node: controller" and "too old" in s.message for s in statuses), 5.0)
         assert commands == [] and controller._stale_skipped >= 5
         assert emulator.received(PacketID.CURRENT) == []
         assert driver.loop.state_stale
     finally:
-        for node in nodes:
-            node.destroy_node()
+        ros.close()
         emulator.stop()
-        rclpy.shutdown(context=context)

@@ -27,7 +27,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import IO, Any
 
-from reach_nnmpc.commands import CommandError
+from reach_nnmpc.cli import CommandError
 from reach_nnmpc.commands.demo_report import DemoReport, analyse_bag, plot_report
 from reach_nnmpc.mpc.cases import PAPER_CASES
 from reach_nnmpc.sim.payloads import load_payload
