@@ -233,3 +233,27 @@ def test_replay_check_exits_0_on_a_good_bag_and_1_on_a_tampered_copy(tmp_path: P
     unchanged = tmp_path / "unchanged"  # the copy itself is faithful: only the edit makes it fail
     _copy_bag(DATA / "unloaded", unchanged, lambda topic, index, data: data)
     assert _replay_cli(str(unchanged), "--check", "--json").returncode == 0
+
+
+def test_a_truncated_bag_says_so_and_fails_the_check_unless_allowed(tmp_path: Path,
+                                                                    capsys: pytest.CaptureFixture[str]) -> None:
+    """A bag cut at 100 kB (a copy interrupted, a disk that filled): the replay checks what is left, says how much
+    that is, and --check does not pass it as a whole bag."""
+    from reach_nnmpc.cli import main
+
+    source = Path(__file__).parent / "data" / "unloaded"
+    cut = tmp_path / "unloaded"
+    shutil.copytree(source, cut)
+    [mcap_file] = cut.glob("*.mcap")
+    mcap_file.write_bytes(mcap_file.read_bytes()[:100_000])
+    listed = BagReader(source).message_counts["/joint_states"]
+    assert main(["replay", str(cut), "--check"]) == 1
+    captured = capsys.readouterr()
+    kept = len(list(BagReader(cut).messages(["/joint_states"])))
+    assert 0 < kept < listed
+    assert f"truncated: {kept} states of {listed}" in captured.out
+    assert "truncated" in captured.err
+    assert main(["replay", str(cut), "--check", "--allow-truncated"]) == 0
+    capsys.readouterr()
+    assert main(["replay", str(source), "--check"]) == 0  # the whole bag: no such line
+    assert "truncated" not in capsys.readouterr().out

@@ -5,7 +5,8 @@ port in lockstep and compares every write, state, applied torque and counter wit
 replay (``--controller``) feeds the recorded states and reference to the NNMPC and compares its commands
 (``reach_nnmpc.replay.driver`` and ``reach_nnmpc.replay.controller`` say how, and with what tolerance).
 ``--check``: exit 1 when the driver replay shows any difference or the controller replay is not within its
-tolerance.
+tolerance, or when the bag was cut short (a truncated file: only part of it could be compared) unless
+``--allow-truncated``.
 """
 
 from __future__ import annotations
@@ -21,7 +22,9 @@ def register(subparsers: Any, name: str) -> None:
     parser = subparsers.add_parser(name, help="replay a recorded bag through the driver (and the NNMPC); report "
                                    "every difference from the recording")
     parser.add_argument("bag", type=Path, help="bag directory (metadata.yaml + .mcap) or a .mcap file")
-    parser.add_argument("--check", action="store_true", help="exit 1 on any difference (CI)")
+    parser.add_argument("--check", action="store_true", help="exit 1 on any difference or a truncated bag (CI)")
+    parser.add_argument("--allow-truncated", action="store_true", help="with --check: a bag cut short passes if "
+                        "what it holds replays without difference")
     parser.add_argument("--controller", action="store_true", help="also replay the NNMPC on the recorded states")
     parser.add_argument("--model", type=Path, help="model file of the controller replay (default: run.json's, "
                         "else the packaged default model)")
@@ -52,7 +55,13 @@ def run(args: argparse.Namespace) -> int:
         print(driver.format(args.limit))
         if controller is not None:
             print(controller.format(args.limit))
+    if driver.truncated:
+        print(f"reach-nnmpc replay: {args.bag}: {driver.truncated}", file=sys.stderr)
     if not ok and args.check:
         print(f"reach-nnmpc replay: {args.bag} differs from its recording", file=sys.stderr)
+        return 1
+    if driver.truncated and args.check and not args.allow_truncated:
+        print(f"reach-nnmpc replay: {args.bag} is truncated ({driver.truncated}); --allow-truncated to accept",
+              file=sys.stderr)
         return 1
     return 0

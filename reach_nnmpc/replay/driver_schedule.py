@@ -73,9 +73,22 @@ def read_recording(bag: Path, report: DriverReplayReport) -> DriverRecording:
     if not tx:
         raise ValueError(f"{bag}: the serial capture holds no writes")
     diagnostics = [(m.t, v) for m in msgs[DIAGNOSTICS_TOPIC] if (v := _driver_values(m.value)) is not None]
+    if reader.recovered:  # a file without its summary: read by scanning, its torn tail dropped
+        report.truncated_states = len(msgs[JOINT_STATES_TOPIC])
+        report.expected_states = _listed_count(reader, JOINT_STATES_TOPIC)
+        report.notes.extend(reader.warnings)
     return DriverRecording(rx, tx, [array_bytes(m.value) for m in tx], msgs[JOINT_STATES_TOPIC],
                            msgs[APPLIED_EFFORT_TOPIC], msgs[EFFORT_COMMANDS_TOPIC], diagnostics,
                            min(m.t for m in (*rx[:1], *tx[:1])))
+
+
+def _listed_count(reader: BagReader, topic: str) -> int | None:
+    """How many messages of ``topic`` the bag's metadata.yaml lists (None: no metadata.yaml, or not listed)."""
+    for entry in (reader.metadata or {}).get("topics_with_message_count", []):
+        meta = entry.get("topic_metadata", {})
+        if meta.get("name") == topic:
+            return int(entry.get("message_count", 0))
+    return None
 
 
 def _driver_values(diag: Any) -> dict[str, str] | None:

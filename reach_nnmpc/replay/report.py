@@ -59,19 +59,31 @@ class DriverReplayReport:
     replayed_decoder_totals: dict[str, int] = field(default_factory=dict)  # the replay over the same cycles
     notes: list[str] = field(default_factory=list)
     differences: list[Difference] = field(default_factory=list)
+    truncated_states: int | None = None  # set when a file of the bag was cut short: the states it still holds
+    expected_states: int | None = None  # ... and how many metadata.yaml lists (None: unknown)
 
     @property
     def ok(self) -> bool:
         return not self.differences
 
+    @property
+    def truncated(self) -> str | None:
+        """``truncated: N states of M`` when the bag was cut short (what was compared is only a part)."""
+        if self.truncated_states is None:
+            return None
+        of = "an unknown number (no metadata.yaml)" if self.expected_states is None else str(self.expected_states)
+        return f"truncated: {self.truncated_states} states of {of}"
+
     def as_dict(self) -> dict[str, Any]:
         out = asdict(self)
         out["ok"] = self.ok
+        out["truncated"] = self.truncated
         return out
 
     def format(self, limit: int = 20) -> str:
+        verdict = "OK" if self.ok else f"{len(self.differences)} difference(s)"
         lines = [
-            f"driver replay of {self.bag}: {'OK' if self.ok else f'{len(self.differences)} difference(s)'}",
+            f"driver replay of {self.bag}: {verdict}" + (f" ({self.truncated})" if self.truncated else ""),
             f"  writes {self.writes_made} made / {self.writes_recorded} recorded (polls {self.polls}, commands "
             f"{self.commands} from {self.command_sources}); port mismatches {self.port_mismatches}",
             f"  states {self.states_compared} compared of {self.states_recorded} recorded, {self.values_compared} "
