@@ -14,6 +14,7 @@
     reply_timeout: 0.035         # s to wait for the 15 replies of one cycle
     capture_serial: false        # publish raw bytes on ~/serial/rx, ~/serial/tx (for replay)
     diagnostics_period: 1.0      # s between /diagnostics
+    autostart: true              # configure and activate at start (false: wait for a lifecycle manager)
     # Per-joint torque<->current constants in `joints` order; empty = datasheet defaults (arm.py):
     # mA = torque / (kt * gear_ratio * efficiency) * 1000, clamped to +-current_limit_ma.
     kt: []

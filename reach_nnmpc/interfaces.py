@@ -39,6 +39,8 @@ APPLIED_EFFORT = "~/applied_effort"
 SERIAL_RX = "~/serial/rx"
 SERIAL_TX = "~/serial/tx"
 """driver_node, with ``capture_serial``: the raw bytes of every read() / write(), ``std_msgs/UInt8MultiArray``."""
+GRIPPER = "~/gripper"
+"""driver_node: jaw opening [m] (``std_msgs/Float64``), 0–0.015, in position mode within the jaws' current limit."""
 REFERENCE = "~/reference"
 STATUS = "~/status"
 PREDICTED = "~/predicted"
@@ -95,6 +97,7 @@ DRIVER_PARAMETERS: Mapping[str, Any] = MappingProxyType({
     "reply_timeout": 0.035,  # s to wait for the replies of one cycle
     "capture_serial": False,  # publish the raw bytes on ~/serial/rx, ~/serial/tx (for replay)
     "diagnostics_period": 1.0,  # s
+    "autostart": True,  # configure and activate at start (a lifecycle manager is then not needed)
     # per-joint torque <-> current constants in `joints` order; empty = the datasheet values of reach_nnmpc.arm
     "kt": EmptyList(float),
     "gear_ratio": EmptyList(float),

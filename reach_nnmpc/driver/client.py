@@ -542,6 +542,15 @@ class ArmClient:
             self._write_frames(encode_float_packet(joint.device_id, PacketID.POSITION, native))
             self._commanded_mode[joint.device_id] = Mode.POSITION
 
+    def set_current_limits(self, device: int | str, max_ma: float, min_ma: float) -> None:
+        """CURRENT_LIMITS [max, min] mA (D1's order, docs/protocol.md §2.1); the arm keeps them within its factory
+        limits. Bounds what the joint's own position and velocity loops may draw."""
+        joint = self._joint(device)
+        if not (math.isfinite(max_ma) and math.isfinite(min_ma) and min_ma <= max_ma):
+            raise ValueError(f"{joint.name}: current limits [{max_ma}, {min_ma}] mA are not [max, min]")
+        with self._tx_lock:
+            self._write_frames(encode_float_packet(joint.device_id, PacketID.CURRENT_LIMITS, max_ma, min_ma))
+
     def hold_position(self, names: Sequence[str] | None = None) -> None:
         """The safe action: VELOCITY 0 to every (or each named) joint, so the arm's velocity loop holds it.
 

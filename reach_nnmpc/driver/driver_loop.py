@@ -63,6 +63,7 @@ class DriverCounters:
     stale_commands_dropped: int = 0  # pending for longer than command_timeout when the cycle came
     watchdog_trips: int = 0  # safe actions for a missing command stream
     stale_state_trips: int = 0  # safe actions for a joint that stopped answering
+    gripper_commands: int = 0  # jaw position setpoints sent
     rejected: dict[str, int] = field(default_factory=dict)
 
     def reject(self, reason: str) -> None:
@@ -108,6 +109,7 @@ class DriverLoop:
         self._last_command_time: float | None = None
         self._pending: tuple[list[float], float] | None = None
         self._safe = True  # nothing commanded yet: the arm is in whatever mode it was left in
+        self.accepting = True  # False while driver_node is not active: every command is refused ("inactive")
 
     @property
     def state_stale(self) -> bool:
@@ -119,6 +121,11 @@ class DriverLoop:
         """True when no effort command is in force (never commanded, or after the safe action)."""
         return self._safe
 
+    def refuse_commands(self) -> None:
+        """From now on every command is refused (and one waiting for the next cycle is dropped)."""
+        self.accepting = False
+        self._pending = None
+
     def submit_command(self, torques: Sequence[float], now: float) -> None:
         """Validate an effort command [N·m] and keep it for the next cycle (a newer one replaces it)."""
         self._pending = (self._validate(torques), now)
@@ -128,6 +135,9 @@ class DriverLoop:
         return self._send(self._validate(torques), now)
 
     def _validate(self, torques: Sequence[float]) -> list[float]:
+        if not self.accepting:
+            self.counters.reject("inactive")
+            raise CommandRejectedError("inactive", "the driver is not active: commands are refused")
         if self._state_stale:
             self.counters.reject("stale_state")
             raise CommandRejectedError("stale_state", "a controlled joint is not answering: commands are refused")
@@ -214,6 +224,26 @@ class DriverLoop:
         became_stale = stale and not self._state_stale
         self._state_stale = stale
         return became_stale
+
+    def command_gripper(self, opening_m: float, jaws: JointSpec) -> float:
+        """Open the jaws to ``opening_m`` [m] in position mode (the jaws' own loop, within the current limit set by
+        :meth:`limit_gripper_current`); returns the setpoint sent. Outside the jaws' range, NaN or while not
+        accepting: CommandRejectedError, nothing sent."""
+        if not self.accepting:
+            self.counters.reject("inactive")
+            raise CommandRejectedError("inactive", "the driver is not active: commands are refused")
+        low, high = jaws.position_min / 1000.0, jaws.position_max / 1000.0  # the jaws' limits are in mm
+        if not (math.isfinite(opening_m) and low <= opening_m <= high):
+            self.counters.reject("gripper_out_of_range")
+            raise CommandRejectedError("gripper_out_of_range",
+                                       f"jaw opening {opening_m!r} m outside [{low:g}, {high:g}] m")
+        self.client.set_position(jaws.name, opening_m)
+        self.counters.gripper_commands += 1
+        return opening_m
+
+    def limit_gripper_current(self, jaws: JointSpec) -> None:
+        """The jaws' current limits to ±their configured limit, so a grip squeezes no harder than that."""
+        self.client.set_current_limits(jaws.name, jaws.current_limit_ma, -jaws.current_limit_ma)
 
     def take_safe_action(self) -> None:
         if self.safe_action is SafeAction.HOLD:

@@ -12,6 +12,7 @@ Parameters (defaults: reach_nnmpc.interfaces.DRIVER_PARAMETERS = config/driver.y
   reply_timeout         s to wait for the replies of one cycle
   capture_serial        publish the raw bytes (for replay)
   diagnostics_period    s between /diagnostics
+  autostart             configure and activate at start (see Lifecycle)
   kt, gear_ratio, efficiency, current_limit_ma   per-joint lists in `joints` order (empty = datasheet values)
 
 Topics (names: reach_nnmpc.interfaces)
@@ -20,6 +21,18 @@ Topics (names: reach_nnmpc.interfaces)
   pub  /diagnostics                  diagnostic_msgs/DiagnosticArray (every diagnostics_period)
   pub  ~/serial/rx, ~/serial/tx      std_msgs/UInt8MultiArray (capture_serial)
   sub  effort_controller/commands    std_msgs/Float64MultiArray (N·m, reliable)
+  sub  ~/gripper                     std_msgs/Float64: jaw opening [m], 0–0.015 → axis_a in position mode, its
+                                     current limited to current_limit_ma of axis_a (with publish_jaws)
+
+Lifecycle (a managed node: ~/change_state, ~/get_state)
+  configure   opens the port (a reason logged and in /diagnostics when it cannot) and reads the arm's info
+              (serial numbers, firmware: /diagnostics); states are polled and published from here on
+  activate    commands the modes: the controlled joints hold (VELOCITY 0) until the first effort command, the
+              jaws get their current limit; effort and gripper commands are accepted
+  deactivate  the safe action; commands refused
+  cleanup     closes the port; shutdown: the safe action if due, then the port closed
+  autostart   true (default): configure and activate at start, and retry configure every second while the port
+              cannot be opened, so `ros2 run` drives as before; false: wait for a lifecycle manager
 
 Everything that computes lives in reach_nnmpc.driver (no ROS); this file only wires it to topics.
 """
@@ -33,10 +46,11 @@ import time
 from collections.abc import Sequence
 from typing import Any
 
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from rclpy.node import Node
+import serial
+from diagnostic_msgs.msg import DiagnosticArray
+from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64MultiArray, UInt8MultiArray
+from std_msgs.msg import Float64, Float64MultiArray, UInt8MultiArray
 
 from reach_nnmpc.arm import JointSpec, joint_by_name, with_overrides
 from reach_nnmpc.driver.client import ArmClient, ArmState
@@ -47,12 +61,13 @@ from reach_nnmpc.interfaces import (
     DIAGNOSTICS,
     DRIVER_NODE,
     DRIVER_PARAMETERS,
-    DRIVER_STATUS_NAME,
     EFFORT_COMMANDS,
+    GRIPPER,
     JOINT_STATES,
     SERIAL_RX,
     SERIAL_TX,
 )
+from reach_nnmpc.nodes.driver_status import driver_status
 from reach_nnmpc.nodes.params import ParameterError, declare_and_get
 from reach_nnmpc.nodes.runner import run_node
 
@@ -83,7 +98,7 @@ def controlled_joint_specs(names: Sequence[str], overrides: dict[str, Sequence[f
     return specs
 
 
-class DriverNode(Node):
+class DriverNode(LifecycleNode):
     def __init__(self, **node_options: Any) -> None:
         super().__init__(DRIVER_NODE, **node_options)
         p = declare_and_get(self, DRIVER_PARAMETERS)
@@ -92,10 +107,13 @@ class DriverNode(Node):
         if not 0 < p["max_state_age"] <= p["command_timeout"]:
             raise ParameterError(f"max_state_age must be in (0, command_timeout = {p['command_timeout']}], got "
                                  f"{p['max_state_age']}")
+        if not p["diagnostics_period"] > 0:
+            raise ParameterError(f"diagnostics_period must be positive, got {p['diagnostics_period']}")
         self.controlled = controlled_joint_specs(p["joints"], {k: p[k] for k in JOINT_CONSTANTS})
         reported: list[JointSpec] = list(self.controlled)
-        if p["publish_jaws"]:
-            reported.append(joint_by_name("axis_a"))
+        self.jaws: JointSpec | None = joint_by_name("axis_a") if p["publish_jaws"] else None
+        if self.jaws is not None:
+            reported.append(self.jaws)
         try:
             safe_action = SafeAction.parse(p["safe_action"])
         except ValueError as exc:
@@ -103,6 +121,10 @@ class DriverNode(Node):
         if p["command_sync"] not in ("cycle", "immediate"):
             raise ParameterError(f"command_sync must be 'cycle' or 'immediate', got {p['command_sync']!r}")
         self.command_sync = p["command_sync"]
+        try:  # a URL scheme pyserial does not know is the parameter's fault: retrying would never help
+            serial.serial_for_url(p["port"], do_not_open=True)
+        except ValueError as exc:
+            raise ParameterError(f"port {p['port']!r}: {exc}") from None
 
         self.state_pub = self.create_publisher(JointState, JOINT_STATES, 10)
         self.applied_pub = self.create_publisher(Float64MultiArray, APPLIED_EFFORT, 10)
@@ -111,9 +133,6 @@ class DriverNode(Node):
         if p["capture_serial"]:
             self.rx_pub = self.create_publisher(UInt8MultiArray, SERIAL_RX, 100)
             self.tx_pub = self.create_publisher(UInt8MultiArray, SERIAL_TX, 100)
-
-        if not p["diagnostics_period"] > 0:
-            raise ParameterError(f"diagnostics_period must be positive, got {p['diagnostics_period']}")
         try:
             self.link = SerialLink(p["port"], baud=p["baud"], on_rx=self._capture_rx, on_tx=self._capture_tx)
             # replies to requests older than this are given up (a dead joint): twice the oldest usable state
@@ -129,27 +148,113 @@ class DriverNode(Node):
             )
         except ValueError as exc:  # baud, timeouts, repeated joints: the parameters' fault, said as such
             raise ParameterError(str(exc)) from None
+        self.loop.refuse_commands()  # until activated
         self.port = p["port"]
         self.rate_hz = p["rate_hz"]
         self.max_state_age = p["max_state_age"]
-        self._ages: list[float] = []  # ages of the states published since the last diagnostics
+        self.lifecycle = "unconfigured"
+        self.device_info: dict[str, str] = {}  # what configure read from the arm, for /diagnostics
+        self.ages: list[float] = []  # ages of the states published since the last diagnostics
+        self.rate_window: list[float] = []
+        self.partial_at_last_diagnostics = 0
         self._reported_open_error: str | None = None
-        self._last_state: ArmState | None = None
-        self._partial_at_last_diagnostics = 0
-        self._rate_window: list[float] = []
-        try:
-            self.link.open_or_retry()
-        except ValueError as exc:  # a URL scheme pyserial does not know: the parameter is wrong, retrying is useless
-            raise ParameterError(f"port {p['port']!r}: {exc}") from None
-        self._report_open_error()
+        self._cycle_timer: Any = None
 
         self.create_subscription(Float64MultiArray, EFFORT_COMMANDS, self._on_command, 10)
-        self.create_timer(1.0 / p["rate_hz"], self._on_cycle)
+        if self.jaws is not None:
+            self.create_subscription(Float64, GRIPPER, self._on_gripper, 10)
         self.create_timer(p["diagnostics_period"], self._publish_diagnostics)
         self.get_logger().info(
-            f"driving {[j.name for j in self.controlled]} on {p['port']} at {p['rate_hz']} Hz, "
+            f"driver for {[j.name for j in self.controlled]} on {p['port']} at {p['rate_hz']} Hz, "
             f"safe action '{safe_action.value}' after {p['command_timeout']} s without commands"
         )
+        self._autostart_timer: Any = None
+        if p["autostart"]:
+            self._autostart_step()
+            if self.lifecycle != "active":  # the port is not there yet: keep trying, as the link does later
+                self._autostart_timer = self.create_timer(self.link.reconnect_interval, self._autostart_step)
+
+    # --- lifecycle ---------------------------------------------------------------------------------------------
+
+    def _autostart_step(self) -> None:
+        if self.lifecycle == "unconfigured":
+            self.trigger_configure()
+        if self.lifecycle == "inactive":
+            self.trigger_activate()
+        if self.lifecycle != "unconfigured" and self._autostart_timer is not None:
+            self._autostart_timer.cancel()
+            self.destroy_timer(self._autostart_timer)
+            self._autostart_timer = None
+
+    def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
+        if not self.link.open_or_retry():
+            self._report_open_error()
+            return TransitionCallbackReturn.FAILURE
+        self._report_open_error()
+        try:
+            info = self.client.info(timeout=0.5)
+        except OSError as exc:
+            self.get_logger().error(f"configure: the arm's info could not be read: {exc}")
+            self.link.close()
+            return TransitionCallbackReturn.FAILURE
+        answered = [d for d in info.devices if d.serial_number is not None or d.software_version is not None]
+        self.device_info = {}
+        for device in info.devices:
+            version = "no reply" if device.software_version is None else ".".join(map(str, device.software_version))
+            self.device_info[f"{device.name}_serial_number"] = str(device.serial_number or "no reply")
+            self.device_info[f"{device.name}_firmware"] = version
+        self.get_logger().info(f"configured on {self.port}: {len(answered)} of {len(info.devices)} devices "
+                               f"answered the info request")
+        self._cycle_timer = self.create_timer(1.0 / self.rate_hz, self._on_cycle)
+        self.lifecycle = "inactive"
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        try:  # the modes: hold (VELOCITY 0) until the first effort command switches a joint to current
+            self.client.hold_position(self.loop.names)
+            if self.jaws is not None:
+                self.loop.limit_gripper_current(self.jaws)
+        except OSError as exc:
+            self.get_logger().error(f"activate: the modes could not be commanded: {exc}")
+            return TransitionCallbackReturn.FAILURE
+        self.loop.accepting = True
+        self.lifecycle = "active"
+        self.get_logger().info("active: effort and gripper commands accepted")
+        return super().on_activate(state)
+
+    def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self.loop.refuse_commands()
+        self._safe_action("deactivated")
+        self.lifecycle = "inactive"
+        return super().on_deactivate(state)
+
+    def on_cleanup(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self._stop_cycling()
+        self.link.close()
+        self.lifecycle = "unconfigured"
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_shutdown(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self.loop.refuse_commands()
+        if not self.loop.in_safe_state:
+            self._safe_action("shutting down")
+        self._stop_cycling()
+        self.link.close()
+        self.lifecycle = "finalized"
+        return TransitionCallbackReturn.SUCCESS
+
+    def _stop_cycling(self) -> None:
+        if self._cycle_timer is not None:
+            self._cycle_timer.cancel()
+            self.destroy_timer(self._cycle_timer)
+            self._cycle_timer = None
+
+    def _safe_action(self, why: str) -> None:
+        try:
+            self.loop.take_safe_action()
+            self.get_logger().info(f"{why}: safe action '{self.loop.safe_action.value}' sent")
+        except OSError as exc:
+            self.get_logger().error(f"{why}: safe action not sent: {exc}")
 
     # --- topics ------------------------------------------------------------------------------------------------
 
@@ -178,11 +283,10 @@ class DriverNode(Node):
         if result.state is not None:
             if not all(math.isfinite(v) for v in result.state.position):
                 return  # a joint that never answered: publish nothing rather than NaN (diagnostics say which)
-            self._last_state = result.state
-            self._rate_window.append(time.monotonic())
+            self.rate_window.append(time.monotonic())
             # Stamped with the request the oldest controlled value answers: a late reply is an old state
             stamp = result.state.stamp_of(self.loop.names)
-            self._ages.append(time.time() - stamp)
+            self.ages.append(time.time() - stamp)
             self.state_pub.publish(self._joint_state_msg(result.state, stamp))
 
     def _on_command(self, msg: Float64MultiArray) -> None:
@@ -198,6 +302,15 @@ class DriverNode(Node):
             self.get_logger().error(f"effort command not sent: {exc}", throttle_duration_sec=1.0)
             return
         self._publish_applied(applied)
+
+    def _on_gripper(self, msg: Float64) -> None:
+        assert self.jaws is not None
+        try:
+            self.loop.command_gripper(float(msg.data), self.jaws)
+        except CommandRejectedError as exc:
+            self.get_logger().warning(f"gripper command rejected ({exc.reason}): {exc}", throttle_duration_sec=1.0)
+        except OSError as exc:
+            self.get_logger().error(f"gripper command not sent: {exc}", throttle_duration_sec=1.0)
 
     def _publish_applied(self, applied: list[float]) -> None:
         if self.loop.counters.commands_applied == 1:
@@ -224,83 +337,14 @@ class DriverNode(Node):
             self.tx_pub.publish(UInt8MultiArray(data=list(data)))
 
     def _publish_diagnostics(self) -> None:
-        now = time.monotonic()
-        self._rate_window = [t for t in self._rate_window if now - t <= 5.0]
-        rate = len(self._rate_window) / 5.0
-        counters = self.loop.counters
-        partial = counters.partial_cycles - self._partial_at_last_diagnostics
-        self._partial_at_last_diagnostics = counters.partial_cycles
-        joints: dict[str, str] = {}
-        faults = []
-        for name in self.client.names:
-            flags = self.client.status_flags(name)
-            temperature, voltage = self.client.health(name)
-            joints[f"{name}_status"] = "none reported" if not flags else ",".join(flags)
-            joints[f"{name}_temperature_c"] = "unknown" if temperature is None else f"{temperature:.1f}"
-            joints[f"{name}_voltage_v"] = "unknown" if voltage is None else f"{voltage:.2f}"
-            if flags:
-                faults.append(f"{name}: {','.join(flags)}")
-        ages, self._ages = self._ages, []
-        age = max(ages) if ages else math.nan
-        level, message = DiagnosticStatus.OK, "ok"
-        if not self.link.connected:
-            reason = self.link.open_error
-            level, message = DiagnosticStatus.ERROR, f"serial link down ({self.port})" + (f": {reason}" if reason
-                                                                                            else "")
-        elif age > self.loop.command_timeout:
-            level, message = DiagnosticStatus.ERROR, (
-                f"states {age:.3f} s old (beyond command_timeout {self.loop.command_timeout} s): commands refused")
-        elif self.loop.state_stale:
-            level, message = DiagnosticStatus.ERROR, "a controlled joint is not answering: commands refused"
-        elif faults:
-            level, message = DiagnosticStatus.ERROR, "hardware fault: " + "; ".join(faults)
-        elif age > self.max_state_age:
-            level, message = DiagnosticStatus.WARN, f"states {age:.3f} s old (max_state_age {self.max_state_age} s)"
-        elif rate < 0.8 * self.rate_hz:
-            level, message = DiagnosticStatus.WARN, f"state rate {rate:.1f} Hz below {self.rate_hz} Hz"
-        elif partial:
-            level, message = DiagnosticStatus.WARN, f"{partial} cycles with missing replies"
-        values = {
-            "port": self.port,
-            "command_timeout": str(self.loop.command_timeout),
-            "command_sync": self.command_sync,
-            "safe_action": self.loop.safe_action.value,
-            "reply_timeout": str(self.loop.reply_timeout),
-            **{f"{j.name}_torque_per_amp": f"{j.torque_per_amp:.6g}" for j in self.controlled},
-            **{f"{j.name}_current_limit_ma": f"{j.current_limit_ma:.6g}" for j in self.controlled},
-            "link_up": str(self.link.connected),
-            "link_error": self.link.open_error or "",
-            "state_rate_hz": f"{rate:.2f}",
-            "state_age_s": "none published" if not ages else f"{age:.4f}",  # the oldest since the last report
-            "state_age_median_s": "none published" if not ages else f"{sorted(ages)[len(ages) // 2]:.4f}",
-            "max_state_age": str(self.max_state_age),
-            "cycles": str(counters.cycles),
-            "states_published": str(counters.states_published),
-            "missed_cycles": str(counters.missed_cycles),
-            "partial_cycles": str(counters.partial_cycles),
-            "commands_applied": str(counters.commands_applied),
-            "commands_clamped": str(counters.commands_clamped),
-            "stale_commands_dropped": str(counters.stale_commands_dropped),
-            "watchdog_trips": str(counters.watchdog_trips),
-            "stale_state_trips": str(counters.stale_state_trips),
-            **{f"rejected_{k}": str(v) for k, v in counters.rejected.items()},
-            **{k: str(v) for k, v in self.client.stats.items()},
-            **joints,
-        }
-        status = DiagnosticStatus(
-            level=level,
-            name=DRIVER_STATUS_NAME,
-            message=message,
-            hardware_id=self.port,
-            values=[KeyValue(key=k, value=v) for k, v in values.items()],
-        )
-        array = DiagnosticArray(status=[status])
+        array = DiagnosticArray(status=[driver_status(self, self.lifecycle)])
         array.header.stamp = self.get_clock().now().to_msg()
         self.diag_pub.publish(array)
 
     def destroy_node(self) -> None:
         # Stopping the driver must not leave the arm in current mode at the last setpoint: the arm has no command
-        # timeout of its own (bpl-protocol.md), so a shut-down driver leaves it holding instead.
+        # timeout of its own (docs/protocol.md), so a shut-down driver leaves it holding instead.
+        self.loop.refuse_commands()
         if not self.loop.in_safe_state:
             with contextlib.suppress(OSError):
                 self.loop.take_safe_action()
