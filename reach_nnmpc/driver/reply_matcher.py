@@ -1,22 +1,25 @@
 """Which request a reply answers, when the protocol carries no sequence number.
 
-A REQUEST for packet ids (a, b, c) makes the device answer a, b, c, one packet each, in that order, and a device
-answers its requests in the order it got them (docs/protocol.md §3.1). The driver knows when it sent each request, so
-it keeps, per device, the requests not fully answered yet, oldest first, and gives each reply to the oldest request
-still waiting for that packet id. A reply is then stamped with the time of its request, not with the time it was
-read: replies held up 0.3 s on the link come out 0.3 s old instead of passing for fresh.
+A REQUEST for packet ids (a, b, c) makes the device answer each of them with a packet of its own, and the driver
+assumes that a device (and the bus) answers requests in the order they were written (docs/protocol.md §3.1: not
+stated by the vendor documents; true of the emulator). The driver knows when it sent each request, so it keeps, per
+device, the requests not fully answered yet, oldest first, and gives each reply to the oldest request still waiting
+for that packet id. A reply is then stamped with the time of its request, not with the time it was read: replies
+held up 0.3 s on the link come out 0.3 s old instead of passing for fresh.
 
 Losses keep the matching aligned instead of shifting it:
 
 - a single reply lost (CRC error, garbage, a dropped frame): when the device answers packet id p of request k,
-  every reply it owed before that (the ids before p in request k, whatever is left of older requests) is lost;
+  whatever it still owed for requests before k is lost (the order of the ids within one request does not matter);
 - a whole request lost (the device never saw it): when any device answers request k, whatever any device still
   owes for requests before k is lost. All devices get each request in the same write, so a device still owing
   request k-1 after another answered request k lost it;
 - requests older than ``horizon_s`` are given up (a device that died). A reply that matches nothing is not used.
 
-Where the assumptions could fail (a device answering out of order, replies reordered by more than a cycle), the
-matching errs towards older stamps, never newer ones, except in the case of a lost request above.
+If the ordering assumption fails, a reply is taken for an older request than it answers (an older stamp: safe),
+except that a device whose replies trail another device's by more than a request is stamped up to one request
+newer than it is (the lost-request rule above). The client's resynchronisation (client.py, ``_Sync``) bounds the
+rest.
 """
 
 from __future__ import annotations
@@ -84,9 +87,7 @@ class ReplyMatcher:
         for _ in range(index):  # the device has moved past these: what they still owed is lost
             self.lost += len(device.owed.popleft().packet_ids)
         owed = device.owed[0]
-        position = owed.packet_ids.index(packet_id)
-        self.lost += position
-        del owed.packet_ids[: position + 1]
+        owed.packet_ids.remove(packet_id)  # the others of this request may still come, in any order
         if not owed.packet_ids:
             device.owed.popleft()
         self._forget_before(owed.request.seq, device_id)

@@ -42,8 +42,13 @@ class BagPathError(BagMetadataError):
     """``metadata.yaml`` lists a file outside the bag folder (never opened, never rewritten)."""
 
 
+# libyaml's emitter when PyYAML was built with it: the same text, ~10x faster (metadata.yaml is rewritten as a bag
+# grows, from the logger's only thread)
+_DUMPER: Any = getattr(yaml, "CSafeDumper", yaml.SafeDumper)
+
+
 def dump_yaml(data: Any) -> str:
-    return yaml.safe_dump(data, default_flow_style=False, sort_keys=False)
+    return yaml.dump(data, Dumper=_DUMPER, default_flow_style=False, sort_keys=False, allow_unicode=False)
 
 
 def qos_profiles_yaml(profiles: Iterable[Mapping[str, Any]]) -> str:

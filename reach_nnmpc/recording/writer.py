@@ -24,10 +24,12 @@ path; the writer never drops messages silently.
 
 from __future__ import annotations
 
+import contextlib
 import errno
 import fcntl
 import io
 import os
+import threading
 import time
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
@@ -60,6 +62,7 @@ __all__ = [
 DEFAULT_CHUNK_SIZE = 256 * 1024  # modest: a chunk is the unit of compression and of loss on a hard kill
 DEFAULT_MAX_CHUNK_AGE_S = 0.5  # what a hard kill may lose at most (plus the time the kill takes to land)
 DEFAULT_FSYNC_PERIOD_S = 1.0  # how often flushed chunks are forced to the device (a power cut, not just a kill)
+DEFAULT_METADATA_PERIOD_S = 2.0  # how often metadata.yaml is rewritten as the bag grows (recovery rebuilds it)
 SERIALIZATION_FORMAT = "cdr"
 _LIBRARY = "reach_nnmpc"
 _COMPRESSION = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4, "none": CompressionType.NONE,
@@ -107,6 +110,26 @@ class _OpenFile:
     pending: int = 0  # bytes added since the last chunk reached the stream
     chunk_started: float | None = None  # monotonic time of the oldest message not yet written out
     synced_at: float = field(default_factory=time.monotonic)
+    syncing: threading.Thread | None = None  # the fsync in flight (a slow disk must not stall the writer)
+
+    def sync_in_background(self) -> None:
+        if self.syncing is not None and self.syncing.is_alive():
+            return
+        fd = self.stream.fileno()
+        self.syncing = threading.Thread(target=_fsync_quietly, args=(fd,), name="bag-fsync", daemon=True)
+        self.syncing.start()
+
+    def wait_for_sync(self) -> None:
+        if self.syncing is not None:
+            self.syncing.join()
+            self.syncing = None
+
+
+def _fsync_quietly(fd: int) -> None:
+    # The data is already with the OS (a kill cannot lose it); this only shortens what a power cut could. An error
+    # here shows again, and is raised, at the next write or at close.
+    with contextlib.suppress(OSError):
+        os.fsync(fd)
 
 
 def _error(exc: OSError, action: str, path: Path) -> BagWriteError:
@@ -167,6 +190,7 @@ class BagWriter:
         self._closed = False
         self.failed: BagWriteError | None = None
         self.flushed_messages = 0  # messages known to have reached the file (a hard kill keeps them)
+        self._metadata_written_at = -float("inf")
         self.resumed_from: int = 0  # messages already in the bag when this writer resumed it
         try:
             if self.path.exists() and (not self.path.is_dir() or any(self.path.iterdir())):
@@ -268,12 +292,14 @@ class BagWriter:
             current.pending = 0
             current.chunk_started = None
             if now - current.synced_at >= self.fsync_period_s:
-                os.fsync(current.stream.fileno())
+                current.sync_in_background()
                 current.synced_at = now
 
         self._guard(flush, "write")
         self.flushed_messages = self.message_count
-        self._write_metadata_yaml()
+        if now - self._metadata_written_at >= DEFAULT_METADATA_PERIOD_S:
+            self._write_metadata_yaml()
+            self._metadata_written_at = now
 
     def close(self) -> None:
         """Finish the current file (chunk, indexes, summary, statistics, ``rosbag2`` record) and write
@@ -481,6 +507,7 @@ class BagWriter:
         if current is None:
             return
         path = current.stats.path
+        current.wait_for_sync()
         try:
             current.mcap.add_metadata(
                 "rosbag2", {"serialized_metadata": dump_yaml(self.metadata()).strip()}
