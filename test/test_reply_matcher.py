@@ -71,8 +71,9 @@ def test_the_quiet_time_that_proves_nothing_more_comes_follows_the_request_spaci
 
 
 def test_the_order_of_the_replies_within_one_request_does_not_matter() -> None:
-    m = ReplyMatcher(DEVICES)
-    first, second = _send(m, 0.0), _send(m, 0.05)
+    m = ReplyMatcher([0x05])
+    first = m.sent([0x05], STATE, 1000.0, 0.0).seq
+    second = m.sent([0x05], STATE, 1000.05, 0.05).seq
     assert [m.match(0x05, pid).seq for pid in (C, P, V)] == [first] * 3  # type: ignore[union-attr]
     assert [m.match(0x05, pid).seq for pid in (V, C, P)] == [second] * 3  # type: ignore[union-attr]
     assert m.lost == 0
