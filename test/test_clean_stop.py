@@ -28,7 +28,7 @@ from reach_nnmpc.sim.simple_plant import SimplePlant  # noqa: E402
 from ros_harness import RosHarness  # noqa: E402
 
 pytestmark = pytest.mark.ros
-TRIES_PER_SIGNAL = 4
+TRIES_PER_SIGNAL = int(os.environ.get("REACH_STOP_TRIES", "4"))  # 20 for the measurement in the report
 CONTROLLED = ("axis_e", "axis_d", "axis_c", "axis_b")
 
 
