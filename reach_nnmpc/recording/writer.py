@@ -24,21 +24,19 @@ path; the writer never drops messages silently.
 
 from __future__ import annotations
 
-import contextlib
 import errno
 import fcntl
 import io
 import os
-import threading
 import time
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass, field
 from pathlib import Path
 from types import TracebackType
-from typing import IO, Any
+from typing import Any
 
 from mcap.writer import CompressionType, IndexType, Writer
 
+from reach_nnmpc.recording.bag_files import BagWriteError, FileStats, OpenFile, TopicRecord, error, mcap_library
 from reach_nnmpc.recording.bag_metadata import (
     INFINITE_DURATION,
     METADATA_VERSION,
@@ -47,7 +45,7 @@ from reach_nnmpc.recording.bag_metadata import (
     qos_profiles_yaml,
     write_metadata,
 )
-from reach_nnmpc.recording.schemas import MessageSchema, get_schema
+from reach_nnmpc.recording.schemas import get_schema
 
 __all__ = [
     "DEFAULT_CHUNK_SIZE",
@@ -67,77 +65,6 @@ SERIALIZATION_FORMAT = "cdr"
 _LIBRARY = "reach_nnmpc"
 _COMPRESSION = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4, "none": CompressionType.NONE,
                 "": CompressionType.NONE}
-
-
-class BagWriteError(OSError):
-    """Writing the bag failed (unwritable path, full disk...). ``filename`` is the path concerned."""
-
-
-@dataclass
-class _Topic:
-    name: str
-    schema: MessageSchema
-    qos_yaml: str
-    qos: list[Any]
-    messages: int = 0
-    bytes: int = 0
-
-
-@dataclass
-class _FileStats:
-    path: Path
-    start_ns: int | None = None
-    end_ns: int | None = None
-    messages: int = 0
-
-    def as_metadata(self) -> dict[str, Any]:
-        start = self.start_ns or 0
-        return {
-            "path": self.path.name,
-            "starting_time": {"nanoseconds_since_epoch": start},
-            "duration": {"nanoseconds": max(0, (self.end_ns or start) - start)},
-            "message_count": self.messages,
-        }
-
-
-@dataclass
-class _OpenFile:
-    stats: _FileStats
-    stream: IO[bytes]
-    mcap: Writer
-    channels: dict[str, int] = field(default_factory=dict)
-    sequences: dict[str, int] = field(default_factory=dict)
-    pending: int = 0  # bytes added since the last chunk reached the stream
-    chunk_started: float | None = None  # monotonic time of the oldest message not yet written out
-    synced_at: float = field(default_factory=time.monotonic)
-    syncing: threading.Thread | None = None  # the fsync in flight (a slow disk must not stall the writer)
-
-    def sync_in_background(self) -> None:
-        if self.syncing is not None and self.syncing.is_alive():
-            return
-        fd = self.stream.fileno()
-        self.syncing = threading.Thread(target=_fsync_quietly, args=(fd,), name="bag-fsync", daemon=True)
-        self.syncing.start()
-
-    def wait_for_sync(self) -> None:
-        if self.syncing is not None:
-            self.syncing.join()
-            self.syncing = None
-
-
-def _fsync_quietly(fd: int) -> None:
-    # The data is already with the OS (a kill cannot lose it); this only shortens what a power cut could. An error
-    # here shows again, and is raised, at the next write or at close.
-    with contextlib.suppress(OSError):
-        os.fsync(fd)
-
-
-def _error(exc: OSError, action: str, path: Path) -> BagWriteError:
-    if isinstance(exc, BagWriteError):
-        return exc
-    code = exc.errno if exc.errno is not None else errno.EIO
-    reason = exc.strerror or str(exc)
-    return BagWriteError(code, f"cannot {action} bag file: {reason}", str(path))
 
 
 class BagWriter:
@@ -184,9 +111,9 @@ class BagWriter:
         self.fsync_period_s = fsync_period_s
         self.ros_distro = ros_distro
         self.custom_data = dict(custom_data) if custom_data else None
-        self._topics: dict[str, _Topic] = {}
-        self._files: list[_FileStats] = []
-        self._file: _OpenFile | None = None
+        self._topics: dict[str, TopicRecord] = {}
+        self._files: list[FileStats] = []
+        self._file: OpenFile | None = None
         self._closed = False
         self.failed: BagWriteError | None = None
         self.flushed_messages = 0  # messages known to have reached the file (a hard kill keeps them)
@@ -199,7 +126,7 @@ class BagWriter:
                 self._resume()
             self.path.mkdir(parents=True, exist_ok=True)
         except OSError as exc:
-            raise _error(exc, "create", self.path) from exc
+            raise error(exc, "create", self.path) from exc
         self._open_file()
         self._write_metadata_yaml()
 
@@ -220,7 +147,7 @@ class BagWriter:
                 return
         else:
             qos = parse_qos(text, topic)
-            known = self._topics[topic] = _Topic(topic, schema, text if text.strip() else "[]", qos)
+            known = self._topics[topic] = TopicRecord(topic, schema, text if text.strip() else "[]", qos)
         current = self._file
         assert current is not None
         info = known
@@ -410,7 +337,7 @@ class BagWriter:
         try:
             action()
         except OSError as exc:
-            self.failed = _error(exc, verb, path)
+            self.failed = error(exc, verb, path)
             raise self.failed from exc
 
     def _resume(self) -> None:
@@ -427,12 +354,12 @@ class BagWriter:
         for entry in info.get("topics_with_message_count", []):
             meta = entry["topic_metadata"]
             qos = meta.get("offered_qos_profiles") or []
-            topic = _Topic(meta["name"], get_schema(meta["type"]), dump_yaml(qos) if qos else "[]", list(qos))
+            topic = TopicRecord(meta["name"], get_schema(meta["type"]), dump_yaml(qos) if qos else "[]", list(qos))
             topic.messages = int(entry.get("message_count", 0))
             self._topics[topic.name] = topic
         for entry in info.get("files", []):
             start = int(entry["starting_time"]["nanoseconds_since_epoch"])
-            stats = _FileStats(self.path / entry["path"], start, start + int(entry["duration"]["nanoseconds"]),
+            stats = FileStats(self.path / entry["path"], start, start + int(entry["duration"]["nanoseconds"]),
                                int(entry["message_count"]))
             self._files.append(stats)
         self.custom_data = self.custom_data or info.get("custom_data")
@@ -466,7 +393,7 @@ class BagWriter:
         try:
             stream = open(path, "xb", buffering=io.DEFAULT_BUFFER_SIZE)  # noqa: SIM115 (closed in _finish_file)
         except OSError as exc:
-            raise _error(exc, "create", path) from exc
+            raise error(exc, "create", path) from exc
         try:
             # Held until the file is finished (the OS drops it when the process dies, however it dies): recovery
             # leaves a locked file alone, since its writer is alive.
@@ -486,13 +413,13 @@ class BagWriter:
             stream.flush()  # the header reaches the file at once: a writer killed now leaves a recoverable file
         except OSError as exc:
             stream.close()
-            raise _error(exc, "write", path) from exc
-        self._file = _OpenFile(_FileStats(path), stream, mcap)
+            raise error(exc, "write", path) from exc
+        self._file = OpenFile(FileStats(path), stream, mcap)
         self._files.append(self._file.stats)
         for info in self._topics.values():
             self._register(self._file, info)
 
-    def _register(self, current: _OpenFile, info: _Topic) -> None:
+    def _register(self, current: OpenFile, info: TopicRecord) -> None:
         schema_id = current.mcap.register_schema(info.schema.name, info.schema.encoding, info.schema.data)
         current.channels[info.name] = current.mcap.register_channel(
             info.name,
@@ -516,31 +443,21 @@ class BagWriter:
             current.stream.flush()
             os.fsync(current.stream.fileno())
         except OSError as exc:
-            self.failed = _error(exc, "finish", path)
+            self.failed = error(exc, "finish", path)
             raise self.failed from exc
         finally:
             try:
                 current.stream.close()
             except OSError as exc:
                 if self.failed is None:
-                    self.failed = _error(exc, "close", path)
+                    self.failed = error(exc, "close", path)
                     raise self.failed from exc
 
     def _write_metadata_yaml(self, sync: bool = False) -> None:
         try:
             write_metadata(self.path, self.metadata(), sync=sync)
         except OSError as exc:
-            error = _error(exc, "write", self.path / "metadata.yaml")
+            failure = error(exc, "write", self.path / "metadata.yaml")
             if self.failed is None:
-                self.failed = error
-            raise error from exc
-
-
-def mcap_library() -> str:
-    """``mcap-python/<version>`` for the header's library field."""
-    try:
-        from importlib.metadata import version
-
-        return f"mcap-python/{version('mcap')}"
-    except Exception:  # metadata unavailable: keep the header valid anyway
-        return "mcap-python"
+                self.failed = failure
+            raise failure from exc
