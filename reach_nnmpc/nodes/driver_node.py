@@ -165,7 +165,7 @@ class DriverNode(LifecycleNode):
             self.create_subscription(Float64, GRIPPER, self._on_gripper, 10)
         self.create_timer(p["diagnostics_period"], self._publish_diagnostics)
         self.get_logger().info(
-            f"driver for {[j.name for j in self.controlled]} on {p['port']} at {p['rate_hz']} Hz, "
+            f"driving {[j.name for j in self.controlled]} on {p['port']} at {p['rate_hz']} Hz, "
             f"safe action '{safe_action.value}' after {p['command_timeout']} s without commands"
         )
         self._autostart_timer: Any = None
