@@ -2,7 +2,8 @@
 # (reach_nnmpc/mpc/config.py), which are repeated here for reference (test/test_interfaces.py checks they agree).
 /**/nnmpc_node:
   ros__parameters:
-    model_path: ""                  # "" = the packaged reach_nnmpc/data/default_model.npz
+    model_path: ""                  # "" = the packaged model of `mount` (reach_nnmpc/data/default_model[_inverted].npz)
+    mount: upright                  # upright | inverted (base roll π): the packaged model and the PID's feed-forward
     joints: [axis_e, axis_d, axis_c, axis_b]
     horizon: 7
     dt: 0.05                        # s; must equal the model's dt
@@ -26,7 +27,7 @@
     torque_integral_speed: 0.05     # rad/s: only a joint at rest is pushed
     delay_steps: 1                  # command delay compensated [periods]: 1 = driver command_sync: cycle (default),
                                     # 0 = command_sync: immediate
-    controller: nnmpc               # nnmpc | pid (the baseline, mpc/pid.py; no model needed)
+    controller: nnmpc               # nnmpc | pid (the baseline, mpc/pid.py, gains in reach_nnmpc/data/pid.yaml)
     adaptation: false               # on-line weight adaptation (reach_nnmpc/mpc/adaptation.py)
     state_timeout: 0.25             # s; older / later states are not commanded on (driver then holds position)
     reference: []                   # initial reference [rad]; empty = hold the first measured position

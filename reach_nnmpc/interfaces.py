@@ -106,7 +106,8 @@ DRIVER_PARAMETERS: Mapping[str, Any] = MappingProxyType({
 })
 
 NNMPC_NODE_PARAMETERS: Mapping[str, Any] = MappingProxyType({
-    "model_path": "",  # "" = the packaged reach_nnmpc/data/default_model.npz
+    "model_path": "",  # "" = the packaged model of `mount` (reach_nnmpc/data/default_model[_inverted].npz)
+    "mount": "upright",  # upright | inverted (base roll π): picks the packaged model and the PID's gravity feed-forward
     "adaptation": False,  # on-line weight adaptation (mpc/adaptation.py)
     "controller": "nnmpc",  # nnmpc | pid (the baseline, mpc/pid.py; no model needed)
     "state_timeout": 0.25,  # s; older / later states are not commanded on (the driver then holds position)

@@ -31,11 +31,12 @@ from reach_nnmpc.loop.closed_loop import (
     PIDPolicy,
     mujoco_plant,
     run_closed_loop,
+    unloaded_gravity,
 )
 from reach_nnmpc.mpc.adaptation import WeightAdaptation
 from reach_nnmpc.mpc.config import MPCConfig
 from reach_nnmpc.mpc.controller import NNMPC
-from reach_nnmpc.mpc.pid import JointPID
+from reach_nnmpc.mpc.pid import JointPID, load_pid_config
 
 MODEL = Path(__file__).resolve().parent / "data" / "model.npz"
 WRENCH = ("wrench", [1.2, 1.3, 1.1, 1.1], [1.7, 1.8, 1.6, 1.6])
@@ -136,7 +137,10 @@ def test_adaptation_reacts_to_the_payload_and_stays_bounded(model: Any) -> None:
 @pytest.mark.slow
 def test_pid_baseline_runs_within_limits(model: Any) -> None:
     payload, start, target = WRENCH
-    res = run_closed_loop(mujoco_plant(payload, start), PIDPolicy(JointPID(), 0.05), target, DURATION)
+    pid = load_pid_config()  # the baseline as shipped (reach_nnmpc/data/pid.yaml), as nnmpc_node runs it
+    gravity = unloaded_gravity("upright") if pid.gravity_feedforward else None
+    res = run_closed_loop(mujoco_plant(payload, start), PIDPolicy(JointPID(pid.gains(), gravity), 0.05), target,
+                          DURATION)
     assert res.limit_violation == 0.0 and np.all(np.isfinite(res.u))
     check(res)  # the baseline settles through the same one-period delay
     summary = res.summary()

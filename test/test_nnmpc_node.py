@@ -164,6 +164,7 @@ def test_pid_baseline_mode_commands_without_a_model(ros: RosHarness, model_file:
     ({"model_path": "/nonexistent/model.npz"}, "does not exist"),
     ({"dt": 0.1}, "dt"),
     ({"delay_steps": -1}, "delay_steps"),
+    ({"mount": "sideways"}, "mount"),
 ])
 def test_bad_parameter_is_a_clear_error(ros: RosHarness, model_file: Path, params: dict[str, object],
                                         match: str) -> None:

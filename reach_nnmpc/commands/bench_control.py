@@ -45,8 +45,9 @@ def controller_specs(names: list[str], model_path: str) -> list[Any]:
     specs = []
     for name in names:
         if name == "pid":
-            gains, feedforward = load_pid_config(config)
-            specs.append(ControllerSpec("pid", "pid", config, pid_gains=gains, gravity_feedforward=feedforward))
+            pid = load_pid_config()
+            specs.append(ControllerSpec("pid", "pid", config, pid_gains=pid.gains(config),
+                                        gravity_feedforward=pid.gravity_feedforward))
         else:
             specs.append(ControllerSpec(name, "nnmpc", config, model_path=model_path))
     return specs

@@ -174,12 +174,9 @@ def run(args: argparse.Namespace) -> int:
                                "-p", "capture_serial:=true"])
         controller_args = ["-p", f"reference:={_ros_list(target)}", "-p", f"controller:={args.controller}",
                            "-p", f"solver:={args.solver}", "-p", f"adaptation:={args.adaptation == 'on'}"]
+        controller_args += ["-p", f"mount:={args.mount}"]  # the packaged model of that mount, the PID's feed-forward
         if args.model:
             controller_args += ["-p", f"model_path:={Path(args.model).resolve()}"]
-        elif args.mount == "inverted":  # the packaged model trained on the inverted mount (the node's "" is upright)
-            from reach_nnmpc.model.modelfile import packaged_model_path
-
-            controller_args += ["-p", f"model_path:={packaged_model_path('inverted')}"]
         for extra in args.controller_param:
             if ":=" not in extra:
                 raise ValueError(f"--controller-param takes NAME:=VALUE, got {extra!r}")

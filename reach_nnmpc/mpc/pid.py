@@ -1,39 +1,45 @@
 """Baseline: an independent PID per joint, output clamped to the MPC's torque bounds.
 
-u = Kp·(r − q) + Ki·∫(r − q) dt − Kd·q̇  [+ gravity feed-forward g(q) when a callable is given]
+u = clip(Kp·(r − q) + Ki·∫(r − q) dt − Kd·q̇ [+ g₀(q)], u_min, u_max)
 
 - The derivative acts on the measured velocity (−Kd·q̇, reference velocity 0), so a step in r gives no kick.
-- Anti-windup by conditional integration: the integral is not advanced while the output is saturated in the
-  direction the error would push it or while |r − q| ≥ ``i_window`` (a large move), and it is clamped to
-  ±``i_limit`` [rad·s].
-- ``gravity`` (optional) turns it into a gravity-compensated PD(+I): any callable q → torque, e.g. the unloaded
-  simulator's static holding torque. The payload stays unknown to it, as to the MPC.
+- The integral acts on every error, large or small: no window switches it off, so any constant load is integrated
+  away. Wind-up is limited by the saturation only (``anti_windup``):
+  ``"clamp"`` (conditional integration) does not advance the integral while the output is saturated in the
+  direction the error pushes it; ``"back_calculation"`` feeds the saturation excess back into the integral,
+  dI/dt = e + (u_sat − u)/(Ki·``tracking_time``). Either way Ki·I is kept within the torque range, the most a
+  saturated actuator can use.
+- ``gravity`` (optional) adds a feed-forward g₀(q): any callable q → torque, normally the *unloaded nominal* arm's
+  static holding torque (``PIDConfig.gravity_feedforward``). The payload stays unknown to it, as to the MPC.
 
-Default gains (``PIDGains.default()``), tuned on the unloaded MuJoCo arm in the tier-2 closed loop (step
-[1.2, 1.3, 1.1, 1.1] → [1.7, 1.8, 1.6, 1.6] rad): starting from the LSU simulators' Kp = [10, 10, 10, 2],
-Kd = [1, 1, 1, 1] (``LSU_KP``/``LSU_KD``; with Ki = [5, 5, 5, 1] E, D and B never settled: the current dead-band
-and Coulomb friction leave a 0.04–0.1 rad sag), raised to Kp = [30, 30, 15, 4], Ki = [40, 40, 20, 4],
-Kd = [2, 2, 1.5, 0.3] (N·m/rad, N·m/(rad·s), N·m·s/rad), i_window 0.1 rad, i_limit 0.5 rad·s: every joint within
-2 % in < 2 s unloaded, overshoot ≤ 2 %.
+The tuned gains live in ``reach_nnmpc/data/pid.yaml`` (``load_pid_config``), which the node and the benchmark
+load; they come from ``bench/tune_pid.py`` on the control benchmark's training seeds (docs/tuning.md).
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from importlib import resources
+from pathlib import Path
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
+import yaml
 
 from reach_nnmpc.mpc.config import MPCConfig
 
 FloatArray = npt.NDArray[np.float64]
 
+ANTI_WINDUP = ("clamp", "back_calculation")
+PID_FILE = "pid.yaml"
+"""The tuned PID in ``reach_nnmpc/data/``."""
+# Fallback gains when no file is given (the pre-benchmark hand tuning on the unloaded arm).
 DEFAULT_KP: tuple[float, ...] = (30.0, 30.0, 15.0, 4.0)
 DEFAULT_KI: tuple[float, ...] = (40.0, 40.0, 20.0, 4.0)
 DEFAULT_KD: tuple[float, ...] = (2.0, 2.0, 1.5, 0.3)
-LSU_KP: tuple[float, ...] = (10.0, 10.0, 10.0, 2.0)
-LSU_KD: tuple[float, ...] = (1.0, 1.0, 1.0, 1.0)
 
 
 @dataclass(frozen=True)
@@ -43,9 +49,9 @@ class PIDGains:
     kd: tuple[float, ...]
     u_min: tuple[float, ...]
     u_max: tuple[float, ...]
-    i_limit: float = 0.5
-    i_window: float = 0.1
-    """The integral advances only while |r − q| < i_window [rad] (no wind-up during a large move)."""
+    anti_windup: str = "clamp"
+    tracking_time: float = 0.2
+    """[s] back-calculation time constant (``anti_windup="back_calculation"`` only)."""
 
     def __post_init__(self) -> None:
         n = len(self.kp)
@@ -57,15 +63,15 @@ class PIDGains:
                 raise ValueError(f"PID gains must be finite and >= 0: {name} = {getattr(self, name)}")
         if any(not lo < hi for lo, hi in zip(self.u_min, self.u_max, strict=True)):
             raise ValueError("PID torque bounds need u_min < u_max")
-        if not (np.isfinite(self.i_limit) and self.i_limit > 0):
-            raise ValueError(f"PID i_limit must be positive, got {self.i_limit}")
-        if not (np.isfinite(self.i_window) and self.i_window > 0):
-            raise ValueError(f"PID i_window must be positive, got {self.i_window}")
+        if self.anti_windup not in ANTI_WINDUP:
+            raise ValueError(f"PID anti_windup must be one of {ANTI_WINDUP}, got {self.anti_windup!r}")
+        if not (np.isfinite(self.tracking_time) and self.tracking_time > 0):
+            raise ValueError(f"PID tracking_time must be positive, got {self.tracking_time}")
 
     @classmethod
     def default(cls, config: MPCConfig | None = None, kp: Sequence[float] = DEFAULT_KP,
                 ki: Sequence[float] = DEFAULT_KI, kd: Sequence[float] = DEFAULT_KD) -> PIDGains:
-        """The tuned defaults, clamped to the MPC config's torque bounds."""
+        """Gains clamped to the MPC config's torque bounds (the tuned ones: :func:`load_pid_config`)."""
         cfg = config if config is not None else MPCConfig()
         return cls(tuple(kp), tuple(ki), tuple(kd), cfg.u_min, cfg.u_max)
 
@@ -83,6 +89,9 @@ class JointPID:
         self._kd = np.asarray(g.kd, dtype=np.float64)
         self._lo = np.asarray(g.u_min, dtype=np.float64)
         self._hi = np.asarray(g.u_max, dtype=np.float64)
+        # Ki·I within the torque range: the most the saturated actuator can use (no separate, tuned limit)
+        span = self._hi - self._lo
+        self._i_max = np.where(self._ki > 0, span / np.maximum(self._ki, 1e-12), 0.0)
         self.integral = np.zeros(len(g.kp))
 
     def reset(self) -> None:
@@ -99,17 +108,78 @@ class JointPID:
             raise ValueError(f"PID: dt must be positive, got {dt!r}")
         e = r_arr - q_arr
         feed = np.zeros(n) if self.gravity is None else np.asarray(self.gravity(q_arr), dtype=np.float64)
-        u_free = self._kp * e + self._ki * self.integral - self._kd * dq_arr + feed
-        # conditional integration: do not integrate into a saturated output
-        pushing_out = ((u_free >= self._hi) & (e > 0)) | ((u_free <= self._lo) & (e < 0))
-        pushing_out |= np.abs(e) >= self.gains.i_window
-        lim = self.gains.i_limit
-        self.integral = np.where(pushing_out, self.integral, np.clip(self.integral + e * dt, -lim, lim))
-        u = self._kp * e + self._ki * self.integral - self._kd * dq_arr + feed
-        out: FloatArray = np.clip(u, self._lo, self._hi)
+        base = self._kp * e - self._kd * dq_arr + feed
+        if self.gains.anti_windup == "clamp":
+            u_free = base + self._ki * self.integral
+            pushing_out = ((u_free >= self._hi) & (e > 0)) | ((u_free <= self._lo) & (e < 0))
+            self.integral = np.where(pushing_out, self.integral, self.integral + e * dt)
+        else:
+            u_free = base + self._ki * self.integral
+            excess = np.clip(u_free, self._lo, self._hi) - u_free
+            tracking = np.where(self._ki > 0, excess / (np.maximum(self._ki, 1e-12) * self.gains.tracking_time), 0.0)
+            self.integral = self.integral + (e + tracking) * dt
+        self.integral = np.clip(self.integral, -self._i_max, self._i_max)
+        out: FloatArray = np.clip(base + self._ki * self.integral, self._lo, self._hi)
         return out
 
 
-def load_pid_config(config: MPCConfig | None = None) -> tuple[PIDGains, bool]:
-    """The PID baseline as the benchmark and the node run it: (gains, gravity feed-forward on)."""
-    return PIDGains.default(config), False
+@dataclass(frozen=True)
+class PIDConfig:
+    """The PID baseline as run: gains per joint, anti-windup, and whether the unloaded-gravity feed-forward is on."""
+
+    kp: tuple[float, ...] = DEFAULT_KP
+    ki: tuple[float, ...] = DEFAULT_KI
+    kd: tuple[float, ...] = DEFAULT_KD
+    anti_windup: str = "clamp"
+    tracking_time: float = 0.2
+    gravity_feedforward: bool = False
+
+    def gains(self, config: MPCConfig | None = None) -> PIDGains:
+        cfg = config if config is not None else MPCConfig()
+        return PIDGains(self.kp, self.ki, self.kd, cfg.u_min, cfg.u_max, self.anti_windup, self.tracking_time)
+
+    def as_dict(self) -> dict[str, Any]:
+        return {"kp": list(self.kp), "ki": list(self.ki), "kd": list(self.kd), "anti_windup": self.anti_windup,
+                "tracking_time": self.tracking_time, "gravity_feedforward": self.gravity_feedforward}
+
+
+_KEYS = {"kp", "ki", "kd", "anti_windup", "tracking_time", "gravity_feedforward"}
+
+
+def pid_config_from_dict(data: dict[str, Any], source: str = "PID config") -> PIDConfig:
+    unknown = set(data) - _KEYS - {"tuning"}
+    if unknown:
+        raise ValueError(f"{source}: unknown keys {sorted(unknown)}; known: {sorted(_KEYS)}")
+    try:
+        values = {k: tuple(float(v) for v in data[k]) for k in ("kp", "ki", "kd") if k in data}
+        feedforward = data.get("gravity_feedforward", False)
+        if not isinstance(feedforward, bool):
+            raise ValueError(f"gravity_feedforward must be true or false, got {feedforward!r}")
+        config = PIDConfig(**values, anti_windup=str(data.get("anti_windup", "clamp")),
+                           tracking_time=float(data.get("tracking_time", 0.2)), gravity_feedforward=feedforward)
+        if any(not math.isfinite(v) for v in (*config.kp, *config.ki, *config.kd)):
+            raise ValueError("gains must be finite")
+        config.gains()  # validates lengths, signs and the anti-windup name
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"{source}: {exc}") from None
+    return config
+
+
+def load_pid_config(path: str | Path | None = None) -> PIDConfig:
+    """The tuned PID (``reach_nnmpc/data/pid.yaml``) or the one in ``path``; a bad file raises a one-line error."""
+    if path is None:
+        text = resources.files("reach_nnmpc").joinpath("data", PID_FILE).read_text("utf-8")
+        source = f"reach_nnmpc/data/{PID_FILE}"
+    else:
+        source = str(path)
+        try:
+            text = Path(path).read_text("utf-8")
+        except OSError as exc:
+            raise ValueError(f"{source}: {exc.strerror}") from None
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        raise ValueError(f"{source}: not YAML ({str(exc).splitlines()[0]})") from None
+    if not isinstance(data, dict):
+        raise ValueError(f"{source}: expected a mapping of PID settings")
+    return pid_config_from_dict(data, source)

@@ -2,7 +2,8 @@
 
 Parameters (defaults: MPCConfig for the controller's, reach_nnmpc.interfaces.NNMPC_NODE_PARAMETERS for the node's
 own; config/nnmpc.yaml repeats both)
-  model_path      the model file ("" = the packaged default model)
+  model_path      the model file ("" = the packaged default model of ``mount``)
+  mount           upright | inverted: which packaged model, and the PID baseline's unloaded-gravity feed-forward
   joints, horizon, dt, solver (cobyla | slsqp), max_evals, max_solve_ms, rhobeg, xtol, model_correction
   q1, q2, r, p    per-joint weight lists;  u_min, u_max  per-joint torque bounds [N·m]
   blocks          move blocking (empty = MPCConfig's)
@@ -11,7 +12,8 @@ own; config/nnmpc.yaml repeats both)
   delay_steps     command delay compensated, in periods: 1 = the driver's ``command_sync: cycle`` (its default),
                   0 = ``command_sync: immediate``
   adaptation      the on-line weight law of mpc/adaptation.py
-  controller      nnmpc | pid (pid: the baseline mpc/pid.py, same topics and torque bounds, no model)
+  controller      nnmpc | pid (pid: the baseline mpc/pid.py, gains reach_nnmpc/data/pid.yaml, same topics and
+                  torque bounds, no model)
   state_timeout [s], reference (empty: hold the first measured position), diagnostics_period [s]
 
 Topics (names: reach_nnmpc.interfaces)
@@ -73,7 +75,7 @@ from reach_nnmpc.interfaces import (
 from reach_nnmpc.mpc.adaptation import WeightAdaptation
 from reach_nnmpc.mpc.config import MPCConfig, MPCConfigError
 from reach_nnmpc.mpc.controller import NNMPC, MPCResult
-from reach_nnmpc.mpc.pid import JointPID, PIDGains
+from reach_nnmpc.mpc.pid import JointPID, load_pid_config
 from reach_nnmpc.mpc.problem import StepModel
 from reach_nnmpc.nodes.params import ParameterError, declare_and_get
 from reach_nnmpc.nodes.runner import run_node
@@ -129,6 +131,23 @@ def build_config(p: dict[str, Any]) -> MPCConfig:
         raise ParameterError(f"bad MPC parameters: {exc}") from None
 
 
+def _pid_baseline(config: MPCConfig, mount: str) -> JointPID:
+    """The PID baseline of reach_nnmpc/data/pid.yaml; its optional feed-forward is the static torque of the nominal,
+    unloaded arm on ``mount`` (sim/statics.py): what an operator knows, never the payload."""
+    pid = load_pid_config()
+    gravity = None
+    if pid.gravity_feedforward:
+        from reach_nnmpc.sim import statics
+        from reach_nnmpc.sim.params import ArmParams
+
+        arm = ArmParams.nominal("inverted" if mount == "inverted" else "upright")
+
+        def gravity(q: np.ndarray) -> np.ndarray:
+            return statics.holding_torque(q, arm)
+
+    return JointPID(pid.gains(config), gravity)
+
+
 class NNMPCNode(Node):
     def __init__(self, **node_kwargs: Any) -> None:
         """``node_kwargs`` go to ``rclpy.node.Node`` (tests pass ``context`` and ``parameter_overrides``)."""
@@ -148,17 +167,19 @@ class NNMPCNode(Node):
         if p["controller"] not in ("nnmpc", "pid"):
             raise ParameterError(f"parameter 'controller' must be 'nnmpc' or 'pid', got {p['controller']!r}")
         self.kind: str = p["controller"]
+        if p["mount"] not in ("upright", "inverted"):
+            raise ParameterError(f"parameter 'mount' must be 'upright' or 'inverted', got {p['mount']!r}")
         self.pid: JointPID | None = None
         self._pid_last_now: float | None = None
-        if self.kind == "pid":  # the baseline: same topics, same bounds, no model
-            self.pid = JointPID(PIDGains.default(self.config))
+        if self.kind == "pid":  # the baseline: same topics, same bounds, no model; gains: reach_nnmpc/data/pid.yaml
+            self.pid = _pid_baseline(self.config, p["mount"])
             model_path: Path | str = "(none: PID baseline)"
             model: StepModel = _NoModel(self.joints, self.config.dt)
         else:
             from reach_nnmpc.model.modelfile import ModelFileError, load_model, packaged_model_path
 
             try:
-                model_path = Path(p["model_path"]) if p["model_path"] else packaged_model_path()
+                model_path = Path(p["model_path"]) if p["model_path"] else packaged_model_path(p["mount"])
                 model = load_model(model_path, expect_joints=self.joints, expect_dt=self.config.dt).fast
             except ModelFileError as exc:
                 raise ParameterError(f"model_path: {exc}") from None
