@@ -13,10 +13,11 @@
     p: [307.9, 263.0, 1333.8, 60.0] # integral-of-error weight (B lowered 4x with the torque offset on)
     u_min: [-6.0, -6.0, -6.0, -0.55]  # N·m, inside the driver's current clamp (±9.07 / ±1.42 N·m)
     u_max: [6.0, 6.0, 6.0, 0.55]
-    solver: cobyla                  # cobyla (NLopt LN_COBYLA) | slsqp (exact gradients)
+    solver: sqp                     # sqp (Gauss-Newton SQP) | cobyla (NLopt LN_COBYLA) | slsqp (exact gradients)
     max_evals: 110
     max_solve_ms: 18.0              # wall-time cut-off per solve
-    rhobeg: 0.1                     # COBYLA initial step, scaled units (v = u/u_max)
+    rhobeg: 1.5                     # COBYLA initial step, in the cobyla_scaling variables
+    cobyla_scaling: hessian         # COBYLA variables: hessian (Gauss-Newton curvature) | box (v = u/u_max)
     xtol: 0.001
     blocks: [1, 2, 4]               # move blocking (sum = horizon); [] = MPCConfig default
     model_correction: 0.5           # offset-free velocity correction, 0 = off (not in the paper)
@@ -27,6 +28,7 @@
     torque_integral_speed: 0.05     # rad/s: only a joint at rest is pushed
     delay_steps: 1                  # command delay compensated [periods]: 1 = driver command_sync: cycle (default),
                                     # 0 = command_sync: immediate
+    delay_fraction: 0.0             # with delay_steps 0: lag of the same-cycle command [periods] (bench_latency.py)
     controller: nnmpc               # nnmpc | pid (the baseline, mpc/pid.py, gains in reach_nnmpc/data/pid.yaml)
     adaptation: false               # on-line weight adaptation (reach_nnmpc/mpc/adaptation.py)
     state_timeout: 0.25             # s; older / later states are not commanded on (driver then holds position)

@@ -108,6 +108,13 @@ def test_demo_refuses_a_truncated_model_before_starting(tmp_path: Path, capsys: 
     assert not (tmp_path / "run").exists()
 
 
+@pytest.mark.parametrize("option", ["--driver-param", "--controller-param"])
+def test_demo_refuses_a_node_parameter_without_assignment(option: str, tmp_path: Path,
+                                                         capsys: pytest.CaptureFixture[str]) -> None:
+    _one_line_exit_2(["demo", option, "command_sync", "--out", str(tmp_path / "run")], capsys, option, "NAME:=VALUE")
+    assert not (tmp_path / "run").exists()
+
+
 def test_a_failing_child_is_one_line_naming_it_and_its_log(tmp_path: Path) -> None:
     """A controller parameter only nnmpc_node can judge: the demo's child exits 2, the demo says so in one line."""
     env = {**os.environ, "FASTDDS_BUILTIN_TRANSPORTS": "UDPv4", "MPLBACKEND": "Agg"}

@@ -36,20 +36,18 @@ Defaults (tuned in the tier-2 closed loop, MuJoCo arm + the shipped model; see `
   on B the wrench's off-axis torque (0.2–0.4 N·m) fits inside ±0.55 N·m.
 - Joint position limits ``q_min`` / ``q_max`` [rad]: ``arm.py`` (RDML joint_limits.yaml), tightened by
   ``limit_margin`` inside the optimisation (the predicted q_k must stay ``limit_margin`` inside the hard limit).
-- Solver: ``"cobyla"`` (NLopt LN_COBYLA, derivative-free, the paper's algorithm) or ``"slsqp"`` (scipy SLSQP with
-  the exact forward-sensitivity gradients). Budget: ``max_evals`` evaluations and ``max_solve_ms`` of wall time per
-  solve (the solver stops there and the best feasible point seen is used). ``rhobeg`` is COBYLA's initial trust
-  radius and ``xtol`` its step tolerance, both in the scaled variables v = u/u_max ∈ [−1, 1].
-- Move blocking ``blocks`` = (1, 2, 4) by default: u_0 free, u_1 = u_2, u_3 = … = u_6 — 12 variables instead of 28.
-  COBYLA spends n+1 evaluations on its first linear model and its step cost grows with n, so at 28 variables a
-  60–120 evaluation budget barely leaves the initial simplex (median cost gap ~80% in our bench); with 12 the same
-  budget converges (see the bench figures in the report). ``max_evals`` = 110 (COBYLA median cost gap ≈ 0.008 in
-  ``reach-nnmpc bench mpc``; 160 gives 0.003 and 220 0.001, but a closer optimum of this cost made the ROS loop
-  worse — the wrist overshot and stuck 10 % past its target in 2 of 3 wrench runs — so the budget stays where the
-  weights were tuned), ``max_solve_ms`` = 18: a wall-clock guard only. A plan is evaluated in ~4 µs by the compiled
-  kernel (kernel.py) and COBYLA sees the joint limits folded into 2·n constraints (solvers.py), so a solve takes
-  ~5 ms on this machine and the evaluation budget binds first; the clock cuts solves only when the process is
-  descheduled. ``blocks=None`` restores the full N·n problem.
+- Solver: ``"sqp"`` (the default: Gauss-Newton SQP, sqp.py — on the randomised control benchmark as good as COBYLA
+  or better in both command modes, converged where COBYLA is within ~2 %, and ~8× faster), ``"cobyla"`` (NLopt
+  LN_COBYLA, derivative-free, the seed paper's algorithm) or ``"slsqp"`` (scipy SLSQP with the exact gradients of
+  the compiled kernel). Budget: ``max_evals`` COBYLA
+  evaluations, ``slsqp_maxiter`` / ``sqp_maxiter`` iterations, and ``max_solve_ms`` of wall time per solve (a
+  guard: the solver stops there and the best feasible point seen is used). COBYLA searches in variables scaled by
+  the Gauss-Newton curvature at the warm start (``cobyla_scaling`` = "hessian"), ``rhobeg`` = 1.5 and ``xtol`` in
+  those units; 110 evaluations then reach a cost gap p95 of ~1.6 % on ``reach-nnmpc bench mpc`` (in v = u/u_max,
+  the previous scaling, ~15 %); figures and the choice in ``docs/benchmarks.md`` §Solvers.
+- Move blocking ``blocks`` = (1, 2, 4) by default: u_0 free, u_1 = u_2, u_3 = … = u_6 — 12 variables instead of 28
+  (COBYLA spends n+1 evaluations on its first linear model and its step cost grows with n). ``blocks=None``
+  restores the full N·n problem.
 - ``delay_steps`` = 1: the one-period command delay of the driver's default ``command_sync: cycle`` (the command
   computed at t_k holds over [t_(k+1), t_(k+2)]); the controller rolls the measured state forward through the
   command already committed before it plans (controller.py). 0 for ``command_sync: immediate``.
@@ -69,7 +67,13 @@ import numpy.typing as npt
 
 from reach_nnmpc.arm import CONTROLLED_JOINTS, joint_by_name
 
-SOLVERS: tuple[str, ...] = ("cobyla", "slsqp")
+SOLVERS: tuple[str, ...] = ("cobyla", "slsqp", "sqp")
+COBYLA_SCALINGS: tuple[str, ...] = ("box", "hessian")
+SAME_CYCLE_DELAY_FRACTION = 0.5
+"""``delay_fraction`` for a command sent in the same cycle (driver ``command_sync: immediate``, ``delay_steps`` 0):
+the median dead time from the state request to the current on the wire over the period, measured through ROS on
+the simulated arm by ``bench/bench_latency.py`` (``docs/benchmarks.md`` §Solvers); the wire time of the replies
+(~14 ms of 50 at 115200 baud) is most of it, so it carries over to the real arm's link."""
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -135,15 +139,29 @@ class MPCConfig:
     """Command delay in control periods that the controller compensates (controller.py). 1 = the driver's default
     ``command_sync: cycle``: the command computed from the state of cycle k is sent at the start of cycle k+1 and
     holds over [t_(k+1), t_(k+2)]; 0 = ``command_sync: immediate`` (applied on arrival, over roughly [t_k, t_(k+1)])."""
+    delay_fraction: float = 0.0
+    """α ∈ [0, 1): with ``delay_steps`` = 0, the part of a period by which the command lags the state it was computed
+    from — the driver's ``command_sync: immediate`` sends it in the same cycle, once the solve is done. The
+    controller plans from the state α into the current command's one-step prediction (controller.py).
+    ``SAME_CYCLE_DELAY_FRACTION`` is the value measured through ROS (``bench/bench_latency.py``)."""
     warm_start_candidates: bool = True
     """Start the solver from the best of a few cheap candidates besides the shifted plan (controller.py)."""
-    solver: str = "cobyla"
+    solver: str = "sqp"
     max_evals: int = 110
     max_solve_ms: float = 18.0
-    rhobeg: float = 0.1
+    rhobeg: float = 1.5
     xtol: float = 1e-3
+    cobyla_scaling: str = "hessian"
+    """COBYLA's variables: ``"box"`` v = u/u_max, ``"hessian"`` v scaled by the Gauss-Newton curvature at the warm
+    start (solvers.py); ``rhobeg`` and ``xtol`` are in those units."""
     slsqp_ftol: float = 1e-6
     slsqp_maxiter: int = 40
+    sqp_maxiter: int = 6
+    """Gauss-Newton SQP iterations at most (sqp.py)."""
+    sqp_xtol: float = 1e-5
+    """SQP: converged when the step's largest component (scaled units) is below this."""
+    sqp_ftol: float = 1e-7
+    """SQP: converged when a full step's predicted decrease is below this fraction of the cost."""
     constraint_tol: float = 1e-6
     """A point is feasible when every joint-limit margin is ≥ −constraint_tol [rad]."""
 
@@ -186,6 +204,12 @@ class MPCConfig:
         if isinstance(self.delay_steps, bool) or not isinstance(self.delay_steps, int) or \
                 not 0 <= self.delay_steps <= 10:
             raise MPCConfigError(f"delay_steps must be an integer in 0..10, got {self.delay_steps!r}")
+        if isinstance(self.delay_fraction, bool) or not isinstance(self.delay_fraction, int | float) or \
+                not 0.0 <= self.delay_fraction < 1.0:
+            raise MPCConfigError(f"delay_fraction must be a number in [0, 1), got {self.delay_fraction!r}")
+        if self.delay_fraction > 0 and self.delay_steps > 0:
+            raise MPCConfigError("delay_fraction > 0 needs delay_steps = 0 (a fractional lag is modelled for a "
+                                 f"command sent in the same cycle), got delay_steps = {self.delay_steps}")
         if self.blocks is not None:
             blocks = self.blocks
             if isinstance(blocks, str | bytes) or not isinstance(blocks, Sequence) or not blocks or any(
@@ -200,9 +224,15 @@ class MPCConfig:
             raise MPCConfigError(f"max_evals must be a positive integer, got {self.max_evals!r}")
         if not isinstance(self.slsqp_maxiter, int) or self.slsqp_maxiter < 1:
             raise MPCConfigError(f"slsqp_maxiter must be a positive integer, got {self.slsqp_maxiter!r}")
+        if not isinstance(self.sqp_maxiter, int) or isinstance(self.sqp_maxiter, bool) or self.sqp_maxiter < 1:
+            raise MPCConfigError(f"sqp_maxiter must be a positive integer, got {self.sqp_maxiter!r}")
+        _positive("sqp_xtol", self.sqp_xtol)
+        _positive("sqp_ftol", self.sqp_ftol)
         _positive("max_solve_ms", self.max_solve_ms)
         _positive("rhobeg", self.rhobeg)
-        if self.rhobeg > 2.0:
+        if self.cobyla_scaling not in COBYLA_SCALINGS:
+            raise MPCConfigError(f"cobyla_scaling must be one of {COBYLA_SCALINGS}, got {self.cobyla_scaling!r}")
+        if self.cobyla_scaling == "box" and self.rhobeg > 2.0:
             raise MPCConfigError(f"rhobeg is in scaled units (v ∈ [-1, 1]); {self.rhobeg} > 2 makes no sense")
         _positive("xtol", self.xtol)
         _positive("slsqp_ftol", self.slsqp_ftol)

@@ -18,76 +18,23 @@ from __future__ import annotations
 
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass
-from typing import Protocol
 
 import numpy as np
 import numpy.typing as npt
 
 from reach_nnmpc.mpc.config import MPCConfig
-from reach_nnmpc.mpc.problem import Evaluation, MPCProblem
+from reach_nnmpc.mpc.kernel import evaluate_folded
+from reach_nnmpc.mpc.problem import MPCProblem
+from reach_nnmpc.mpc.sqp import SqpSolver
+from reach_nnmpc.mpc.tracker import Solver, SolverResult, Tracker
+
+__all__ = ["CobylaSolver", "SlsqpSolver", "Solver", "SolverResult", "SqpSolver", "make_solver", "reference_solve"]
 
 FloatArray = npt.NDArray[np.float64]
 
 
-@dataclass(frozen=True)
-class SolverResult:
-    """The best feasible point found (None if none), its cost and violation, and how the solve ended.
-
-    ``status``: ``converged`` (the solver's own tolerance), ``max_evals``, ``max_time`` (budgets),
-    ``roundoff``, ``failed`` (the solver reported failure) or ``error`` (it raised; ``message`` says what).
-    """
-
-    v: FloatArray | None
-    cost: float
-    max_violation: float
-    nfev: int
-    status: str
-    message: str = ""
-    evaluations: int = 0
-    """The solver's own objective calls (``nfev`` also counts the warm-start and cached rollouts): COBYLA re-run
-    with ``max_evals`` = this and no clock retraces the same path — how a replay reproduces a solve the wall-time
-    budget cut."""
-
-    @property
-    def feasible(self) -> bool:
-        return self.v is not None
-
-
-class Solver(Protocol):
-    name: str
-
-    def solve(self, problem: MPCProblem, v0: FloatArray) -> SolverResult: ...
-
-
 class _OutOfTimeError(Exception):
     pass
-
-
-class _Tracker:
-    """Keeps the best feasible evaluated point and the deadline of one solve."""
-
-    def __init__(self, tol: float, budget_s: float) -> None:
-        self.tol = tol
-        self.calls = 0
-        self.deadline = time.perf_counter() + budget_s
-        self.best_v: FloatArray | None = None
-        self.best_cost = float("inf")
-        self.least_violation = float("inf")
-
-    def see(self, v: FloatArray, evaluation: Evaluation) -> None:
-        violation = evaluation.max_violation
-        self.least_violation = min(self.least_violation, violation)
-        if violation <= self.tol and evaluation.cost < self.best_cost:
-            self.best_cost = evaluation.cost
-            self.best_v = np.array(v, dtype=np.float64)
-
-    def result(self, problem: MPCProblem, status: str, message: str = "") -> SolverResult:
-        if self.best_v is None:
-            return SolverResult(None, float("inf"), self.least_violation, problem.nfev, status,
-                                message or "no feasible point evaluated", self.calls)
-        violation = problem.evaluate(self.best_v).max_violation
-        return SolverResult(self.best_v, self.best_cost, violation, problem.nfev, status, message, self.calls)
 
 
 _NLOPT_STATUS = {
@@ -101,7 +48,16 @@ _NLOPT_STATUS = {
 
 
 class CobylaSolver:
-    """NLopt LN_COBYLA with the budget of ``MPCConfig`` (max_evals, max_solve_ms, rhobeg, xtol)."""
+    """NLopt LN_COBYLA with the budget of ``MPCConfig`` (max_evals, max_solve_ms, rhobeg, xtol, cobyla_scaling).
+
+    Scaling (``cobyla_scaling``): ``"hessian"`` (default) searches in z = diag(√H_ii)·(v − v0), H the Gauss-Newton
+    Hessian of the cost at the warm start v0 (one derivative call of the compiled kernel): the cost's curvature is
+    1 along every axis, so one trust radius fits all variables — in v the diagonal of H spans a factor of ~30 (the
+    elbow's commands stiffest, the wrist's last block softest) and COBYLA's spherical trust region crawls: gap p95
+    ~15 % instead of ~1.6 % at the same 110 evaluations (``docs/benchmarks.md`` §Solvers). The search itself stays
+    derivative-free. ``"box"`` searches in v directly (v = u/u_max). ``rhobeg`` and ``xtol`` are in the searched
+    variables' units.
+    """
 
     name = "cobyla"
 
@@ -115,36 +71,51 @@ class CobylaSolver:
         nlopt = self._nlopt
         cfg = self.config
         n = problem.n_vars
-        tracker = _Tracker(cfg.constraint_tol, cfg.max_solve_ms / 1000.0)
-        opt = nlopt.opt(nlopt.LN_COBYLA, n)
-        opt.set_lower_bounds(-np.ones(n))
-        opt.set_upper_bounds(np.ones(n))
-
-        def objective(x: FloatArray, grad: FloatArray) -> float:
-            tracker.calls += 1
-            evaluation = problem.evaluate(x)
-            tracker.see(x, evaluation)
-            return evaluation.cost if np.isfinite(evaluation.cost) else 1e30
-
+        tracker = Tracker(cfg.constraint_tol, cfg.max_solve_ms / 1000.0)
+        start = np.clip(np.asarray(v0, dtype=np.float64), -1.0, 1.0)
+        if cfg.cobyla_scaling == "hessian":
+            hessian = problem.derivatives(start, hessian=True).hessian
+            assert hessian is not None
+            diag = np.diag(hessian)
+            scale = 1.0 / np.sqrt(np.maximum(diag, 1e-12 * max(float(np.max(diag)), 1e-300)))
+        else:
+            scale = np.ones(n)
+        kernel = problem.kernel
         # COBYLA's cost per iteration grows with the number of constraints, so it sees the 2·N·n joint-limit
         # margins folded into 2·n: per joint and side, the smallest margin over the horizon (the same feasible set;
         # the fold is piecewise linear, which COBYLA's linear models follow well enough near an active limit).
-        shape = (2, problem.horizon, problem.n_joints)
+        folded = np.zeros(2 * problem.n_joints)
+        v = np.empty(n)
+        tol = cfg.constraint_tol
 
-        def constraints(result: FloatArray, x: FloatArray, grad: FloatArray) -> None:
-            worst = problem.evaluate(x).margins.reshape(shape).min(axis=1).ravel()
-            result[:] = np.where(np.isfinite(worst), -worst, 1e30)
+        def objective(z: FloatArray, grad: FloatArray) -> float:
+            # NLopt's COBYLA asks for the constraints right after the objective, at the same point
+            tracker.calls += 1
+            problem.nfev += 1
+            cost = evaluate_folded(kernel.net, kernel.sizes, kernel.activation, problem.packed, kernel.block,
+                                   problem.u_center, problem.u_half, start, scale, z, v, folded)
+            if not np.isfinite(cost):
+                folded[:] = 1e30
+                return 1e30
+            if cost < tracker.best_cost and float(np.max(folded)) <= tol:
+                tracker.best_cost = cost
+                tracker.best_v = v.copy()
+            return cost
 
+        def constraints(result: FloatArray, z: FloatArray, grad: FloatArray) -> None:
+            result[:] = np.minimum(folded, 1e30)
+
+        opt = nlopt.opt(nlopt.LN_COBYLA, n)
+        opt.set_lower_bounds((-1.0 - start) / scale)
+        opt.set_upper_bounds((1.0 - start) / scale)
         opt.set_min_objective(objective)
-        opt.add_inequality_mconstraint(constraints, np.full(2 * problem.n_joints, cfg.constraint_tol))
+        opt.add_inequality_mconstraint(constraints, np.full(2 * problem.n_joints, tol))
         opt.set_initial_step(np.full(n, cfg.rhobeg))
-        opt.set_xtol_rel(cfg.xtol)
         opt.set_xtol_abs(np.full(n, cfg.xtol))
         opt.set_maxeval(cfg.max_evals)
         opt.set_maxtime(cfg.max_solve_ms / 1000.0)
-        x0 = np.clip(np.asarray(v0, dtype=np.float64), -1.0, 1.0)
         try:
-            opt.optimize(x0)
+            opt.optimize(np.zeros(n))
             code = int(opt.last_optimize_result())
         except nlopt.RoundoffLimited:
             return tracker.result(problem, "roundoff", "nlopt: roundoff limited")
@@ -171,7 +142,7 @@ class SlsqpSolver:
 
         cfg = self.config
         n = problem.n_vars
-        tracker = _Tracker(cfg.constraint_tol, cfg.max_solve_ms / 1000.0 if self.timed else 1e9)
+        tracker = Tracker(cfg.constraint_tol, cfg.max_solve_ms / 1000.0 if self.timed else 1e9)
 
         def fun(v: FloatArray) -> tuple[float, FloatArray]:
             if self.timed and time.perf_counter() > tracker.deadline:
@@ -213,6 +184,8 @@ def make_solver(config: MPCConfig) -> Solver:
         return CobylaSolver(config)
     if config.solver == "slsqp":
         return SlsqpSolver(config)
+    if config.solver == "sqp":
+        return SqpSolver(config)
     raise ValueError(f"unknown solver {config.solver!r}")
 
 
