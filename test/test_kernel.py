@@ -273,3 +273,20 @@ def test_an_active_joint_limit_holds(solver: str) -> None:
     res = make_solver(cfg).solve(problem, v0)
     assert res.v is not None and res.max_violation <= cfg.constraint_tol
     assert float(np.min(problem.evaluate(res.v).margins)) < 0.05
+
+
+def test_sqp_restart_from_zero_keeps_the_better_answer() -> None:
+    """With sqp_restart_iters the answer is the better of the warm-started run and the short run from zero torque
+    (each reproduced alone here), and it is feasible."""
+    cfg = MPCConfig(solver="sqp", max_solve_ms=1000.0, **UNIT_WEIGHTS)
+    problem, _ = _problem("relu", (1, 2, 4), True, seed=6)
+    problem.set_state(X0, R1, u_prev=[0.5, 1.0, 0.0, 0.1], weights=Weights.from_config(cfg))
+    v0 = np.random.default_rng(8).uniform(-0.3, 0.3, problem.n_vars)
+    zero = problem.to_v(np.zeros((7, 4)))
+    warm = SqpSolver(cfg).solve(problem, v0)
+    short = SqpSolver(cfg, maxiter=3).solve(problem, zero)
+    both = SqpSolver(cfg.replace(sqp_restart_iters=3)).solve(problem, v0)
+    assert warm.v is not None and short.v is not None and both.v is not None
+    assert both.cost == pytest.approx(min(warm.cost, short.cost), rel=1e-12)
+    assert both.max_violation <= cfg.constraint_tol
+    assert both.evaluations == warm.evaluations + short.evaluations

@@ -62,6 +62,7 @@ def test_config_defaults() -> None:
     ({"rhobeg": 5.0, "cobyla_scaling": "box"}, "rhobeg"),
     ({"cobyla_scaling": "newton"}, "cobyla_scaling"),
     ({"sqp_maxiter": 0}, "sqp_maxiter"),
+    ({"sqp_restart_iters": -1}, "sqp_restart_iters"),
     ({"delay_steps": -1}, "delay_steps"),
     ({"delay_steps": 1.5}, "delay_steps"),
 ])

@@ -162,6 +162,9 @@ class MPCConfig:
     """SQP: converged when the step's largest component (scaled units) is below this."""
     sqp_ftol: float = 1e-7
     """SQP: converged when a full step's predicted decrease is below this fraction of the cost."""
+    sqp_restart_iters: int = 3
+    """SQP: iterations of a second run from zero torque after the warm-started one, the better answer kept (0 =
+    none): a cheap escape from the warm start's basin (sqp.py)."""
     constraint_tol: float = 1e-6
     """A point is feasible when every joint-limit margin is ≥ −constraint_tol [rad]."""
 
@@ -226,6 +229,9 @@ class MPCConfig:
             raise MPCConfigError(f"slsqp_maxiter must be a positive integer, got {self.slsqp_maxiter!r}")
         if not isinstance(self.sqp_maxiter, int) or isinstance(self.sqp_maxiter, bool) or self.sqp_maxiter < 1:
             raise MPCConfigError(f"sqp_maxiter must be a positive integer, got {self.sqp_maxiter!r}")
+        if not isinstance(self.sqp_restart_iters, int) or isinstance(self.sqp_restart_iters, bool) or \
+                self.sqp_restart_iters < 0:
+            raise MPCConfigError(f"sqp_restart_iters must be an integer >= 0, got {self.sqp_restart_iters!r}")
         _positive("sqp_xtol", self.sqp_xtol)
         _positive("sqp_ftol", self.sqp_ftol)
         _positive("max_solve_ms", self.max_solve_ms)

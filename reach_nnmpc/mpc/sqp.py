@@ -19,6 +19,10 @@ One iteration at the point v:
 4. stop when the step is below ``sqp_xtol`` (in v), or (at a feasible point) the QP model's decrease, or that of
    the full step taken, is below ``sqp_ftol``·J.
 
+A ReLU network makes the cost piecewise smooth with many local minima, some on kinks, and the warm start decides
+which one a local method reaches; with ``sqp_restart_iters`` > 0 a second, short run from zero torque follows and
+the better of the two answers is kept (``docs/benchmarks.md`` §Solvers).
+
 An iteration is three kinds of compiled call (the kernel's derivatives, the QP built and solved by
 ``qp.sqp_step``, the line search's rollouts); between iterations it checks the wall-time budget. Each compiled
 function calls only functions of its own module: numba's disk cache does not notice a change in another module.
@@ -29,6 +33,7 @@ warm start.
 from __future__ import annotations
 
 import time
+from dataclasses import replace
 
 import numpy as np
 import numpy.typing as npt
@@ -51,6 +56,7 @@ _QP_MAX_ITER = 50
 _RATIO_LOW, _RATIO_HIGH = 0.25, 0.75
 _DAMPING_UP = 4.0
 _DAMPING_MIN = 1e-4
+_DAMPING_RESCUE, _DAMPING_RETRY, _DAMPING_MAX = 1e-2, 30.0, 1e3  # after a failed line search
 
 
 class SqpSolver:
@@ -67,8 +73,25 @@ class SqpSolver:
         sqp_step(np.zeros(1), np.eye(1), np.ones(1), np.ones(1), np.ones((1, 1)), 0.0, 1e-9, 1.0, 5, np.empty(1))
 
     def solve(self, problem: MPCProblem, v0: FloatArray) -> SolverResult:
+        """From v0; then, with ``sqp_restart_iters``, a short second run from zero torque, the better kept."""
         cfg = self.config
         deadline = time.perf_counter() + (cfg.max_solve_ms / 1000.0 if self.timed else 1e9)
+        result = self._run(problem, v0, self.maxiter, deadline)
+        if cfg.sqp_restart_iters == 0:
+            return result
+        zero = problem.to_v(np.zeros((problem.horizon, problem.n_joints)))
+        if np.allclose(zero, np.clip(v0, -1.0, 1.0)):
+            return result
+        iterations = self.last_iterations
+        other = self._run(problem, zero, cfg.sqp_restart_iters, deadline)
+        self.last_iterations += iterations
+        evaluations = result.evaluations + other.evaluations
+        if other.v is not None and (result.v is None or other.cost < result.cost):
+            result = other
+        return replace(result, nfev=problem.nfev, evaluations=evaluations)
+
+    def _run(self, problem: MPCProblem, v0: FloatArray, maxiter: int, deadline: float) -> SolverResult:
+        cfg = self.config
         k = problem.kernel
         model = (k.net, k.sizes, k.activation, problem.packed, k.block, problem.u_center, problem.u_half)
         tol = cfg.constraint_tol
@@ -92,7 +115,7 @@ class SqpSolver:
                 best_v, best_cost = point.copy(), cost
 
         try:
-            for _ in range(self.maxiter):
+            for _ in range(maxiter):
                 if self.timed and time.perf_counter() > deadline:
                     status = "max_time"
                     break
@@ -137,8 +160,14 @@ class SqpSolver:
                         break
                     t *= 0.5
                 else:
-                    status = "converged"  # no descent along the step: a (local) minimum, up to the ReLU kinks
-                    break
+                    # no descent along the step: the Gauss-Newton model is wrong here (a ReLU kink, or curvature it
+                    # leaves out). Damp it towards a short gradient step and try again from the same point; when
+                    # even that fails, v is a (local) minimum up to the kinks
+                    if damping >= _DAMPING_MAX:
+                        status = "converged"
+                        break
+                    damping = max(_DAMPING_RETRY * damping, _DAMPING_RESCUE)
+                    continue
                 v = trial
                 if t == 1.0 and predicted <= cfg.sqp_ftol * max(abs(trial_cost), 1e-12):
                     status = "converged"
