@@ -278,7 +278,7 @@ def test_an_active_joint_limit_holds(solver: str) -> None:
 def test_sqp_restart_from_zero_keeps_the_better_answer() -> None:
     """With sqp_restart_iters the answer is the better of the warm-started run and the short run from zero torque
     (each reproduced alone here), and it is feasible."""
-    cfg = MPCConfig(solver="sqp", max_solve_ms=1000.0, **UNIT_WEIGHTS)
+    cfg = MPCConfig(solver="sqp", max_solve_ms=1000.0, sqp_restart_iters=0, **UNIT_WEIGHTS)
     problem, _ = _problem("relu", (1, 2, 4), True, seed=6)
     problem.set_state(X0, R1, u_prev=[0.5, 1.0, 0.0, 0.1], weights=Weights.from_config(cfg))
     v0 = np.random.default_rng(8).uniform(-0.3, 0.3, problem.n_vars)
