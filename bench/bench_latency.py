@@ -2,6 +2,7 @@
 
     .venv/bin/python bench/bench_latency.py [--runs 3] [--payloads wrench weights] [--solver sqp]
                                             [--duration 6] [--out out/latency] [--delay-fraction A]
+                                            [--model PATH]
     .venv/bin/python bench/bench_latency.py --analyse BAG [BAG ...]     # only read recorded bags
 
 Each run is one ``reach-nnmpc demo`` (emulator + driver_node with its serial capture + nnmpc_node + logger_node,
@@ -39,9 +40,12 @@ RESULTS = Path(__file__).resolve().parent / "results" / "latency.json"
 MODES = ("cycle", "same")
 
 
-def run_demo(mode: str, payload: str, solver: str, duration: float, alpha: float, out: Path) -> dict[str, Any]:
+def run_demo(mode: str, payload: str, solver: str, duration: float, alpha: float, out: Path,
+             model: str = "") -> dict[str, Any]:
     argv = [sys.executable, "-m", "reach_nnmpc.cli", "demo", "--payload", payload, "--solver", solver,
             "--duration", str(duration), "--command-sync", mode, "--out", str(out), "--json"]
+    if model:
+        argv += ["--model", model]
     if mode == "same":
         argv += ["--controller-param", f"delay_fraction:={alpha!r}"]
     done = subprocess.run(argv, capture_output=True, text=True, env=dict(os.environ), check=False)
@@ -100,6 +104,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--payloads", nargs="+", default=["wrench", "weights"])
     parser.add_argument("--solver", default=MPCConfig().solver, choices=SOLVERS)
     parser.add_argument("--duration", type=float, default=6.0)
+    parser.add_argument("--model", default="", help="model file (default: the packaged default model)")
     parser.add_argument("--delay-fraction", type=float, default=SAME_CYCLE_DELAY_FRACTION)
     parser.add_argument("--modes", nargs="+", default=list(MODES), choices=MODES)
     parser.add_argument("--out", type=Path, default=Path("out") / time.strftime("latency_%Y%m%d_%H%M%S"))
@@ -117,7 +122,7 @@ def main(argv: list[str] | None = None) -> int:
         for payload in args.payloads:
             for mode in args.modes:
                 out = args.out / f"{mode}_{payload}_{i}"
-                summary = run_demo(mode, payload, args.solver, args.duration, args.delay_fraction, out)
+                summary = run_demo(mode, payload, args.solver, args.duration, args.delay_fraction, out, args.model)
                 latency = command_latency(out / "bag")
                 latencies[mode].append(latency)
                 row = {"mode": mode, "payload": payload, "run": i, **case_figures(summary), **latency.summary()}
@@ -127,6 +132,7 @@ def main(argv: list[str] | None = None) -> int:
                       f"periods, slowest settling {row['slowest_settling_s']} s, overshoot "
                       f"{row['max_overshoot_pct']:.1f} %", file=sys.stderr, flush=True)
     result = {"load_average_at_start": load, "solver": args.solver, "delay_fraction": args.delay_fraction,
+              "model": args.model or "packaged default",
               "modes": {mode: pooled(lats) for mode, lats in latencies.items()}, "runs": runs}
     print(f"{'mode':6s} {'commands':>8s} {'state→cur p50':>14s} {'p99':>6s} {'req→cur p50':>13s} {'p99':>6s} "
           f"{'dead time':>9s}  settling (slowest joint, per run)")
