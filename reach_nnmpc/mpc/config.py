@@ -37,13 +37,13 @@ Defaults (tuned in the tier-2 closed loop, MuJoCo arm + the shipped model; see `
 - Joint position limits ``q_min`` / ``q_max`` [rad]: ``arm.py`` (RDML joint_limits.yaml), tightened by
   ``limit_margin`` inside the optimisation (the predicted q_k must stay ``limit_margin`` inside the hard limit).
 - Solver: ``"sqp"`` (the default: Gauss-Newton SQP, sqp.py — on the randomised control benchmark as good as COBYLA
-  or better in both command modes, converged where COBYLA is within ~2 %, and ~8× faster), ``"cobyla"`` (NLopt
+  or better in both command modes, converged where COBYLA is within ~2 %, and ~5× faster), ``"cobyla"`` (NLopt
   LN_COBYLA, derivative-free, the seed paper's algorithm) or ``"slsqp"`` (scipy SLSQP with the exact gradients of
   the compiled kernel). Budget: ``max_evals`` COBYLA
   evaluations, ``slsqp_maxiter`` / ``sqp_maxiter`` iterations, and ``max_solve_ms`` of wall time per solve (a
   guard: the solver stops there and the best feasible point seen is used). COBYLA searches in variables scaled by
   the Gauss-Newton curvature at the warm start (``cobyla_scaling`` = "hessian"), ``rhobeg`` = 1.5 and ``xtol`` in
-  those units; 110 evaluations then reach a cost gap p95 of ~1.6 % on ``reach-nnmpc bench mpc`` (in v = u/u_max,
+  those units; 110 evaluations then reach a cost gap p95 of 1.4–1.8 % on ``reach-nnmpc bench mpc`` (in v = u/u_max,
   the previous scaling, ~15 %); figures and the choice in ``docs/benchmarks.md`` §Solvers.
 - Move blocking ``blocks`` = (1, 2, 4) by default: u_0 free, u_1 = u_2, u_3 = … = u_6 — 12 variables instead of 28
   (COBYLA spends n+1 evaluations on its first linear model and its step cost grows with n). ``blocks=None``

@@ -54,7 +54,7 @@ class CobylaSolver:
     Hessian of the cost at the warm start v0 (one derivative call of the compiled kernel): the cost's curvature is
     1 along every axis, so one trust radius fits all variables — in v the diagonal of H spans a factor of ~30 (the
     elbow's commands stiffest, the wrist's last block softest) and COBYLA's spherical trust region crawls: gap p95
-    ~15 % instead of ~1.6 % at the same 110 evaluations (``docs/benchmarks.md`` §Solvers). The search itself stays
+    ~15 % instead of 1.4–1.8 % at the same 110 evaluations (``docs/benchmarks.md`` §Solvers). The search itself stays
     derivative-free. ``"box"`` searches in v directly (v = u/u_max). ``rhobeg`` and ``xtol`` are in the searched
     variables' units.
     """
