@@ -120,10 +120,13 @@ def test_immediate_command_with_no_delay_compensation_stays_in_limits(model: Any
 def test_adaptation_reacts_to_the_payload_and_stays_bounded(model: Any) -> None:
     """The weight law raises the gains of joints the payload loads, within its bound; on/off figures in the report.
     The torque-offset integrator is off here: it removes the steady error the law reacts to, and this is a test
-    of the law."""
+    of the law. So is the solver: COBYLA in the scaling the law was tuned with leaves the steady error it reacts to
+    (gain up to ~1.9); the default Gauss-Newton SQP with its restart tracks this case without one (settled in
+    1.8 s, 0.9 % overshoot), and the law, rightly, hardly moves (max gain 1.005)."""
     payload, start, target = WEIGHTS
     law = WeightAdaptation()
-    ctl = NNMPC(model, MPCConfig(max_solve_ms=500.0, torque_integral_gain=(0.0,) * 4), law)
+    ctl = NNMPC(model, MPCConfig(solver="cobyla", cobyla_scaling="box", rhobeg=0.1, max_solve_ms=500.0,
+                                 torque_integral_gain=(0.0,) * 4), law)
     res = run_closed_loop(mujoco_plant(payload, start), MPCPolicy(ctl), target, DURATION)
     assert res.gain is not None and res.gain.shape == (res.t.size, 4)
     assert np.all(res.gain >= 1.0) and np.all(res.gain <= law.config.max_gain + 1e-9)
