@@ -249,7 +249,7 @@ def test_delay_compensation_plans_from_the_state_after_the_committed_command() -
     """delay_steps = 1: x_0 of the plan = model.step(measured, last command); Δu_0 against that command; the
     integral continued with the predicted error of the delay step; the next one-step prediction is x̂_(k+1)."""
     model = make_model()
-    cfg = MPCConfig(solver="slsqp", model_correction=0.0, integral_window=1.0)
+    cfg = MPCConfig(solver="slsqp", model_correction=0.0)
     ctl = NNMPC(model, cfg)
     committed = np.array([0.5, 1.0, 0.0, 0.1])
     ctl.set_last_command(committed)
@@ -263,7 +263,7 @@ def test_delay_compensation_plans_from_the_state_after_the_committed_command() -
     np.testing.assert_allclose(res.delay_states, np.vstack([X0, x1]), atol=1e-12)
     np.testing.assert_allclose(res.committed, [committed])
     np.testing.assert_allclose(res.predicted[0], x1, atol=1e-12)  # the plan starts where u_0 takes effect
-    np.testing.assert_allclose(ctl._last_prediction, x1, atol=1e-12)  # compared with the next measurement
+    np.testing.assert_allclose(ctl.snapshot().last_prediction, x1, atol=1e-12)  # compared with the next measurement
     # next period: the command just returned is the committed one
     ctl.solve(x1[:4], x1[4:], R1, now=0.05)
     np.testing.assert_allclose(ctl.problem.x0, model.step(x1, res.u), atol=1e-12)
@@ -347,7 +347,7 @@ def test_bad_state_rejected_and_nothing_changes(bad: dict[str, list[float]]) -> 
 
 
 def test_integral_state_accumulates_resets_and_is_clamped() -> None:
-    cfg = MPCConfig(solver="slsqp", integral_limit=0.05, integral_window=1.0)
+    cfg = MPCConfig(solver="slsqp", integral_limit=0.05)
     ctl = NNMPC(make_model(), cfg)
     q, dq = X0[:4], np.zeros(4)
     ctl.solve(q, dq, R1, now=0.0)
@@ -362,7 +362,8 @@ def test_integral_state_accumulates_resets_and_is_clamped() -> None:
 
 
 def test_torque_offset_integrates_only_for_a_joint_resting_near_its_reference() -> None:
-    cfg = MPCConfig(solver="slsqp", torque_integral_gain=(10.0, 20.0, 30.0, 40.0), integral_window=0.1,
+    cfg = MPCConfig(solver="slsqp", torque_integral_gain=(10.0, 20.0, 30.0, 40.0), torque_integral_window=0.1,
+                    disturbance_estimate=False,
                     torque_integral_deadband=0.005, torque_integral_speed=0.05,
                     torque_integral_limit=(1.0, 1.0, 1.0, 0.03))
     ctl = NNMPC(make_model(), cfg)

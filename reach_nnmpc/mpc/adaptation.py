@@ -40,6 +40,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import numpy.typing as npt
 
+from reach_nnmpc.mpc.memory import AdaptationState
 from reach_nnmpc.mpc.problem import Weights
 
 FloatArray = npt.NDArray[np.float64]
@@ -57,7 +58,7 @@ class AdaptationConfig:
     still_velocity: float = 0.05
     """|q̇| below which a joint counts as at rest [rad/s]."""
     steady_window: float = 0.1
-    """|r − q| below which an error at rest counts as a steady error [rad] (the MPC's integral_window)."""
+    """|r − q| below which an error at rest counts as a steady error [rad] (gates the weight law's evidence only)."""
     gamma_up: float = 1.0
     """Growth rate of ln(gain) per unit of excess indicator [1/s]."""
     gamma_down: float = 0.2
@@ -107,6 +108,20 @@ class WeightAdaptation:
     def reset(self) -> None:
         self._log_gain = self._pred_err = self._steady_err = None
 
+    def state(self) -> AdaptationState:
+        """A copy of the law's filters and log-gains (the controller's memory holds it)."""
+        def copy(a: FloatArray | None) -> FloatArray | None:
+            return None if a is None else a.copy()
+
+        return AdaptationState(copy(self._log_gain), copy(self._pred_err), copy(self._steady_err))
+
+    def set_state(self, state: AdaptationState) -> None:
+        """Load a ``state()`` (copies)."""
+        def copy(a: FloatArray | None) -> FloatArray | None:
+            return None if a is None else np.array(a, dtype=np.float64).reshape(-1)
+
+        self._log_gain, self._pred_err, self._steady_err = (copy(state.log_gain), copy(state.pred_error),
+                                                            copy(state.steady_error))
 
     @property
     def gain(self) -> FloatArray:

@@ -68,8 +68,11 @@ import numpy as np
 import numpy.typing as npt
 
 from reach_nnmpc.arm import CONTROLLED_JOINTS, joint_by_name
+from reach_nnmpc.mpc.disturbance import DisturbanceSettings
 
 SOLVERS: tuple[str, ...] = ("cobyla", "slsqp")
+DISTURBANCE_FIELDS: tuple[str, ...] = ("disturbance_process_std", "disturbance_noise_q", "disturbance_noise_dq",
+                                       "disturbance_initial_std", "disturbance_limit")
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -100,14 +103,11 @@ class MPCConfig:
     limit_margin: float = 0.01
     integral_limit: float = 0.5
     """|∫e dt| per joint is clamped here [rad·s] (anti-windup of the P term)."""
-    integral_window: float = 0.1
-    """The measured integral advances only for joints with |r − q| below this [rad] (conditional integration:
-    the error of a large move's transient would otherwise wind the integral up and force an overshoot)."""
     reset_integral_on_new_reference: bool = True
     blocks: tuple[int, ...] | None = (1, 2, 4)
     """Move blocking: lengths of the horizon's blocks of equal commands (sum = horizon), e.g. (1, 2, 4): u_0 free,
     u_1 = u_2, u_3 = … = u_6, so 3·n variables instead of N·n. None = every step free (N blocks of 1)."""
-    model_correction: float = 0.5
+    model_correction: float = 0.0
     """Offset-free correction (not in the paper; 0 = off): each period the one-step prediction error of the last
     period, filtered with this coefficient in (0, 1], is added to every predicted step (clamped to
     ``correction_limit`` = (rad, rad/s) per step). It removes the steady bias of a model that does not know the
@@ -115,9 +115,9 @@ class MPCConfig:
     correction_limit: tuple[float, float] = (0.0, 0.1)
     """Per-step limits of the correction on (q, q̇) [rad, rad/s]; 0 switches that part off. By default only the
     velocity is corrected: the measured velocity lags, the position's one-step error is mostly that lag."""
-    torque_integral_gain: tuple[float, ...] = (0.0, 0.0, 60.0, 20.0)
+    torque_integral_gain: tuple[float, ...] = (0.0, 0.0, 0.0, 0.0)
     """K_i [N·m/(rad·s)] of the torque-offset integrator (not in the paper; 0 = off for that joint): a joint that
-    rests outside ``torque_integral_deadband`` of its reference but inside ``integral_window``, slower than
+    rests outside ``torque_integral_deadband`` of its reference but inside ``torque_integral_window``, slower than
     ``torque_integral_speed``, gets τ_d += K_i·(r − q)·Δt added to the command; τ_d = 0 at a new reference and
     while the joint moves; |τ_d| ≤ ``torque_integral_limit``. The model is not told about τ_d (controller.py): it
     is the estimate of an input disturbance — the static friction and current dead-band a resting joint must be
@@ -131,6 +131,23 @@ class MPCConfig:
     rest, and kept it would carry the joint past its target)."""
     torque_integral_limit: tuple[float, ...] = (2.0, 2.0, 2.0, 0.4)
     """[N·m] per joint, |τ_d| ≤ this."""
+    torque_integral_window: float = 0.1
+    """[rad] the torque offset integrates only closer than this to the reference."""
+    disturbance_estimate: bool = True
+    """Estimate an input-disturbance torque per joint and predict with it (mpc/disturbance.py): offset-free."""
+    disturbance_process_std: tuple[float, ...] = (2.0, 2.0, 2.0, 0.2)
+    """σ_w [N·m/√s] of the disturbance's random walk (the estimator's bandwidth)."""
+    disturbance_noise_q: tuple[float, ...] = (0.002, 0.002, 0.002, 0.002)
+    """σ of the model's one-step residual in position [rad]."""
+    disturbance_noise_dq: tuple[float, ...] = (0.05, 0.05, 0.05, 0.05)
+    """σ of the model's one-step residual in velocity [rad/s]."""
+    disturbance_initial_std: tuple[float, ...] = (3.0, 3.0, 3.0, 0.5)
+    """σ of d before the first update [N·m] (also the cap of its variance)."""
+    disturbance_limit: tuple[float, ...] = (6.0, 6.0, 6.0, 1.0)
+    """|d̂| ≤ this [N·m] per joint."""
+    delay_fraction: float = 0.0
+    """The part of a period by which a new command lags the state it was computed from, beyond ``delay_steps``
+    (0 with the driver's ``command_sync: cycle``)."""
     delay_steps: int = 1
     """Command delay in control periods that the controller compensates (controller.py). 1 = the driver's default
     ``command_sync: cycle``: the command computed from the state of cycle k is sent at the start of cycle k+1 and
@@ -155,7 +172,7 @@ class MPCConfig:
             raise MPCConfigError(f"horizon must be an integer in 1..50, got {self.horizon!r}")
         _positive("dt", self.dt)
         for name in ("q1", "q2", "r", "p", "u_min", "u_max", "q_min", "q_max", "torque_integral_gain",
-                     "torque_integral_limit"):
+                     "torque_integral_limit", *DISTURBANCE_FIELDS):
             values = getattr(self, name)
             if isinstance(values, str | bytes) or not isinstance(values, Sequence):
                 raise MPCConfigError(f"{name} must be a list of {n} numbers, got {values!r}")
@@ -165,7 +182,7 @@ class MPCConfig:
                 if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
                     raise MPCConfigError(f"{name} must hold finite numbers, got {values!r}")
             object.__setattr__(self, name, tuple(float(v) for v in values))
-        for name in ("q1", "q2", "r", "p", "torque_integral_gain", "torque_integral_limit"):
+        for name in ("q1", "q2", "r", "p", "torque_integral_gain", "torque_integral_limit", *DISTURBANCE_FIELDS):
             if any(v < 0 for v in getattr(self, name)):
                 raise MPCConfigError(f"weights must be >= 0: {name} = {getattr(self, name)}")
         for j, (lo, hi) in enumerate(zip(self.u_min, self.u_max, strict=True)):
@@ -176,7 +193,14 @@ class MPCConfig:
                 raise MPCConfigError(f"q_min + 2·limit_margin < q_max needed for {self.joints[j]}: {lo} .. {hi}")
         _nonnegative("limit_margin", self.limit_margin)
         _positive("integral_limit", self.integral_limit)
-        _positive("integral_window", self.integral_window)
+        _positive("torque_integral_window", self.torque_integral_window)
+        for name in ("disturbance_noise_q", "disturbance_noise_dq", "disturbance_initial_std"):
+            if any(v <= 0 for v in getattr(self, name)):
+                raise MPCConfigError(f"{name} must be > 0: {getattr(self, name)}")
+        if not isinstance(self.disturbance_estimate, bool):
+            raise MPCConfigError(f"disturbance_estimate must be true or false, got {self.disturbance_estimate!r}")
+        if not (isinstance(self.delay_fraction, int | float) and 0.0 <= self.delay_fraction < 1.0):
+            raise MPCConfigError(f"delay_fraction must be in [0, 1), got {self.delay_fraction!r}")
         _nonnegative("torque_integral_deadband", self.torque_integral_deadband)
         _positive("torque_integral_speed", self.torque_integral_speed)
         if not (isinstance(self.model_correction, int | float) and 0.0 <= self.model_correction <= 1.0):
@@ -221,6 +245,11 @@ class MPCConfig:
     def n_vars(self) -> int:
         """Decision variables: one torque vector per block (N·n without move blocking)."""
         return len(self.block_lengths) * self.n_joints
+
+    def disturbance_settings(self) -> DisturbanceSettings:
+        """The estimator's noise model (mpc/disturbance.py)."""
+        return DisturbanceSettings(self.disturbance_process_std, self.disturbance_noise_q, self.disturbance_noise_dq,
+                                   self.disturbance_initial_std, self.disturbance_limit, self.dt)
 
     def array(self, name: str) -> FloatArray:
         """A per-joint field as a float64 array."""

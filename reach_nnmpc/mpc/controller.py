@@ -1,50 +1,38 @@
-"""``NNMPC``: one solve per control period, with the integral state, warm start, weights and a safe fallback.
+"""``NNMPC``: one solve per control period, offset-free by an input-disturbance estimate, with a safe fallback.
 
 Per ``solve(q, dq, r_q, r_dq=None, now=None)``:
 
 1. Inputs are checked (sizes, finite): a NaN/inf state or reference raises ``ValueError`` and changes nothing.
-2. The integral of the position error I_past += Δt·(r_q − q) is advanced (Δt = now − previous now, clipped to
-   [0, 2·dt], or dt when ``now`` is None), only for joints within ``integral_window`` of the reference and clamped
-   to ±integral_limit (anti-windup), and reset to zero when the reference changes (the paper's sum starts at t0,
-   the time the reference was set).
-   The torque offset τ_d (``MPCConfig.torque_integral_gain``; not in the paper) advances too: τ_d += K_i·(r − q)·Δt
-   for joints at rest (|q̇| < ``torque_integral_speed``) between ``torque_integral_deadband`` and
-   ``integral_window`` of the reference, clamped to ±``torque_integral_limit``, reset with the reference and
-   when the joint moves faster than ``torque_integral_speed`` (it has broken away). Why:
-   the shipped model, trained on the unloaded arm, has learned the wrist's and elbow's static friction as a dead
-   zone where torque does nothing, so near the target the MPC sees no benefit in a small torque change and the
-   paper's integral term — which acts only through that model — takes seconds to build enough cost to jump the
-   dead zone (a joint stuck 2–3 % off target, issue 5). τ_d is an input-disturbance estimate: it is added to the
-   command after the solve and the model is not told (``last_u``, Δu and the committed commands are the plan's),
-   so the MPC does not cancel it; what it sees is the motion it causes, through the model correction, which is
-   the point: once the joint breaks away the MPC is in charge again. The offset pushes towards the reference
-   clipped to the joint limits (a reference beyond a limit does not wind it up) and is frozen during a fallback.
-3. Delay compensation (``delay_steps`` = d, 1 by default: the driver's ``command_sync: cycle`` applies the command
-   computed from the state of cycle k over [t_(k+1), t_(k+2)]): the commands already committed — the last d
-   commands sent, oldest first; for d = 1 the last command, which the arm applies during the coming period — are
-   rolled through the model (with the model correction) from the measured state x_k, x̂_(k+i) = f(x̂_(k+i−1),
-   c_i) + bias, and the plan u_0 … u_(N−1) is optimised from x̂_(k+d), where the arm will be when u_0 takes
-   effect. Δu_0 is taken against the newest committed command (the one u_0 follows on the arm), and the
-   integral term continues the measured integral with the predicted errors of the delay steps,
-   I = I_past + dt·Σ_(i=1..d) (r_q − q̂_(k+i)), exactly as the horizon continues it. The one-step prediction
-   the model correction and the adaptation law compare with the next measurement is x̂_(k+1) (the committed
-   command's), not the plan's first step. d = 0 plans from the measured state (the command applied at once).
-   ``MPCResult.predicted`` is the plan's rollout from x̂_(k+d) (``delay_states`` holds x_k … x̂_(k+d)).
-4. Weights: the config's (or those set with ``set_weights``), passed through the adaptation law if one is given
-   (``adaptation.py``); the law sees the one-step prediction made in the previous period.
-5. Warm start: the previous plan shifted by one step, its last command repeated (the first solve: the last
-   command held over the horizon). With ``warm_start_candidates`` the solver starts from the best (feasible, then
-   cheapest) of that, the last command held, zero torque and the mirrored shift (a braking plan): four rollouts,
-   ~0.4 ms, which saves the derivative-free solver from crawling out of a stale plan when the arm must brake.
-6. The solver runs within its budgets and returns the best feasible point it saw. The command is
-   ``clip(plan[0] + τ_d, u_min, u_max)``.
-7. Safe fallback when it returns no feasible point, raises, or produces a non-finite command: the previous plan
-   shifted (if one exists, is younger than the horizon and still satisfies the joint limits from the measured
-   state) — ``fallback="shifted_plan"``; otherwise hold: repeat the last applied command (Δu = 0; the torque
-   offset is frozen during a fallback, so the command is the last one applied) — ``fallback="hold"``. Holding
-   the last command rather than zero torque is the safe choice for a torque-driven arm under gravity and
-   payload: zero torque drops the shoulder, while the last command is what was holding it.
-   Fallbacks are counted by reason (the solver status that caused them) in ``fallbacks``.
+2. Clock: Δt = now − previous now, clipped to [0, 2·dt] (dt when ``now`` is None). A new reference resets the
+   paper's integral (its sum starts when the reference is set) and the torque offset, never the disturbance
+   estimate (the load is the same load).
+3. Disturbance estimate (``disturbance_estimate``; mpc/disturbance.py): the Kalman filter compares the measured
+   state with the model's one-step prediction from the previous measured state through the command that acted
+   over the last period and moves d̂ (n,) [N·m], the torque the model is missing, by the residual. Which command
+   acted: with ``delay_steps`` = d the command returned by the solve d periods before the previous one (the
+   controller keeps the commands it sent, ``ControllerMemory.sent``); with ``delay_fraction`` α > 0 the first α
+   of the period still ran on the one before. No update before a command of ours has acted for a whole period,
+   nor across a gap in the clock (|Δt − dt| > dt/2: the one-step model does not describe it).
+4. The paper's integral I_past += Δt·(r_q − q), clamped to ±``integral_limit`` (anti-windup by the clamp only),
+   and, optional, the torque-offset integrator (``torque_integral_gain``, 0 = off; see ``_advance_torque_offset``).
+5. Weights: the config's (or ``set_weights``'), through the adaptation law when one is given (``adaptation.py``).
+   Optional model correction (``model_correction``): the filtered one-step error added to every predicted step.
+6. Delay compensation: the committed commands c_1 … c_d (the last d sent, oldest first) are rolled through the
+   model from the measured state, x̂_(k+i) = f(x̂_(k+i−1), c_i + d̂) + bias, and the plan is optimised from
+   x̂_(k+d), where the arm is when u_0 takes effect; Δu_0 is taken against c_d, and the integral continues with the
+   predicted errors of the delay steps. The problem predicts with ũ_k + d̂ over the horizon (``MPCProblem.
+   set_state(..., disturbance=d̂)``): the plan is the command that holds the arm against the estimated load.
+7. Warm start: the previous plan shifted by one step (first solve: the last command held); with
+   ``warm_start_candidates`` the best (feasible, then cheapest) of that, the last command held, zero torque and
+   the mirrored shift.
+8. The solver runs within its budgets and returns the best feasible point it saw; the command is
+   ``clip(plan[0] + τ_d, u_min, u_max)``. No feasible point (or a solver/model exception, or a non-finite plan):
+   the previous plan shifted by one step if it is still within the horizon and feasible (``shifted_plan``), else
+   the last command held (``hold``); ``fallbacks`` counts them by reason.
+
+Memory: everything carried from one solve to the next is one ``ControllerMemory`` (memory.py); ``snapshot()``
+returns a copy, ``restore()`` loads one, ``reset()`` starts afresh. ``set_last_command`` tells the controller what
+was really applied (e.g. after clamping).
 """
 
 from __future__ import annotations
@@ -58,10 +46,15 @@ import numpy.typing as npt
 
 from reach_nnmpc.mpc.adaptation import AdaptationInput, WeightAdaptation
 from reach_nnmpc.mpc.config import MPCConfig
+from reach_nnmpc.mpc.disturbance import DisturbanceEstimator
+from reach_nnmpc.mpc.memory import AdaptationState, ControllerMemory
 from reach_nnmpc.mpc.problem import MPCProblem, StepModel, Weights, finite_vector
 from reach_nnmpc.mpc.solvers import Solver, SolverResult, make_solver
 
 FloatArray = npt.NDArray[np.float64]
+
+GAP_TOLERANCE = 0.5
+"""A period whose measured length differs from dt by more than this fraction of dt gets no estimator update."""
 
 
 @dataclass(frozen=True)
@@ -91,10 +84,12 @@ class MPCResult:
     """x_k (measured) … x̂_(k+d): the states through the committed commands ((d+1) × 2n; one row when d = 0)."""
     committed: FloatArray | None = None
     """The committed commands rolled through before the plan (d × n), oldest first."""
+    disturbance: FloatArray | None = None
+    """d̂ [N·m] the solve predicted with (after this period's update)."""
 
 
 class NNMPC:
-    """The paper's NNMPC over a ``FastMLP``-like model (see ``problem.StepModel``)."""
+    """The paper's NNMPC over a ``FastMLP``-like model (see ``problem.StepModel``), made offset-free."""
 
     def __init__(self, model: StepModel, config: MPCConfig | None = None,
                  adaptation: WeightAdaptation | None = None, solver: Solver | None = None) -> None:
@@ -108,60 +103,105 @@ class NNMPC:
         self.model = model
         self.problem = MPCProblem(model, self.config)
         self.solver: Solver = solver if solver is not None else make_solver(self.config)
+        self.estimator = DisturbanceEstimator(model, self.config.disturbance_settings())
         self.adaptation = adaptation
         self.base_weights = Weights.from_config(self.config)
         self.fallbacks: Counter[str] = Counter()
         self.solves = 0
-        self.reset()
-
-    def reset(self) -> None:
-        """Forget the integral, the plan, the last command, the clock and the adaptation state."""
-        n = self.config.n_joints
-        self.integral: FloatArray = np.zeros(n)
-        self.last_u: FloatArray = np.zeros(n)
-        self.torque_offset: FloatArray = np.zeros(n)
-        """τ_d, the torque-offset integrator's output [N·m] (added to the command, unknown to the model)."""
-        self._sent: list[FloatArray] = []  # the last delay_steps commands returned, oldest first
-        self._plan: FloatArray | None = None
-        self._plan_age = 0
-        self._last_now: float | None = None
-        self._last_ref: FloatArray | None = None
-        self._last_prediction: FloatArray | None = None
-        self.bias: FloatArray = np.zeros(2 * n)
         self.last_result: MPCResult | None = None
+        self.memory = ControllerMemory.initial(self.config.n_joints, self.estimator.initial_cov())
+
+    # --- memory --------------------------------------------------------------------------------------------------
+    def reset(self) -> None:
+        """Forget everything carried between solves (integral, estimate, plan, commands, clock, adaptation)."""
+        self.memory = ControllerMemory.initial(self.config.n_joints, self.estimator.initial_cov())
+        self.last_result = None
         if self.adaptation is not None:
             self.adaptation.reset()
+
+    def snapshot(self) -> ControllerMemory:
+        """A copy of the memory the next solve starts from (with the adaptation law's state)."""
+        memory = self.memory.copy()
+        if self.adaptation is not None:
+            memory.adaptation = self.adaptation.state()
+        return memory
+
+    def restore(self, memory: ControllerMemory) -> None:
+        """Load a snapshot (a copy is kept): the next solve starts from exactly that memory."""
+        n = self.config.n_joints
+        loaded = memory.copy()
+        loaded.sent = np.asarray(loaded.sent, dtype=np.float64).reshape(-1, n)
+        for name, shape in (("integral", (n,)), ("disturbance", (n,)), ("disturbance_cov", (n, n)),
+                            ("torque_offset", (n,)), ("bias", (2 * n,)), ("last_u", (n,))):
+            if np.shape(getattr(loaded, name)) != shape:
+                raise ValueError(f"controller memory {name}: expected shape {shape}, got "
+                                 f"{np.shape(getattr(loaded, name))}")
+        self.memory = loaded
+        if self.adaptation is not None:
+            self.adaptation.set_state(loaded.adaptation)
+        else:
+            loaded.adaptation = AdaptationState()
+
+    # compatibility views of the memory (read-only uses: status, tests)
+    @property
+    def integral(self) -> FloatArray:
+        return self.memory.integral
+
+    @property
+    def torque_offset(self) -> FloatArray:
+        return self.memory.torque_offset
+
+    @property
+    def bias(self) -> FloatArray:
+        return self.memory.bias
+
+    @property
+    def disturbance(self) -> FloatArray:
+        return self.memory.disturbance
+
+    @property
+    def last_u(self) -> FloatArray:
+        return self.memory.last_u
 
     def set_weights(self, weights: Weights) -> None:
         """Replace the base weights (the hook for a time- or state-dependent schedule)."""
         self.base_weights = weights
 
     def set_last_command(self, u: npt.ArrayLike) -> None:
-        """Tell the controller what was actually applied (e.g. after clamping), for Δu and the hold fallback."""
-        self.last_u = finite_vector(u, self.config.n_joints, "last command") - self.torque_offset
-        if self._sent:
-            self._sent[-1] = self.last_u.copy()
+        """Tell the controller what was actually applied (e.g. after clamping): the newest sent command becomes
+        ``u``, its plan part u − τ_d."""
+        mem = self.memory
+        applied = finite_vector(u, self.config.n_joints, "last command")
+        mem.last_u = applied - mem.torque_offset
+        if len(mem.sent):
+            mem.sent = mem.sent.copy()
+            mem.sent[-1] = applied
+        else:
+            mem.sent = applied[None, :].copy()
 
     def committed(self) -> FloatArray:
         """The commands the arm applies before the next plan's u_0 takes effect (delay_steps × n), oldest first;
         before enough solves, the oldest known command (or ``last_u``) stands in for the missing ones."""
         d = self.config.delay_steps
+        n = self.config.n_joints
         if d == 0:
-            return np.zeros((0, self.config.n_joints))
-        sent = self._sent[-d:]
+            return np.zeros((0, n))
+        sent = list(self.memory.sent[-d:])
         if not sent:
-            sent = [self.last_u]
+            sent = [self.memory.last_u + self.memory.torque_offset]
         pad = [sent[0]] * (d - len(sent))
-        return np.asarray(pad + sent, dtype=np.float64).reshape(d, self.config.n_joints)
+        return np.asarray(pad + sent, dtype=np.float64).reshape(d, n)
 
     @property
     def fallback_count(self) -> int:
         return int(sum(self.fallbacks.values()))
 
+    # --- the solve -----------------------------------------------------------------------------------------------
     def solve(self, q: npt.ArrayLike, dq: npt.ArrayLike, r_q: npt.ArrayLike, r_dq: npt.ArrayLike | None = None,
               now: float | None = None) -> MPCResult:
         t_start = time.perf_counter()
         cfg = self.config
+        mem = self.memory
         n, horizon = cfg.n_joints, cfg.horizon
         q_arr = finite_vector(q, n, "q")
         dq_arr = finite_vector(dq, n, "dq")
@@ -169,53 +209,63 @@ class NNMPC:
         rdq_arr = np.zeros(n) if r_dq is None else finite_vector(r_dq, n, "r_dq")
         if now is not None and not np.isfinite(now):
             raise ValueError(f"now must be finite, got {now!r}")
-        # clock and integral
-        if now is None or self._last_now is None:
+        x_meas = np.concatenate([q_arr, dq_arr])
+        # clock
+        if now is None or mem.last_now is None:
             dt_eff = cfg.dt
         else:
-            dt_eff = float(np.clip(now - self._last_now, 0.0, 2.0 * cfg.dt))
-        self._last_now = now
-        if self._last_ref is not None and np.any(np.abs(r_arr - self._last_ref) > 1e-9):
-            self.torque_offset = np.zeros(n)
+            dt_eff = float(np.clip(now - mem.last_now, 0.0, 2.0 * cfg.dt))
+        gap = now is not None and mem.last_now is not None and abs(now - mem.last_now - cfg.dt) > GAP_TOLERANCE * cfg.dt
+        mem.last_now = now
+        if mem.last_reference is not None and np.any(np.abs(r_arr - mem.last_reference) > 1e-9):
+            mem.torque_offset = np.zeros(n)
             if cfg.reset_integral_on_new_reference:
-                self.integral = np.zeros(n)
-        self._last_ref = r_arr
-        err = r_arr - q_arr
-        err = np.where(np.abs(err) < cfg.integral_window, err, 0.0)
-        self.integral = np.clip(self.integral + dt_eff * err, -cfg.integral_limit, cfg.integral_limit)
-        offset_before = self.torque_offset
-        # the offset pushes towards the reachable target: a reference beyond a joint limit must not wind it up
-        # against the limit the plan respects
+                mem.integral = np.zeros(n)
+        mem.last_reference = r_arr.copy()
+        # disturbance estimate from the last period's residual
+        if cfg.disturbance_estimate and not gap:
+            self._update_disturbance(x_meas)
+        mem.last_state = x_meas.copy()
+        # the paper's integral and the optional torque offset
+        mem.integral = np.clip(mem.integral + dt_eff * (r_arr - q_arr), -cfg.integral_limit, cfg.integral_limit)
+        offset_before = mem.torque_offset
         reachable = np.clip(r_arr, self.problem.q_lo, self.problem.q_hi)
         self._advance_torque_offset(reachable - q_arr, dq_arr, dt_eff)
-        # weights
+        # weights and the optional model correction
         weights = self.base_weights
         if self.adaptation is not None:
             weights = self.adaptation.update(weights, AdaptationInput(dt_eff, q_arr, dq_arr, r_arr,
-                                                                      self._last_prediction))
-        x_meas = np.concatenate([q_arr, dq_arr])
-        if cfg.model_correction > 0 and self._last_prediction is not None:
+                                                                      mem.last_prediction))
+        if cfg.model_correction > 0 and mem.last_prediction is not None:
             lim = np.repeat(np.asarray(cfg.correction_limit, dtype=np.float64), n)
-            self.bias = np.clip(self.bias + cfg.model_correction * (x_meas - self._last_prediction), -lim, lim)
+            mem.bias = np.clip(mem.bias + cfg.model_correction * (x_meas - mem.last_prediction), -lim, lim)
+        # What the model is told acts besides the plan. With the estimator: d̂, which the filter estimated against
+        # the commands as sent (offset included), so a sent command c enters as c + d̂ and the plan u as
+        # u + τ_d + d̂. Without it the torque offset stays unknown to the model (its original design): c − τ_d.
+        if cfg.disturbance_estimate:
+            sent_shift, plan_shift = mem.disturbance, mem.disturbance + mem.torque_offset
+        else:
+            sent_shift, plan_shift = -mem.torque_offset, None
         # delay compensation: roll through the committed commands to where the arm will be when u_0 acts
         committed = self.committed()
         delay_states = np.empty((cfg.delay_steps + 1, 2 * n))
         delay_states[0] = x = x_meas
-        integral = self.integral.copy()
+        integral = mem.integral.copy()
         for i, c in enumerate(committed):
-            x = np.asarray(self.model.step(x, c), dtype=np.float64) + self.bias
+            x = np.asarray(self.model.step(x, c + sent_shift), dtype=np.float64) + mem.bias
             if not np.all(np.isfinite(x)):
                 x = delay_states[i].copy()  # a broken model must not poison the problem; the solver falls back
             delay_states[i + 1] = x
             integral = integral + cfg.dt * (r_arr - x[:n])
-        u_prev = committed[-1] if cfg.delay_steps else self.last_u
+        u_prev = (committed[-1] - mem.torque_offset) if cfg.delay_steps else mem.last_u
         problem = self.problem
-        problem.set_state(delay_states[-1], r_arr, rdq_arr, u_prev, integral, weights, self.bias)
+        problem.set_state(delay_states[-1], r_arr, rdq_arr, u_prev, integral, weights, mem.bias,
+                          disturbance=plan_shift)
         # warm start
-        if self._plan is not None:
-            shifted = np.vstack([self._plan[1:], self._plan[-1:]])
+        if mem.plan is not None:
+            shifted = np.vstack([mem.plan[1:], mem.plan[-1:]])
         else:
-            shifted = np.tile(self.last_u, (horizon, 1))
+            shifted = np.tile(mem.last_u, (horizon, 1))
         v0 = problem.to_v(shifted)
         if cfg.warm_start_candidates:
             v0 = self.best_start(problem, v0)
@@ -232,49 +282,73 @@ class NNMPC:
             if not np.all(np.isfinite(plan)):
                 plan = None
         if plan is not None:
-            self._plan_age = 0
+            mem.plan_age = 0
         else:
             reason = "infeasible" if result.status == "converged" else result.status
             self.fallbacks[reason] += 1
             plan, fallback = self._fallback_plan(problem, shifted)
-            self.torque_offset = offset_before  # a fallback repeats what was applied: the offset is frozen
+            mem.torque_offset = offset_before  # a fallback repeats what was applied: the offset is frozen
         evaluation = problem.evaluate(problem.to_v(plan))
-        self._plan = plan
-        u = plan[0].copy()
-        self.last_u = u
-        if cfg.delay_steps:
-            self._sent = [*self._sent[-(cfg.delay_steps - 1):], u.copy()] if cfg.delay_steps > 1 else [u.copy()]
-            self._last_prediction = delay_states[1].copy()
-        else:
-            self._last_prediction = evaluation.states[1].copy()
+        mem.plan = plan
+        u_plan = plan[0].copy()
+        mem.last_u = u_plan
+        u_out = np.clip(u_plan + mem.torque_offset, cfg.array("u_min"), cfg.array("u_max"))
+        keep = cfg.delay_steps + 2  # the committed ones and the two that acted over the last periods
+        mem.sent = np.vstack([mem.sent, u_out[None, :]])[-keep:]
+        mem.last_prediction = (delay_states[1] if cfg.delay_steps else evaluation.states[1]).copy()
         self.solves += 1
         out = MPCResult(
-            u=np.clip(u + self.torque_offset, cfg.array("u_min"), cfg.array("u_max")), plan=plan,
-            predicted=evaluation.states, cost=evaluation.cost, nfev=problem.nfev,
+            u=u_out, plan=plan, predicted=evaluation.states, cost=evaluation.cost, nfev=problem.nfev,
             solve_ms=(time.perf_counter() - t_start) * 1000.0, max_violation=evaluation.max_violation,
             status=result.status, fallback=fallback, solver_evals=result.evaluations,
             fallback_reason=reason if reason is None else (f"{reason}: {result.message}" if result.message else reason),
-            weights=weights, integral=self.integral.copy(), torque_offset=self.torque_offset.copy(),
-            delay_states=delay_states, committed=committed)
+            weights=weights, integral=mem.integral.copy(), torque_offset=mem.torque_offset.copy(),
+            delay_states=delay_states, committed=committed, disturbance=mem.disturbance.copy())
         self.last_result = out
         return out
 
+    def acting_command(self) -> FloatArray | None:
+        """The model input (without d) the arm had over the period that ended now: the command sent delay_steps
+        solves before the previous one (mixed with the one before by ``delay_fraction``); None before a command of
+        ours has acted for a whole period."""
+        d = self.config.delay_steps
+        sent = self.memory.sent
+        if len(sent) < d + 1:
+            return None
+        acting = sent[-(d + 1)]
+        alpha = self.config.delay_fraction
+        if alpha > 0:
+            if len(sent) < d + 2:
+                return None
+            acting = (1.0 - alpha) * acting + alpha * sent[-(d + 2)]
+        return np.asarray(acting, dtype=np.float64)
+
+    def _update_disturbance(self, x_meas: FloatArray) -> None:
+        mem = self.memory
+        acting = self.acting_command()
+        if mem.last_state is None or acting is None:
+            return
+        step = self.estimator.update(mem.disturbance, mem.disturbance_cov, mem.last_state, acting, x_meas)
+        mem.disturbance, mem.disturbance_cov = step.d, step.cov
+        mem.disturbance_updates += 1
+
     def _advance_torque_offset(self, err: FloatArray, dq: FloatArray, dt: float) -> None:
-        """τ_d += K_i·e·Δt for the joints at rest near (not at) their reference; 0 for moving joints; clamped."""
+        """The optional torque-offset integrator: τ_d += K_i·e·Δt for joints at rest (|q̇| <
+        ``torque_integral_speed``) between ``torque_integral_deadband`` and ``torque_integral_window`` of the
+        reference; 0 for moving joints; clamped to ±``torque_integral_limit``."""
         cfg = self.config
-        resting = (np.abs(err) > cfg.torque_integral_deadband) & (np.abs(err) < cfg.integral_window) & \
+        mem = self.memory
+        resting = (np.abs(err) > cfg.torque_integral_deadband) & (np.abs(err) < cfg.torque_integral_window) & \
             (np.abs(dq) < cfg.torque_integral_speed)
         limit = cfg.array("torque_integral_limit")
         step = cfg.array("torque_integral_gain") * np.where(resting, err, 0.0) * dt
-        # a joint that moves has broken away: the static friction τ_d pushed it through is gone, and τ_d kept
-        # would carry it past the target (in the tier-2 loop: 4 of 36 runs over 3 s when kept, 0 of 36 reset)
-        offset = np.where(np.abs(dq) >= cfg.torque_integral_speed, 0.0, self.torque_offset)
-        self.torque_offset = np.clip(offset + step, -limit, limit)
+        offset = np.where(np.abs(dq) >= cfg.torque_integral_speed, 0.0, mem.torque_offset)
+        mem.torque_offset = np.clip(offset + step, -limit, limit)
 
     def best_start(self, problem: MPCProblem, v_shifted: FloatArray) -> FloatArray:
         """The best of a few cheap starts (one rollout each): the shifted plan, the last command held, zero torque,
         and the shifted plan mirrored (a braking plan). Feasible before infeasible, then lowest cost."""
-        candidates = [v_shifted, problem.to_v(np.tile(self.last_u, (self.config.horizon, 1))),
+        candidates = [v_shifted, problem.to_v(np.tile(self.memory.last_u, (self.config.horizon, 1))),
                       problem.to_v(np.zeros((self.config.horizon, self.config.n_joints))), -v_shifted]
         tol = self.config.constraint_tol
 
@@ -286,11 +360,12 @@ class NNMPC:
 
     def _fallback_plan(self, problem: MPCProblem, shifted: FloatArray) -> tuple[FloatArray, str]:
         cfg = self.config
-        if self._plan is not None and self._plan_age + 1 < cfg.horizon:
+        mem = self.memory
+        if mem.plan is not None and mem.plan_age + 1 < cfg.horizon:
             candidate = np.clip(shifted, cfg.array("u_min"), cfg.array("u_max"))
             if problem.evaluate(problem.to_v(candidate)).max_violation <= cfg.constraint_tol:
-                self._plan_age += 1
+                mem.plan_age += 1
                 return candidate, "shifted_plan"
-        self._plan_age = cfg.horizon
-        hold = np.clip(self.last_u, cfg.array("u_min"), cfg.array("u_max"))
+        mem.plan_age = cfg.horizon
+        hold = np.clip(mem.last_u, cfg.array("u_min"), cfg.array("u_max"))
         return np.tile(hold, (cfg.horizon, 1)), "hold"

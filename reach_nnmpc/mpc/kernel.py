@@ -123,6 +123,9 @@ class PlanKernel:
             parts += [np.ascontiguousarray(w, dtype=np.float64).ravel(), np.asarray(b, dtype=np.float64)]
         parts += [model.output_scale, model.output_offset]
         self.net: FloatArray = np.concatenate(parts)
+        # where the first layer's bias sits in ``net`` and the command columns of W_1 (for ``shifted_net``)
+        self._b1_at = weights[0].size
+        self._w1u = np.asarray(model._w1u, dtype=np.float64)
         self.sizes: IntArray = np.array([weights[0].shape[1], *(w.shape[0] for w in weights)], dtype=np.int64)
         self.n_joints = model.n_joints
         self.horizon = horizon
@@ -131,11 +134,21 @@ class PlanKernel:
         n = self.n_joints
         self.evaluate(np.zeros(1 + 2 * 2 * n + len(PROBLEM_FIELDS) * n), np.zeros((horizon, n)))
 
-    def evaluate(self, problem: FloatArray, u: FloatArray) -> tuple[FloatArray, float, FloatArray]:
-        """(states (N+1, 2n), cost, margins (2·N·n,)) of the plan u (N × n) for a ``pack_problem`` vector."""
+    def shifted_net(self, disturbance: FloatArray) -> FloatArray:
+        """The packed network evaluated at u + d instead of u: W_1u·(u + d) + b_1 = W_1u·u + (b_1 + W_1u·d)."""
+        net = self.net.copy()
+        b1 = slice(self._b1_at, self._b1_at + self._w1u.shape[0])
+        net[b1] += self._w1u @ np.asarray(disturbance, dtype=np.float64)
+        return net
+
+    def evaluate(self, problem: FloatArray, u: FloatArray, net: FloatArray | None = None,
+                 ) -> tuple[FloatArray, float, FloatArray]:
+        """(states (N+1, 2n), cost, margins (2·N·n,)) of the plan u (N × n) for a ``pack_problem`` vector (``net``:
+        a ``shifted_net``, default the model's own)."""
         states = np.empty((self.horizon + 1, 2 * self.n_joints))
         margins = np.empty(self._margins)
-        cost = _evaluate_plan(self.net, self.sizes, problem, np.ascontiguousarray(u), states, margins)
+        cost = _evaluate_plan(self.net if net is None else net, self.sizes, problem, np.ascontiguousarray(u), states,
+                              margins)
         return states, float(cost), margins
 
 

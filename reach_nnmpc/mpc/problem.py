@@ -134,6 +134,8 @@ class MPCProblem:
         self.u_prev: FloatArray = np.zeros(n)
         self.integral: FloatArray = np.zeros(n)
         self.bias: FloatArray = np.zeros(2 * n)
+        self.disturbance: FloatArray = np.zeros(n)
+        self._net: FloatArray | None = None
         self.weights = Weights.from_config(config)
         # plans are evaluated by the compiled kernel for ReLU FastMLPs (kernel.py), else step by step in numpy
         self._kernel = PlanKernel(model, self.horizon) if PlanKernel is not None and compilable(model) else None
@@ -148,9 +150,12 @@ class MPCProblem:
     # --- set-up --------------------------------------------------------------------------------------------------
     def set_state(self, x0: npt.ArrayLike, r_q: npt.ArrayLike, r_dq: npt.ArrayLike | None = None,
                   u_prev: npt.ArrayLike | None = None, integral: npt.ArrayLike | None = None,
-                  weights: Weights | None = None, bias: npt.ArrayLike | None = None) -> None:
-        """``bias`` (2n,): an additive correction of every predicted step, x_{k+1} = step(x_k, u_k) + bias
-        (the controller's optional model-error correction; zero by default)."""
+                  weights: Weights | None = None, bias: npt.ArrayLike | None = None,
+                  disturbance: npt.ArrayLike | None = None) -> None:
+        """``bias`` (2n,): an additive correction of every predicted step, x_{k+1} = step(x_k, u_k + d) + bias
+        (the controller's optional model-error correction; zero by default). ``disturbance`` d (n,) [N·m]: an
+        input-disturbance torque, constant over the horizon, that the model sees added to the command; zero by
+        default. The torque bounds stay on the command."""
         n = self.n_joints
         self.x0 = finite_vector(x0, 2 * n, "x0")
         self.r_q = finite_vector(r_q, n, "r_q")
@@ -158,6 +163,7 @@ class MPCProblem:
         self.u_prev = np.zeros(n) if u_prev is None else finite_vector(u_prev, n, "u_prev")
         self.integral = np.zeros(n) if integral is None else finite_vector(integral, n, "integral")
         self.bias = np.zeros(2 * n) if bias is None else finite_vector(bias, 2 * n, "bias")
+        self.disturbance = np.zeros(n) if disturbance is None else finite_vector(disturbance, n, "disturbance")
         if weights is not None:
             self.weights = weights
         if self._kernel is not None:
@@ -165,6 +171,7 @@ class MPCProblem:
             self._packed = pack_problem(self.dt, self.x0, self.bias, {
                 "r_q": self.r_q, "r_dq": self.r_dq, "u_prev": self.u_prev, "integral": self.integral,
                 "p": w.p, "q1": w.q1, "q2": w.q2, "r": w.r, "q_lo": self.q_lo, "q_hi": self.q_hi})
+            self._net = self._kernel.shifted_net(self.disturbance) if np.any(self.disturbance) else None
         self.nfev = 0
         self.ngev = 0
         self._cache_key = self._gcache_key = None
@@ -215,12 +222,12 @@ class MPCProblem:
         u = self.to_u(v_arr)
         self.nfev += 1
         if self._kernel is not None:
-            states, cost, margins = self._kernel.evaluate(self._packed, u)
+            states, cost, margins = self._kernel.evaluate(self._packed, u, self._net)
         else:
             states = np.empty((self.horizon + 1, 2 * self.n_joints))
             states[0] = x = self.x0
             for k in range(self.horizon):
-                x = self.model.step(x, u[k]) + self.bias
+                x = self.model.step(x, u[k] + self.disturbance) + self.bias
                 states[k + 1] = x
             with np.errstate(all="ignore"):
                 cost, margins, *_ = self._terms(states, u)
@@ -243,7 +250,7 @@ class MPCProblem:
         sens = np.zeros((big_n + 1, 2 * n, m))  # S_k = ∂x_k/∂u
         states[0] = x = self.x0
         for k in range(big_n):
-            x_next, a, b = self.model.step_jacobian(x, u[k])
+            x_next, a, b = self.model.step_jacobian(x, u[k] + self.disturbance)
             sens[k + 1] = a @ sens[k]
             sens[k + 1][:, k * n:(k + 1) * n] += b
             states[k + 1] = x = x_next + self.bias

@@ -1,0 +1,148 @@
+"""Offset-free estimation: the unknown load as an input-disturbance torque per joint, estimated by a Kalman filter
+on the model's one-step residual (docs/design.md §Offset-free MPC; Pannocchia & Rawlings 2003).
+
+Augmented model, one control period (t_k → t_(k+1)), x = [q, q̇] (2n), d (n) [N·m]::
+
+    x_(k+1) = f(x_k, ũ_k + d_k) + v_k          f: the MLP, ũ_k: the command that acted over [t_k, t_(k+1)]
+    d_(k+1) = d_k + w_k                         w_k ~ N(0, W), v_k ~ N(0, V)
+
+The disturbance enters where the command does, so ∂x_(k+1)/∂d = ∂f/∂u = B_k, the MLP's exact Jacobian
+(``FastMLP.step_jacobian``). Everything the model does not know and that acts like a torque — the payload's weight
+and buoyancy, a wrong torque-per-amp, the current dead-band, static and viscous friction beyond the model's — is
+lumped into d; the MPC predicts with ũ + d̂ over its whole horizon, so it plans the torque that really holds the arm.
+
+The state x is measured (q and q̇ from the arm), so the filter estimates d alone (the augmented Kalman filter with
+x measured reduces to this): each period, with the previous measured state x_k, the command ũ_k and the new
+measurement x_(k+1),
+
+    prior       d⁻ = d̂,  P⁻ = P + W
+    residual    e = x_(k+1) − f(x_k, ũ_k + d⁻),        H = B_k at (x_k, ũ_k + d⁻)
+    gain        S = H P⁻ Hᵀ + V,  K = P⁻ Hᵀ S⁻¹
+    update      d̂ = d⁻ + K e,  P = (I − K H) P⁻ (I − K H)ᵀ + K V Kᵀ   (Joseph form: stays symmetric PSD)
+
+V lumps the measurement noise of x_k and x_(k+1) and the model's own one-step error; W sets how fast the estimate may
+move (the filter's bandwidth). Zero offset: at any steady state the residual is zero, so the model with d̂ explains
+what the arm does, and the MPC's optimum at rest is the reference (docs/design.md). There is no window that switches
+the update off: any constant load is estimated whatever the size of the tracking error. The estimate is clamped to
+±``limit`` (anti-windup against a hard stop), and P's diagonal to its initial value (a direction the data do not
+excite — B ≈ 0 where the ReLUs are dead — cannot grow P without bound).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Protocol
+
+import numpy as np
+import numpy.typing as npt
+
+FloatArray = npt.NDArray[np.float64]
+
+
+class JacobianModel(Protocol):
+    """What the estimator needs from the model (``reach_nnmpc.model.fast.FastMLP`` provides it)."""
+
+    def step_jacobian(self, x: npt.ArrayLike, u: npt.ArrayLike) -> tuple[FloatArray, FloatArray, FloatArray]: ...
+
+
+@dataclass(frozen=True)
+class DisturbanceSettings:
+    """The filter's noise model, per joint (E, D, C, B order of the controller)."""
+
+    process_std: tuple[float, ...]
+    """σ_w [N·m/√s]: W = diag(σ_w²·dt), how fast d may drift (the bandwidth knob)."""
+    noise_q: tuple[float, ...]
+    """σ of the one-step residual in position [rad] (V's position diagonal)."""
+    noise_dq: tuple[float, ...]
+    """σ of the one-step residual in velocity [rad/s] (V's velocity diagonal)."""
+    initial_std: tuple[float, ...]
+    """σ of d before the first update [N·m]; also the cap on P's diagonal."""
+    limit: tuple[float, ...]
+    """|d̂_j| ≤ limit_j [N·m]."""
+    dt: float
+
+    def __post_init__(self) -> None:
+        n = len(self.process_std)
+        for name in ("process_std", "noise_q", "noise_dq", "initial_std", "limit"):
+            values = getattr(self, name)
+            if len(values) != n:
+                raise ValueError(f"disturbance {name} has {len(values)} values, expected {n}")
+            if any(not (math.isfinite(v) and v >= 0) for v in values):
+                raise ValueError(f"disturbance {name} must be finite and >= 0, got {values!r}")
+        for name in ("noise_q", "noise_dq", "initial_std"):
+            if any(v <= 0 for v in getattr(self, name)):
+                raise ValueError(f"disturbance {name} must be > 0, got {getattr(self, name)!r}")
+        if not (math.isfinite(self.dt) and self.dt > 0):
+            raise ValueError(f"disturbance dt must be > 0, got {self.dt!r}")
+
+    @property
+    def n_joints(self) -> int:
+        return len(self.process_std)
+
+
+@dataclass(frozen=True)
+class DisturbanceUpdate:
+    """One filter step: the new estimate and covariance, the residual before the update (2n) and the gain."""
+
+    d: FloatArray
+    cov: FloatArray
+    residual: FloatArray
+    gain: FloatArray
+
+
+class DisturbanceEstimator:
+    """The filter of the module docstring, as a function of its state: ``update(d, cov, ...)`` returns the next
+    (d, cov); the state itself lives in the controller's memory (``memory.ControllerMemory``)."""
+
+    def __init__(self, model: JacobianModel, settings: DisturbanceSettings) -> None:
+        self.model = model
+        self.settings = settings
+        self._w = np.diag(np.square(np.asarray(settings.process_std, dtype=np.float64)) * settings.dt)
+        self._v = np.diag(np.square(np.concatenate([np.asarray(settings.noise_q, dtype=np.float64),
+                                                    np.asarray(settings.noise_dq, dtype=np.float64)])))
+        self._p0 = np.square(np.asarray(settings.initial_std, dtype=np.float64))
+        self._limit = np.asarray(settings.limit, dtype=np.float64)
+        self._eye = np.eye(settings.n_joints)
+
+    def initial_cov(self) -> FloatArray:
+        """P before the first update: diag(initial_std²)."""
+        return np.diag(self._p0)
+
+    def update(self, d: npt.ArrayLike, cov: npt.ArrayLike, x_prev: npt.ArrayLike, u_acting: npt.ArrayLike,
+               x_meas: npt.ArrayLike) -> DisturbanceUpdate:
+        """One period from (d, cov): ``x_prev`` the measured state at t_k, ``u_acting`` the model input the arm had
+        over [t_k, t_(k+1)] without d (the committed command), ``x_meas`` the measured state at t_(k+1)."""
+        d0 = np.asarray(d, dtype=np.float64)
+        x0 = np.asarray(x_prev, dtype=np.float64)
+        u = np.asarray(u_acting, dtype=np.float64)
+        x1 = np.asarray(x_meas, dtype=np.float64)
+        prior = np.asarray(cov, dtype=np.float64) + self._w
+        x_pred, _, h = self.model.step_jacobian(x0, u + d0)
+        residual = x1 - np.asarray(x_pred, dtype=np.float64)
+        if not (np.all(np.isfinite(residual)) and np.all(np.isfinite(h))):
+            # a broken prediction must not poison the estimate: keep it, let the prior widen (capped)
+            return DisturbanceUpdate(d0.copy(), self._capped(prior), np.full(x1.shape, np.nan),
+                                     np.zeros((d0.size, x1.size)))
+        s = h @ prior @ h.T + self._v
+        gain: FloatArray = np.asarray(np.linalg.solve(s, h @ prior).T, dtype=np.float64)  # P⁻Hᵀ S⁻¹ (S, P⁻ symmetric)
+        d1 = np.clip(d0 + gain @ residual, -self._limit, self._limit)
+        i_kh = self._eye - gain @ h
+        cov1 = i_kh @ prior @ i_kh.T + gain @ self._v @ gain.T
+        return DisturbanceUpdate(d1, self._capped(0.5 * (cov1 + cov1.T)), residual, gain)
+
+    def _capped(self, cov: FloatArray) -> FloatArray:
+        """Scale rows and columns so that no variance exceeds its initial value (keeps P symmetric PSD)."""
+        diag = np.diag(cov)
+        scale = np.sqrt(np.minimum(1.0, self._p0 / np.maximum(diag, 1e-300)))
+        capped: FloatArray = cov * scale[:, None] * scale[None, :]
+        return capped
+
+
+def settings_from_lists(process_std: Sequence[float], noise_q: Sequence[float], noise_dq: Sequence[float],
+                        initial_std: Sequence[float], limit: Sequence[float], dt: float) -> DisturbanceSettings:
+    """``DisturbanceSettings`` from plain sequences (as ``MPCConfig`` holds them)."""
+    return DisturbanceSettings(tuple(float(v) for v in process_std), tuple(float(v) for v in noise_q),
+                               tuple(float(v) for v in noise_dq), tuple(float(v) for v in initial_std),
+                               tuple(float(v) for v in limit), float(dt))

@@ -1,0 +1,184 @@
+"""Tier 1: the input-disturbance estimator (mpc/disturbance.py) and the controller's use of it.
+
+The "plant" here is the shipped model itself with a constant torque d added to its input (x_(k+1) = f(x_k, u_k + d)
++ measurement noise), so the estimate has a known right answer.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+from reach_nnmpc.model.fast import FastMLP
+from reach_nnmpc.mpc.config import MPCConfig
+from reach_nnmpc.mpc.controller import NNMPC
+from reach_nnmpc.mpc.disturbance import DisturbanceEstimator, DisturbanceSettings
+
+DATA = Path(__file__).resolve().parent.parent / "reach_nnmpc" / "data"
+D_TRUE = np.array([0.8, -1.5, 0.6, -0.08])
+"""[N·m] E, D, C, B: the size of an unknown payload's holding torque (docs/physics.md §5.3)."""
+NOISE_Q, NOISE_DQ = 2e-4, 0.01  # rad, rad/s: the measurement noise the synthetic plant adds
+
+
+@pytest.fixture(scope="module")
+def model() -> FastMLP:
+    path = DATA / "default_model.npz"
+    if not path.exists():
+        pytest.skip(f"no shipped default model at {path}")
+    from reach_nnmpc.model.modelfile import load_model
+
+    return load_model(path).fast
+
+
+def settings(process_std: float = 1.0) -> DisturbanceSettings:
+    return DisturbanceSettings(process_std=(process_std,) * 3 + (0.1,), noise_q=(0.002,) * 4,
+                               noise_dq=(0.05,) * 4, initial_std=(3.0, 3.0, 3.0, 0.5),
+                               limit=(6.0, 6.0, 6.0, 1.0), dt=0.05)
+
+
+def pd_command(x: np.ndarray, r: np.ndarray) -> np.ndarray:
+    """A stabilising PD law that keeps the synthetic plant in the model's range."""
+    u = np.array([20.0, 20.0, 10.0, 2.0]) * (r - x[:4]) - np.array([2.0, 2.0, 1.0, 0.2]) * x[4:]
+    return np.clip(u, [-6.0, -6.0, -6.0, -0.55], [6.0, 6.0, 6.0, 0.55])
+
+
+def reference(k: int) -> np.ndarray:
+    """A slowly moving reference through the middle of the workspace (excites every joint)."""
+    return np.array([2.0, 1.6, 1.4, 1.6]) + 0.3 * np.sin(2 * np.pi * k * 0.05 / np.array([3.0, 4.0, 2.5, 2.0]))
+
+
+def test_converges_to_a_constant_input_disturbance(model: FastMLP) -> None:
+    rng = np.random.default_rng(0)
+    est = DisturbanceEstimator(model, settings(process_std=0.3))
+    d, cov = np.zeros(4), est.initial_cov()
+    x = np.array([2.0, 1.6, 1.4, 1.6, 0.0, 0.0, 0.0, 0.0])
+    measured = x.copy()
+    errors = []
+    for k in range(300):
+        u = pd_command(measured, reference(k))
+        x = model.step(x, u + D_TRUE)
+        previous, measured = measured, x + np.r_[rng.normal(0, NOISE_Q, 4), rng.normal(0, NOISE_DQ, 4)]
+        step = est.update(d, cov, previous, u, measured)
+        d, cov = step.d, step.cov
+        errors.append(np.abs(d - D_TRUE))
+    late = np.array(errors[-100:])
+    # over the last 5 s: within 5 % of each joint's disturbance on average (B: 0.01 N·m, 2 % of its ±0.55 N·m
+    # range) and never off by more than 15 % (B 0.03 N·m)
+    assert np.all(late.mean(axis=0) < np.maximum(0.05 * np.abs(D_TRUE), 0.01)), late.mean(axis=0)
+    assert np.all(late.max(axis=0) < np.maximum(0.15 * np.abs(D_TRUE), 0.03)), late.max(axis=0)
+
+
+def test_covariance_stays_symmetric_positive_and_bounded(model: FastMLP) -> None:
+    rng = np.random.default_rng(1)
+    s = settings(process_std=5.0)
+    est = DisturbanceEstimator(model, s)
+    d, cov = np.zeros(4), est.initial_cov()
+    cap = np.square(s.initial_std)
+    for _ in range(500):
+        x = np.r_[rng.uniform(0.5, 2.5, 4), rng.normal(0, 0.3, 4)]
+        u = rng.uniform(-3.0, 3.0, 4) * np.array([1, 1, 1, 0.1])
+        step = est.update(d, cov, x, u, model.step(x, u) + rng.normal(0, 0.05, 8))
+        d, cov = step.d, step.cov
+        np.testing.assert_allclose(cov, cov.T, atol=1e-15)
+        assert np.linalg.eigvalsh(cov).min() > -1e-12
+        assert np.all(np.diag(cov) <= cap + 1e-12)
+        assert np.all(np.abs(d) <= np.array(s.limit) + 1e-12)
+    assert np.all(np.diag(cov) < 0.5 * cap)  # informative data shrink it
+
+
+def test_a_command_that_moves_nothing_leaves_the_estimate_and_caps_the_covariance() -> None:
+    """Where the model says torque does nothing (B = 0), the residual says nothing about d: d̂ stays, P grows by W
+    each period only up to its initial value."""
+
+    class Deaf:
+        def step_jacobian(self, x: Any, u: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+            return np.asarray(x, dtype=float) + 0.01, np.eye(8), np.zeros((8, 4))
+
+    s = settings()
+    est = DisturbanceEstimator(Deaf(), s)
+    d0 = np.array([0.3, -0.2, 0.1, 0.0])
+    d, cov = d0.copy(), 0.01 * est.initial_cov()
+    for _ in range(10_000):
+        step = est.update(d, cov, np.zeros(8), np.ones(4), np.full(8, 0.5))
+        d, cov = step.d, step.cov
+    np.testing.assert_array_equal(d, d0)
+    np.testing.assert_allclose(np.diag(cov), np.square(s.initial_std), rtol=1e-12)
+
+
+def test_a_broken_prediction_keeps_the_estimate() -> None:
+    class Broken:
+        def step_jacobian(self, x: Any, u: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+            return np.full(8, np.nan), np.eye(8), np.ones((8, 4))
+
+    est = DisturbanceEstimator(Broken(), settings())
+    step = est.update(np.ones(4), est.initial_cov(), np.zeros(8), np.zeros(4), np.zeros(8))
+    np.testing.assert_array_equal(step.d, np.ones(4))
+    assert np.all(np.isfinite(step.cov))
+
+
+def test_settings_are_validated() -> None:
+    with pytest.raises(ValueError, match="noise_dq"):
+        DisturbanceSettings((1.0,) * 4, (0.01,) * 4, (0.0,) * 4, (1.0,) * 4, (1.0,) * 4, 0.05)
+    with pytest.raises(ValueError, match="3 values"):
+        DisturbanceSettings((1.0,) * 4, (0.01,) * 3, (0.1,) * 4, (1.0,) * 4, (1.0,) * 4, 0.05)
+
+
+def _delayed_loop(model: FastMLP, ctl: NNMPC, steps: int, delay: int = 1) -> list[np.ndarray]:
+    """The controller against the model-with-d plant; the command computed at t_k acts over [t_(k+delay),
+    t_(k+delay+1)] (delay 1: the ROS loop's timing); zero torque acts before the first command."""
+    rng = np.random.default_rng(2)
+    x = np.array([2.0, 1.6, 1.4, 1.6, 0.0, 0.0, 0.0, 0.0])
+    queue = [np.zeros(4)] * delay
+    estimates = []
+    for k in range(steps):
+        res = ctl.solve(x[:4], x[4:], reference(k), now=0.05 * k)
+        queue.append(res.u)
+        acting = queue.pop(0)
+        x = model.step(x, acting + D_TRUE) + np.r_[rng.normal(0, NOISE_Q, 4), rng.normal(0, NOISE_DQ, 4)]
+        estimates.append(ctl.disturbance.copy())
+    return estimates
+
+
+@pytest.mark.parametrize("delay", [0, 1, 2])
+def test_the_controller_estimates_the_disturbance_through_the_command_delay(model: FastMLP, delay: int) -> None:
+    """The controller pairs each measured period with the command that acted over it (the one sent ``delay``
+    solves earlier) and so finds d; the problem then predicts with it."""
+    cfg = MPCConfig(delay_steps=delay, disturbance_process_std=(1.0, 1.0, 1.0, 0.1), max_solve_ms=1000.0)
+    ctl = NNMPC(model, cfg)
+    estimates = np.array(_delayed_loop(model, ctl, 120, delay))
+    assert np.all(estimates[: delay + 1] == 0.0)  # no update before a command of ours acted for a whole period
+    late = np.abs(estimates[-40:] - D_TRUE).max(axis=0)
+    assert np.all(late < np.maximum(0.15 * np.abs(D_TRUE), 0.03)), late
+    np.testing.assert_allclose(ctl.problem.disturbance, ctl.disturbance)
+
+
+def test_a_misaligned_delay_estimates_worse(model: FastMLP) -> None:
+    """The same plant (one period of delay) with the controller told there is none: the pairing of states and
+    commands is wrong and so is the estimate — the alignment is what the test above checks."""
+    right = np.array(_delayed_loop(model, NNMPC(model, MPCConfig(delay_steps=1, max_solve_ms=1000.0)), 120, 1))
+    wrong = np.array(_delayed_loop(model, NNMPC(model, MPCConfig(delay_steps=0, max_solve_ms=1000.0)), 120, 1))
+    err_right = np.abs(right[-40:] - D_TRUE).mean()
+    err_wrong = np.abs(wrong[-40:] - D_TRUE).mean()
+    assert err_wrong > 2 * err_right
+
+
+def test_a_gap_in_the_clock_skips_the_update(model: FastMLP) -> None:
+    ctl = NNMPC(model, MPCConfig(max_solve_ms=1000.0))
+    x = np.array([2.0, 1.6, 1.4, 1.6, 0.0, 0.0, 0.0, 0.0])
+    for k in range(3):
+        ctl.solve(x[:4], x[4:], x[:4], now=0.05 * k)
+    updates = ctl.snapshot().disturbance_updates
+    assert updates == 1
+    ctl.solve(x[:4], x[4:], x[:4], now=0.3)  # 0.2 s since the last state: not one model step
+    assert ctl.snapshot().disturbance_updates == updates
+    ctl.solve(x[:4], x[4:], x[:4], now=0.35)
+    assert ctl.snapshot().disturbance_updates == updates + 1
+
+
+def test_estimator_off_predicts_without_disturbance(model: FastMLP) -> None:
+    ctl = NNMPC(model, MPCConfig(disturbance_estimate=False, max_solve_ms=1000.0))
+    _delayed_loop(model, ctl, 20)
+    assert np.all(ctl.disturbance == 0.0) and np.all(ctl.problem.disturbance == 0.0)
