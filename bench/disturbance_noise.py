@@ -28,6 +28,9 @@ from reach_nnmpc.mpc.config import MPCConfig
 from reach_nnmpc.mpc.controller import NNMPC
 
 
+SPEED_BINS = (0.0, 0.05, 0.2, 0.5, 10.0)  # |q̇| [rad/s]
+
+
 def random_step(rng: np.random.Generator) -> tuple[list[float], list[float]]:
     start, target = [], []
     for name in CONTROLLED_JOINTS:
@@ -80,6 +83,13 @@ def main(argv: list[str] | None = None) -> int:
         "sigma_dq_still": [float(r[still[:, j], n + j].std()) for j in range(n)],
         "mean_q": r[:, :n].mean(axis=0).tolist(), "mean_dq": r[:, n:].mean(axis=0).tolist(),
         "lag1_autocorrelation": lag1,
+        "speed_bins": list(SPEED_BINS),
+        "sigma_dq_by_speed": [[float(r[(np.abs(dq[:, j]) >= lo) & (np.abs(dq[:, j]) < hi), n + j].std())
+                               if np.any((np.abs(dq[:, j]) >= lo) & (np.abs(dq[:, j]) < hi)) else None
+                               for lo, hi in zip(SPEED_BINS[:-1], SPEED_BINS[1:], strict=True)] for j in range(n)],
+        "sigma_q_by_speed": [[float(r[(np.abs(dq[:, j]) >= lo) & (np.abs(dq[:, j]) < hi), j].std())
+                              if np.any((np.abs(dq[:, j]) >= lo) & (np.abs(dq[:, j]) < hi)) else None
+                              for lo, hi in zip(SPEED_BINS[:-1], SPEED_BINS[1:], strict=True)] for j in range(n)],
         "torque_sigma": torque.std(axis=0).tolist(), "torque_p95": np.percentile(np.abs(torque), 95, axis=0).tolist(),
     }
     print(json.dumps(out, indent=1))

@@ -1,29 +1,37 @@
-# nnmpc_node parameters (reach_nnmpc/nodes/nnmpc_node.py). Empty lists keep MPCConfig's tuned defaults
-# (reach_nnmpc/mpc/config.py), which are repeated here for reference (test/test_interfaces.py checks they agree).
+# nnmpc_node parameters (reach_nnmpc/nodes/nnmpc_node.py) and THE source of the NNMPC's tuned defaults: MPCConfig()
+# reads the controller's keys from this file (reach_nnmpc/mpc/config_file.py; the package ships it as
+# reach_nnmpc/data/nnmpc.yaml). How the values were chosen: docs/tuning.md. An empty list = the built-in value.
 /**/nnmpc_node:
   ros__parameters:
     model_path: ""                  # "" = the packaged reach_nnmpc/data/default_model.npz
     joints: [axis_e, axis_d, axis_c, axis_b]
     horizon: 7
     dt: 0.05                        # s; must equal the model's dt
-    q1: [929.5, 370.2, 304.6, 303.4]  # position error weight
-    q2: [14.12, 21.76, 7.822, 12.0] # velocity error weight
-    r: [0.6, 1.0, 1.563, 23.03]     # command change weight (D raised 3x: it hunted in the ROS loop)
-    p: [307.9, 263.0, 1333.8, 60.0] # integral-of-error weight (B lowered 4x with the torque offset on)
-    u_min: [-6.0, -6.0, -6.0, -0.55]  # N·m, inside the driver's current clamp (±9.07 / ±0.60 N·m)
+    q1: [929.5, 370.2, 304.6, 303.4]  # position error weight [1/rad²]
+    q2: [14.12, 21.76, 7.822, 12.0] # velocity error weight [s²/rad²]
+    r: [0.6, 1.0, 1.563, 23.03]     # command change weight [1/(N·m)²]
+    p: [307.9, 263.0, 1333.8, 60.0] # the paper's integral-of-error weight [1/(rad·s)²]
+    integral_limit: 0.5             # rad·s, |∫e dt| clamp (the paper's integral's anti-windup)
+    u_min: [-6.0, -6.0, -6.0, -0.55]  # N·m, inside the driver's current clamp
     u_max: [6.0, 6.0, 6.0, 0.55]
     solver: cobyla                  # cobyla (NLopt LN_COBYLA) | slsqp (exact gradients)
     max_evals: 110
     max_solve_ms: 18.0              # wall-time cut-off per solve
     rhobeg: 0.1                     # COBYLA initial step, scaled units (v = u/u_max)
     xtol: 0.001
-    blocks: [1, 2, 4]               # move blocking (sum = horizon); [] = MPCConfig default
-    model_correction: 0.5           # offset-free velocity correction, 0 = off (not in the paper)
-    torque_integral_gain: [0.0, 0.0, 60.0, 20.0]  # N·m/(rad·s): pushes a joint resting off target through its
-                                    # static friction (not in the paper; 0 = off), unknown to the model
+    blocks: [1, 2, 4]               # move blocking (sum = horizon)
+    disturbance_estimate: true      # offset-free: input-disturbance Kalman filter (mpc/disturbance.py)
+    disturbance_process_std: [2.0, 2.0, 2.0, 0.2]     # N·m/√s, random-walk rate of d (bandwidth)
+    disturbance_noise_q: [0.002, 0.002, 0.002, 0.002]  # rad, one-step residual σ (position)
+    disturbance_noise_dq: [0.05, 0.05, 0.05, 0.05]     # rad/s, one-step residual σ (velocity)
+    disturbance_initial_std: [3.0, 3.0, 3.0, 0.5]      # N·m, prior σ of d (and the cap of its variance)
+    disturbance_limit: [6.0, 6.0, 6.0, 1.0]            # N·m, |d̂| clamp
+    disturbance_integral_gain: [0.0, 0.0, 0.0, 0.0]    # N·m/(rad·s), integral push of d̂ by the position error
+    model_correction: 0.0           # optional velocity-bias correction, 0 = off (not in the paper)
+    torque_integral_gain: [0.0, 0.0, 0.0, 0.0]  # N·m/(rad·s): optional torque-offset integrator (0 = off)
     torque_integral_limit: [2.0, 2.0, 2.0, 0.4]   # N·m
-    torque_integral_deadband: 0.005 # rad: no push closer than this to the target (stick-slip hunting)
-    torque_integral_speed: 0.05     # rad/s: only a joint at rest is pushed
+    torque_integral_deadband: 0.005 # rad
+    torque_integral_speed: 0.05     # rad/s
     delay_steps: 1                  # command delay compensated [periods]: 1 = driver command_sync: cycle (default),
                                     # 0 = command_sync: immediate
     controller: nnmpc               # nnmpc | pid (the baseline, mpc/pid.py; no model needed)

@@ -90,7 +90,7 @@ def bench_solver(model: Any, name: str, recorded: list[Recorded]) -> dict[str, A
             prev_plan = None  # a new case: no warm start across it
         prev_case_ref = rec.r_q
         problem.set_state(rec.x0, rec.r_q, None, rec.u_prev, rec.integral, rec.weights, rec.bias)
-        ctl.last_u = rec.u_prev
+        ctl.memory.last_u = np.asarray(rec.u_prev, dtype=np.float64)
         start = time.perf_counter()
         shifted = (np.vstack([prev_plan[1:], prev_plan[-1:]]) if prev_plan is not None
                    else np.tile(rec.u_prev, (cfg.horizon, 1)))

@@ -62,17 +62,25 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field, fields, replace
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 import numpy.typing as npt
 
 from reach_nnmpc.arm import CONTROLLED_JOINTS, joint_by_name
+from reach_nnmpc.mpc.config_file import (
+    PACKAGED_CONFIG,
+    ConfigFileError,
+    controller_values,
+    node_parameters,
+    packaged_values,
+)
 from reach_nnmpc.mpc.disturbance import DisturbanceSettings
 
 SOLVERS: tuple[str, ...] = ("cobyla", "slsqp")
 DISTURBANCE_FIELDS: tuple[str, ...] = ("disturbance_process_std", "disturbance_noise_q", "disturbance_noise_dq",
-                                       "disturbance_initial_std", "disturbance_limit")
+                                       "disturbance_initial_std", "disturbance_limit", "disturbance_integral_gain")
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -85,29 +93,69 @@ class MPCConfigError(ValueError):
     """A malformed MPC configuration; the message names the field."""
 
 
+TUNED_FIELDS: tuple[str, ...] = (
+    "horizon",
+    "dt",
+    "q1",
+    "q2",
+    "r",
+    "p",
+    "u_min",
+    "u_max",
+    "integral_limit",
+    "blocks",
+    "model_correction",
+    "torque_integral_gain",
+    "torque_integral_deadband",
+    "torque_integral_speed",
+    "torque_integral_limit",
+    "disturbance_estimate",
+    "disturbance_process_std",
+    "disturbance_noise_q",
+    "disturbance_noise_dq",
+    "disturbance_initial_std",
+    "disturbance_limit",
+    "disturbance_integral_gain",
+    "delay_steps",
+    "solver",
+    "max_evals",
+    "max_solve_ms",
+    "rhobeg",
+    "xtol",
+)
+"""The fields whose defaults are the tuned values of ``config/nnmpc.yaml`` (config_file.py): no second copy here."""
+_TUNED = packaged_values(set(TUNED_FIELDS))
+
+
+def _tuned(name: str) -> Any:
+    if name not in _TUNED:
+        raise ConfigFileError(f"{PACKAGED_CONFIG}: no value for the tuned MPC field {name!r}")
+    return _TUNED[name]
+
+
 @dataclass(frozen=True)
 class MPCConfig:
     """Everything the NNMPC needs besides the model. Per-joint fields are tuples in ``joints`` order."""
 
     joints: tuple[str, ...] = CONTROLLED_JOINTS
-    horizon: int = 7
-    dt: float = 0.05
-    q1: tuple[float, ...] = (929.5, 370.2, 304.6, 303.4)
-    q2: tuple[float, ...] = (14.12, 21.76, 7.822, 12.0)
-    r: tuple[float, ...] = (0.6, 1.0, 1.563, 23.03)
-    p: tuple[float, ...] = (307.9, 263.0, 1333.8, 60.0)
-    u_min: tuple[float, ...] = (-6.0, -6.0, -6.0, -0.55)
-    u_max: tuple[float, ...] = (6.0, 6.0, 6.0, 0.55)
+    horizon: int = _tuned("horizon")
+    dt: float = _tuned("dt")
+    q1: tuple[float, ...] = _tuned("q1")
+    q2: tuple[float, ...] = _tuned("q2")
+    r: tuple[float, ...] = _tuned("r")
+    p: tuple[float, ...] = _tuned("p")
+    u_min: tuple[float, ...] = _tuned("u_min")
+    u_max: tuple[float, ...] = _tuned("u_max")
     q_min: tuple[float, ...] = field(default_factory=lambda: _limits("position_min"))
     q_max: tuple[float, ...] = field(default_factory=lambda: _limits("position_max"))
     limit_margin: float = 0.01
-    integral_limit: float = 0.5
+    integral_limit: float = _tuned("integral_limit")
     """|∫e dt| per joint is clamped here [rad·s] (anti-windup of the P term)."""
     reset_integral_on_new_reference: bool = True
-    blocks: tuple[int, ...] | None = (1, 2, 4)
+    blocks: tuple[int, ...] | None = _tuned("blocks")
     """Move blocking: lengths of the horizon's blocks of equal commands (sum = horizon), e.g. (1, 2, 4): u_0 free,
     u_1 = u_2, u_3 = … = u_6, so 3·n variables instead of N·n. None = every step free (N blocks of 1)."""
-    model_correction: float = 0.0
+    model_correction: float = _tuned("model_correction")
     """Offset-free correction (not in the paper; 0 = off): each period the one-step prediction error of the last
     period, filtered with this coefficient in (0, 1], is added to every predicted step (clamped to
     ``correction_limit`` = (rad, rad/s) per step). It removes the steady bias of a model that does not know the
@@ -115,7 +163,7 @@ class MPCConfig:
     correction_limit: tuple[float, float] = (0.0, 0.1)
     """Per-step limits of the correction on (q, q̇) [rad, rad/s]; 0 switches that part off. By default only the
     velocity is corrected: the measured velocity lags, the position's one-step error is mostly that lag."""
-    torque_integral_gain: tuple[float, ...] = (0.0, 0.0, 0.0, 0.0)
+    torque_integral_gain: tuple[float, ...] = _tuned("torque_integral_gain")
     """K_i [N·m/(rad·s)] of the torque-offset integrator (not in the paper; 0 = off for that joint): a joint that
     rests outside ``torque_integral_deadband`` of its reference but inside ``torque_integral_window``, slower than
     ``torque_integral_speed``, gets τ_d += K_i·(r − q)·Δt added to the command; τ_d = 0 at a new reference and
@@ -123,42 +171,46 @@ class MPCConfig:
     is the estimate of an input disturbance — the static friction and current dead-band a resting joint must be
     pushed through, which the model, trained on the unloaded arm, sees as a dead zone where torque does nothing —
     so the MPC cannot cancel it."""
-    torque_integral_deadband: float = 0.005
+    torque_integral_deadband: float = _tuned("torque_integral_deadband")
     """[rad] no integration closer than this to the reference: a joint resting there is where it should be, and
     pushing it on would make it break away and stick on the other side (stick-slip hunting)."""
-    torque_integral_speed: float = 0.05
+    torque_integral_speed: float = _tuned("torque_integral_speed")
     """[rad/s] a joint moving faster than this has broken away: τ_d is reset to 0 (the offset is for a joint at
     rest, and kept it would carry the joint past its target)."""
-    torque_integral_limit: tuple[float, ...] = (2.0, 2.0, 2.0, 0.4)
+    torque_integral_limit: tuple[float, ...] = _tuned("torque_integral_limit")
     """[N·m] per joint, |τ_d| ≤ this."""
     torque_integral_window: float = 0.1
     """[rad] the torque offset integrates only closer than this to the reference."""
-    disturbance_estimate: bool = True
+    disturbance_estimate: bool = _tuned("disturbance_estimate")
     """Estimate an input-disturbance torque per joint and predict with it (mpc/disturbance.py): offset-free."""
-    disturbance_process_std: tuple[float, ...] = (2.0, 2.0, 2.0, 0.2)
+    disturbance_process_std: tuple[float, ...] = _tuned("disturbance_process_std")
     """σ_w [N·m/√s] of the disturbance's random walk (the estimator's bandwidth)."""
-    disturbance_noise_q: tuple[float, ...] = (0.002, 0.002, 0.002, 0.002)
+    disturbance_noise_q: tuple[float, ...] = _tuned("disturbance_noise_q")
     """σ of the model's one-step residual in position [rad]."""
-    disturbance_noise_dq: tuple[float, ...] = (0.05, 0.05, 0.05, 0.05)
+    disturbance_noise_dq: tuple[float, ...] = _tuned("disturbance_noise_dq")
     """σ of the model's one-step residual in velocity [rad/s]."""
-    disturbance_initial_std: tuple[float, ...] = (3.0, 3.0, 3.0, 0.5)
+    disturbance_initial_std: tuple[float, ...] = _tuned("disturbance_initial_std")
     """σ of d before the first update [N·m] (also the cap of its variance)."""
-    disturbance_limit: tuple[float, ...] = (6.0, 6.0, 6.0, 1.0)
+    disturbance_limit: tuple[float, ...] = _tuned("disturbance_limit")
     """|d̂| ≤ this [N·m] per joint."""
+    disturbance_integral_gain: tuple[float, ...] = _tuned("disturbance_integral_gain")
+    """K_I [N·m/(rad·s)]: each period d̂ −= K_I·(r − q)·Δt before the filter's update, so a joint that rests off
+    its reference where the data say nothing (static friction, the current dead-band) is believed to meet more
+    resistance, and the MPC pushes harder until it moves; where the data are informative the filter corrects it."""
     delay_fraction: float = 0.0
     """The part of a period by which a new command lags the state it was computed from, beyond ``delay_steps``
     (0 with the driver's ``command_sync: cycle``)."""
-    delay_steps: int = 1
+    delay_steps: int = _tuned("delay_steps")
     """Command delay in control periods that the controller compensates (controller.py). 1 = the driver's default
     ``command_sync: cycle``: the command computed from the state of cycle k is sent at the start of cycle k+1 and
     holds over [t_(k+1), t_(k+2)]; 0 = ``command_sync: immediate`` (applied on arrival, over roughly [t_k, t_(k+1)])."""
     warm_start_candidates: bool = True
     """Start the solver from the best of a few cheap candidates besides the shifted plan (controller.py)."""
-    solver: str = "cobyla"
-    max_evals: int = 110
-    max_solve_ms: float = 18.0
-    rhobeg: float = 0.1
-    xtol: float = 1e-3
+    solver: str = _tuned("solver")
+    max_evals: int = _tuned("max_evals")
+    max_solve_ms: float = _tuned("max_solve_ms")
+    rhobeg: float = _tuned("rhobeg")
+    xtol: float = _tuned("xtol")
     slsqp_ftol: float = 1e-6
     slsqp_maxiter: int = 40
     constraint_tol: float = 1e-6
@@ -194,7 +246,7 @@ class MPCConfig:
         _nonnegative("limit_margin", self.limit_margin)
         _positive("integral_limit", self.integral_limit)
         _positive("torque_integral_window", self.torque_integral_window)
-        for name in ("disturbance_noise_q", "disturbance_noise_dq", "disturbance_initial_std"):
+        for name in ("disturbance_noise_q", "disturbance_noise_dq", "disturbance_initial_std", "disturbance_limit"):
             if any(v <= 0 for v in getattr(self, name)):
                 raise MPCConfigError(f"{name} must be > 0: {getattr(self, name)}")
         if not isinstance(self.disturbance_estimate, bool):
@@ -258,6 +310,17 @@ class MPCConfig:
     def replace(self, **changes: Any) -> MPCConfig:
         """A validated copy with some fields changed."""
         return replace(self, **changes)
+
+    @classmethod
+    def from_yaml(cls, path: str | Path, **changes: Any) -> MPCConfig:
+        """The configuration in an nnmpc_node parameter file (``config/nnmpc.yaml`` layout): its MPCConfig keys
+        over the built-in defaults, then ``changes``. A malformed file or value raises ``ConfigFileError`` /
+        ``MPCConfigError`` naming it."""
+        values = controller_values(node_parameters(path), {f.name for f in fields(cls)})
+        try:
+            return cls(**{**values, **changes})
+        except TypeError as exc:
+            raise MPCConfigError(f"{path}: {exc}") from None
 
     def as_dict(self) -> dict[str, Any]:
         return {f.name: getattr(self, f.name) for f in fields(self)}

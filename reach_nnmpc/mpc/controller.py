@@ -222,14 +222,14 @@ class NNMPC:
             if cfg.reset_integral_on_new_reference:
                 mem.integral = np.zeros(n)
         mem.last_reference = r_arr.copy()
-        # disturbance estimate from the last period's residual
+        # disturbance estimate from the last period's residual, with the integral push
+        reachable = np.clip(r_arr, self.problem.q_lo, self.problem.q_hi)
         if cfg.disturbance_estimate and not gap:
-            self._update_disturbance(x_meas)
+            self._update_disturbance(x_meas, -cfg.array("disturbance_integral_gain") * (reachable - q_arr) * dt_eff)
         mem.last_state = x_meas.copy()
         # the paper's integral and the optional torque offset
         mem.integral = np.clip(mem.integral + dt_eff * (r_arr - q_arr), -cfg.integral_limit, cfg.integral_limit)
         offset_before = mem.torque_offset
-        reachable = np.clip(r_arr, self.problem.q_lo, self.problem.q_hi)
         self._advance_torque_offset(reachable - q_arr, dq_arr, dt_eff)
         # weights and the optional model correction
         weights = self.base_weights
@@ -323,12 +323,12 @@ class NNMPC:
             acting = (1.0 - alpha) * acting + alpha * sent[-(d + 2)]
         return np.asarray(acting, dtype=np.float64)
 
-    def _update_disturbance(self, x_meas: FloatArray) -> None:
+    def _update_disturbance(self, x_meas: FloatArray, drift: FloatArray) -> None:
         mem = self.memory
         acting = self.acting_command()
         if mem.last_state is None or acting is None:
             return
-        step = self.estimator.update(mem.disturbance, mem.disturbance_cov, mem.last_state, acting, x_meas)
+        step = self.estimator.update(mem.disturbance, mem.disturbance_cov, mem.last_state, acting, x_meas, drift)
         mem.disturbance, mem.disturbance_cov = step.d, step.cov
         mem.disturbance_updates += 1
 

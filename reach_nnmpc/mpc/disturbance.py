@@ -111,10 +111,13 @@ class DisturbanceEstimator:
         return np.diag(self._p0)
 
     def update(self, d: npt.ArrayLike, cov: npt.ArrayLike, x_prev: npt.ArrayLike, u_acting: npt.ArrayLike,
-               x_meas: npt.ArrayLike) -> DisturbanceUpdate:
+               x_meas: npt.ArrayLike, drift: npt.ArrayLike | None = None) -> DisturbanceUpdate:
         """One period from (d, cov): ``x_prev`` the measured state at t_k, ``u_acting`` the model input the arm had
-        over [t_k, t_(k+1)] without d (the committed command), ``x_meas`` the measured state at t_(k+1)."""
+        over [t_k, t_(k+1)] without d (the committed command), ``x_meas`` the measured state at t_(k+1); ``drift``
+        (n,) a known change of d over the period added to the prior (the controller's integral push)."""
         d0 = np.asarray(d, dtype=np.float64)
+        if drift is not None:
+            d0 = np.clip(d0 + np.asarray(drift, dtype=np.float64), -self._limit, self._limit)
         x0 = np.asarray(x_prev, dtype=np.float64)
         u = np.asarray(u_acting, dtype=np.float64)
         x1 = np.asarray(x_meas, dtype=np.float64)

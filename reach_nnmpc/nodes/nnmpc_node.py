@@ -8,6 +8,9 @@ own; config/nnmpc.yaml repeats both)
   blocks          move blocking (empty = MPCConfig's)
   torque_integral_gain, torque_integral_limit   per-joint lists (the torque-offset integrator, mpc/controller.py)
   torque_integral_deadband [rad], torque_integral_speed [rad/s]
+  disturbance_estimate   the offset-free input-disturbance estimate (mpc/disturbance.py), with its per-joint
+                  disturbance_process_std, disturbance_noise_q, disturbance_noise_dq, disturbance_initial_std,
+                  disturbance_limit
   delay_steps     command delay compensated, in periods: 1 = the driver's ``command_sync: cycle`` (its default),
                   0 = ``command_sync: immediate``
   adaptation      the on-line weight law of mpc/adaptation.py
@@ -18,7 +21,8 @@ Topics (names: reach_nnmpc.interfaces)
   sub  /joint_states               sensor_msgs/JointState (sensor QoS)
   sub  ~/reference                 sensor_msgs/JointState (by name)
   pub  effort_controller/commands  std_msgs/Float64MultiArray (reliable)
-  pub  ~/status                    diagnostic_msgs/DiagnosticStatus
+  pub  ~/status                    diagnostic_msgs/DiagnosticStatus (each solve: the memory it started from, its
+                                   plan, cost and command at full precision, ``solve_record``)
   pub  ~/predicted                 trajectory_msgs/JointTrajectory
   pub  /diagnostics                diagnostic_msgs/DiagnosticArray
 
@@ -41,6 +45,7 @@ A malformed parameter or a missing / bad model file is a clear error and exit co
 
 from __future__ import annotations
 
+import json
 import sys
 import time
 from collections.abc import Sequence
@@ -70,16 +75,18 @@ from reach_nnmpc.interfaces import (
     EmptyList,
 )
 from reach_nnmpc.mpc.adaptation import WeightAdaptation
-from reach_nnmpc.mpc.config import MPCConfig, MPCConfigError
+from reach_nnmpc.mpc.config import DISTURBANCE_FIELDS, MPCConfig, MPCConfigError
 from reach_nnmpc.mpc.controller import NNMPC, MPCResult
+from reach_nnmpc.mpc.memory import ControllerMemory
 from reach_nnmpc.mpc.pid import JointPID, PIDGains
 from reach_nnmpc.mpc.problem import StepModel
 from reach_nnmpc.nodes.params import ParameterError, declare_and_get
 from reach_nnmpc.nodes.runner import run_node
 
-PER_JOINT = ("q1", "q2", "r", "p", "u_min", "u_max", "torque_integral_gain", "torque_integral_limit")
+PER_JOINT = ("q1", "q2", "r", "p", "u_min", "u_max", "torque_integral_gain", "torque_integral_limit",
+             *DISTURBANCE_FIELDS)
 SCALARS = ("horizon", "dt", "solver", "max_evals", "max_solve_ms", "rhobeg", "xtol", "model_correction",
-           "delay_steps", "torque_integral_deadband", "torque_integral_speed")
+           "delay_steps", "torque_integral_deadband", "torque_integral_speed", "disturbance_estimate", "integral_limit")
 """MPCConfig fields that are node parameters as they are; the per-joint lists and ``blocks`` default to empty
 (= MPCConfig's value, which depends on the number of joints)."""
 
@@ -98,12 +105,7 @@ def parameter_defaults(config: MPCConfig | None = None) -> dict[str, Any]:
 
 def build_config(p: dict[str, Any]) -> MPCConfig:
     """MPCConfig from node parameters (empty per-joint lists keep the defaults)."""
-    changes: dict[str, Any] = {
-        "joints": tuple(p["joints"]), "horizon": p["horizon"], "dt": p["dt"], "solver": p["solver"],
-        "max_evals": p["max_evals"], "max_solve_ms": p["max_solve_ms"], "rhobeg": p["rhobeg"], "xtol": p["xtol"],
-        "model_correction": p["model_correction"], "delay_steps": p["delay_steps"],
-        "torque_integral_deadband": p["torque_integral_deadband"], "torque_integral_speed": p["torque_integral_speed"],
-    }
+    changes: dict[str, Any] = {"joints": tuple(p["joints"]), **{key: p[key] for key in SCALARS}}
     if p["blocks"]:
         changes["blocks"] = tuple(p["blocks"])
     defaults = MPCConfig()
@@ -222,6 +224,7 @@ class NNMPCNode(Node):
                 self._pid_last_now = None
         if self.reference is None:
             self.reference = q.copy()  # no reference yet: hold where the arm is
+        memory = self.controller.snapshot() if self.pid is None else None
         try:
             result = self._solve(q, dq, rx)
         except ValueError as exc:
@@ -232,7 +235,7 @@ class NNMPCNode(Node):
             layout=_layout(len(self.joints)), data=[float(x) for x in result.u]))
         self.last_result = result
         self._window.append(result)
-        self._publish_status(result, rx)
+        self._publish_status(result, rx, memory)
         if self.pid is None:
             self._publish_predicted(result, msg)
 
@@ -250,8 +253,8 @@ class NNMPCNode(Node):
                          solve_ms=(time.perf_counter() - start) * 1000.0, max_violation=0.0, status="pid")
 
     # --- outputs -------------------------------------------------------------------------------------------------
-    def _publish_status(self, res: MPCResult, now: float) -> None:
-        """``now``: the clock the solve was given."""
+    def _publish_status(self, res: MPCResult, now: float, memory: ControllerMemory | None = None) -> None:
+        """``now``: the clock the solve was given; ``memory``: the controller's memory the solve started from."""
         level = DiagnosticStatus.OK if res.fallback is None else DiagnosticStatus.WARN
         values = {
             "solve_ms": f"{res.solve_ms:.3f}", "nfev": str(res.nfev), "cost": f"{res.cost:.6g}",
@@ -267,10 +270,12 @@ class NNMPCNode(Node):
         if self.pid is None:
             # the controller's memory after this solve, at full precision: a replay of a recording that starts
             # mid-run restores it instead of guessing (reach_nnmpc/replay/controller.py)
-            memory = {"integral": self.controller.integral, "torque_offset": self.controller.torque_offset,
-                      "bias": self.controller.bias}
-            for key, vector in memory.items():
+            after = {"integral": self.controller.integral, "torque_offset": self.controller.torque_offset,
+                     "bias": self.controller.bias}
+            for key, vector in after.items():
                 values[key] = ",".join(repr(float(x)) for x in vector)
+        if memory is not None:
+            values.update(solve_record(memory, res))
         if self.controller.adaptation is not None and self.controller.adaptation.gain.size:
             values["adaptation_gain"] = ",".join(f"{g:.3f}" for g in self.controller.adaptation.gain)
         self.status_pub.publish(DiagnosticStatus(
@@ -323,6 +328,16 @@ class NNMPCNode(Node):
         array = DiagnosticArray(status=[status])
         array.header.stamp = self.get_clock().now().to_msg()
         self.diag_pub.publish(array)
+
+
+def solve_record(memory: ControllerMemory, res: MPCResult) -> dict[str, str]:
+    """The status keys that make a solve reproducible, full precision (JSON; Python's float repr round-trips):
+    ``memory`` the ``ControllerMemory`` the solve started from (``NNMPC.restore`` takes it back), ``plan`` the
+    solve's plan (N × n), ``cost_exact`` its cost, ``command`` the command returned, ``disturbance`` the
+    estimate the solve predicted with."""
+    return {"memory": json.dumps(memory.as_dict()), "plan": json.dumps(res.plan.tolist()),
+            "cost_exact": repr(float(res.cost)), "command": json.dumps([float(v) for v in res.u]),
+            "disturbance": json.dumps([] if res.disturbance is None else res.disturbance.tolist())}
 
 
 class _NoModel:

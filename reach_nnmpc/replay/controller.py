@@ -392,29 +392,33 @@ MEMORY_KEYS = ("integral", "torque_offset", "bias")
 
 def _restore_memory(controller: Any, previous: _Solve | None, applied: Sequence[RecordedMessage],
                     solve: _Solve) -> None:
-    """Set the controller's memory of the previous period to what the recording shows the node had."""
+    """Set the controller's memory of the previous period to what the recording shows the node had (through the
+    public ``snapshot`` / ``restore``)."""
     if previous is None:  # the first recorded solve after unrecorded ones: the driver's last applied command
         i = bisect.bisect_left([m.t for m in applied], solve.command.t) - 1
         if i >= 0:
             controller.set_last_command(floats(applied[i].value.data))
         return
+    memory = controller.snapshot()
     if all(k in previous.status for k in MEMORY_KEYS):
-        controller.integral, controller.torque_offset, controller.bias = (
+        memory.integral, memory.torque_offset, memory.bias = (
             np.asarray([float(v) for v in previous.status[k].split(",")], dtype=float) for k in MEMORY_KEYS)
     d = controller.config.delay_steps
     points = previous.predicted.points
     efforts = [floats(p.effort) for p in points if len(p.effort)]
     plan = np.asarray(efforts[d:d + controller.config.horizon], dtype=float)
+    command = np.asarray(floats(previous.command.value.data), dtype=float)
     if plan.shape == (controller.config.horizon, controller.config.n_joints):
-        controller._plan = plan
+        memory.plan = plan
         # The command without the torque offset, as the node's controller held it: the plan's first step (the
         # recorded command minus the offset would differ in the last bit, and COBYLA amplifies that).
-        controller.last_u = plan[0].copy()
+        memory.last_u = plan[0].copy()
     else:
-        controller.set_last_command(floats(previous.command.value.data))  # takes the offset off
+        memory.last_u = command - memory.torque_offset
     if d:
-        # committed before this solve: the previous solves' commands (delay 1: the previous one)
-        last = controller.last_u.copy()
-        controller._sent = [*controller._sent[-(d - 1):], last] if d > 1 else [last]
+        # committed before this solve: the previous solves' commands as sent (delay 1: the previous one)
+        # (the replayed controller's own last command is replaced by the recorded one)
+        memory.sent = np.vstack([memory.sent[:-1], command[None, :]])
     if len(points) > 1:
-        controller._last_prediction = np.asarray(floats(points[1].positions) + floats(points[1].velocities))
+        memory.last_prediction = np.asarray(floats(points[1].positions) + floats(points[1].velocities))
+    controller.restore(memory)
