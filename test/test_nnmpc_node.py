@@ -105,6 +105,34 @@ def test_node_commands_on_a_state(ros: RosHarness, model_file: Path) -> None:
         assert ros.spin_until(lambda: bool(peer.diagnostics), 3.0)
 
 
+def test_status_records_what_reproduces_each_solve(ros: RosHarness, model_file: Path) -> None:
+    """Each solve's status carries the controller memory it started from, its plan, cost and command at full
+    precision: a fresh controller that restores that memory and solves the same inputs plans the same (this process,
+    this machine: exact)."""
+    import json
+
+    from reach_nnmpc.model.modelfile import load_model
+    from reach_nnmpc.mpc.controller import NNMPC
+    from reach_nnmpc.mpc.memory import ControllerMemory
+
+    with node_and_peer(ros, model_file, max_solve_ms=1000.0) as (node, peer):
+        wait_for_connection(ros, peer, node)
+        positions = [[1.2, 1.3, 1.1, 1.1, 0.007], [1.21, 1.31, 1.1, 1.12, 0.007], [1.23, 1.33, 1.11, 1.14, 0.007]]
+        for k, position in enumerate(positions):
+            peer.publish_state(position=position)
+            assert ros.spin_until(lambda k=k: len(peer.status) > k, 5.0)
+        values = {kv.key: kv.value for kv in peer.status[-1].values}
+        memory = ControllerMemory.from_dict(json.loads(values["memory"]))
+        assert memory.last_state is not None and len(memory.sent) == 2  # two solves before this one
+        replica = NNMPC(load_model(model_file).fast, node.config)
+        replica.restore(memory)
+        result = replica.solve(positions[-1][:4], [0.0] * 4, [1.7, 1.8, 1.6, 1.6], now=float(values["now"]))
+        np.testing.assert_array_equal(result.plan, np.asarray(json.loads(values["plan"])))
+        assert result.cost == float(values["cost_exact"])
+        np.testing.assert_array_equal(result.u, json.loads(values["command"]))
+        np.testing.assert_array_equal(result.u, peer.commands[-1])
+
+
 def test_delay_steps_parameter(ros: RosHarness, model_file: Path) -> None:
     with node_and_peer(ros, model_file, delay_steps=0) as (node, peer):
         assert node.config.delay_steps == 0

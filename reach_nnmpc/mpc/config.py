@@ -1,61 +1,31 @@
-"""``MPCConfig``: the NNMPC's horizon, weights, bounds and solver budget, validated once at construction.
+"""``MPCConfig``: the NNMPC's horizon, weights, bounds, estimator and solver budget, validated once at construction.
 
-Defaults (tuned in the tier-2 closed loop, MuJoCo arm + the shipped model; see ``test/test_closed_loop.py``):
+The tuned defaults are not written here: they are read from ``config/nnmpc.yaml`` (``TUNED_FIELDS``,
+config_file.py), the file nnmpc_node loads too; ``docs/tuning.md`` says how they were chosen and on what.
 
-- ``horizon`` N = 7, ``dt`` = 0.05 s: the seed paper's values.
-- Weights are diagonal, one value per joint, constant unless an adaptation law changes them on line: ``q1`` position
-  error [1/rad²], ``q2`` velocity error [s²/rad²], ``r`` command change [1/(N·m)²], ``p`` the integral-of-error term
-  [1/(rad·s)²] (see ``problem.py`` for the exact cost). Tuned defaults Q1 = [929.5, 370.2, 304.6, 303.4], Q2 = [14.12,
-  21.76, 7.822, 12.0], R = [0.6, 1.0, 1.563, 23.03], P = [307.9, 263.0, 1333.8, 60.0], ``model_correction`` 0.5, with
-  the one-period delay compensated (``delay_steps`` = 1) and the default model retrained on the excitation with fast
-  torque steps. Found by random searches (log-uniform perturbations, ~150 candidates in all) in the tier-2 loop with
-  the ROS loop's timing (``loop.closed_loop.run_closed_loop`` default: the command from the state at t_k holds over
-  [t_(k+1), t_(k+2)]), MuJoCo arm (nominal physics, sensor-noise seeds 0–3) + the shipped model, COBYLA at 110
-  evaluations, scored on the slowest joint's 2 % settling time and the overshoot over the paper's two payload cases
-  and the unloaded step. R for E (×1.5) and D (×3) was raised afterwards: in the ROS demo the shoulder hunted at ~2.5
-  Hz around the target with the searched values (6 demo runs each way, see the issue-5 note). The loop is sensitive:
-  the 2 % band of a 0.5 rad step is 0.01 rad, about what Coulomb friction and the current dead-band let a joint stick
-  at, so a joint that overshoots by 2–4 % may stay there for a second or more (B and E most often); rounding the
-  weights to two digits moved single settling times by ±1 s. Re-tune when the model changes
-  (``bench/tune_mpc.py``). The torque-offset integrator (``torque_integral_gain`` = (0, 0, 60, 20) for E, D, C, B,
-  dead band 5 mrad, rest speed 0.05 rad/s, limits (2, 2, 2, 0.4) N·m; hand-tuned in the tier-2 loop, 6 seeds × the
-  3 cases, then confirmed by ``bench/tune_mpc.py``: none of 23 random perturbations of it and of Q1, R did better)
-  is what removed the stuck joints: without it 9 of 12 tier-2 runs reached 2 % in 3 s, with it 12 of 12 (18 of 18
-  with the unloaded step; with 12 seeds × the 3 cases and the final weights: 25 of 36 without, 36 of 36 with);
-  the same gain of 20 or 60 on E and D too gave 9 of 12. With the offset on, B's integral
-  weight P was lowered from 235.5 to 60: the paper's integral, wound up during the approach, held the wrist 1–2 %
-  past its target against the offset (ROS demo: 10 of 12 runs within 3 s at 235.5 — one miss ran beside another
-  demo —, 12 of 12 at 60; tier 2 with 12 seeds: 0 of 36 runs over 3 s either way). C's must stay high (400
-  instead of 1333.8: 23 of 36 over 3 s): the elbow C gets the largest integral weight (least damped joint). B's
-  small torque range (±0.55 N·m) makes its Δu weight 20–40× E/D's.
-- Torque bounds ``u_min`` / ``u_max`` [N·m]: ±6 N·m for E, D, C and ±0.55 N·m for B. The driver clamps at the
-  current limit (``arm.py``: 450 mA → 9.07 N·m for E/D/C, 85 mA → 0.60 N·m for B). The MPC keeps inside
-  that clamp so that what the model is told is applied is what the arm gets (a clamped command is a model error),
-  with headroom for rounding in the mA conversion. ±6 N·m is 1.5× the largest static load in the reference table
-  (the 1 kg block at full shoulder extension needs 3.95 N·m; physics ref §5.3), so holding plus acceleration fits;
-  on B the wrench's off-axis torque (0.2–0.4 N·m) fits inside ±0.55 N·m.
-- Joint position limits ``q_min`` / ``q_max`` [rad]: ``arm.py`` (RDML joint_limits.yaml), tightened by
-  ``limit_margin`` inside the optimisation (the predicted q_k must stay ``limit_margin`` inside the hard limit).
+- ``horizon`` N and ``dt``: the prediction horizon in control periods and the period [s] (the model's dt).
+- Weights are diagonal, one value per joint (``problem.py`` has the exact cost): ``q1`` position error [1/rad²],
+  ``q2`` velocity error [s²/rad²], ``r`` command change [1/(N·m)²], ``p`` the paper's integral-of-error term
+  [1/(rad·s)²], whose running integral is clamped to ±``integral_limit`` [rad·s] and restarts with each reference.
+- Torque bounds ``u_min`` / ``u_max`` [N·m, the driver's nominal map]: the command, not command + disturbance;
+  keep them inside the driver's current clamp (``arm.py``) so that what the model is told is applied is what the
+  arm gets (docs/tuning.md §Torque bound).
+- Joint position limits ``q_min`` / ``q_max`` [rad]: ``arm.py``, tightened by ``limit_margin`` in the problem.
+- Offset-free estimation (``disturbance_*``, mpc/disturbance.py): an input-disturbance torque per joint estimated
+  by a Kalman filter on the model's one-step residual; its noise model (``disturbance_process_std``,
+  ``disturbance_noise_q`` / ``_dq``, ``disturbance_initial_std``), its clamp (``disturbance_limit``) and the
+  integral push (``disturbance_integral_gain``).
+- Optional parts, off unless configured: ``model_correction`` (a filtered one-step velocity bias added to every
+  predicted step) and the torque-offset integrator (``torque_integral_*``, controller.py).
+- ``delay_steps``: the command delay in periods that the controller compensates (1: the driver's default
+  ``command_sync: cycle``; 0: ``immediate``); ``delay_fraction``: a further part of a period.
 - Solver: ``"cobyla"`` (NLopt LN_COBYLA, derivative-free, the paper's algorithm) or ``"slsqp"`` (scipy SLSQP with
-  the exact forward-sensitivity gradients). Budget: ``max_evals`` evaluations and ``max_solve_ms`` of wall time per
-  solve (the solver stops there and the best feasible point seen is used). ``rhobeg`` is COBYLA's initial trust
-  radius and ``xtol`` its step tolerance, both in the scaled variables v = u/u_max ∈ [−1, 1].
-- Move blocking ``blocks`` = (1, 2, 4) by default: u_0 free, u_1 = u_2, u_3 = … = u_6 — 12 variables instead of 28.
-  COBYLA spends n+1 evaluations on its first linear model and its step cost grows with n, so at 28 variables a
-  60–120 evaluation budget barely leaves the initial simplex (median cost gap ~80% in our bench); with 12 the same
-  budget converges (see the bench figures in the report). ``max_evals`` = 110 (COBYLA median cost gap ≈ 0.008 in
-  ``reach-nnmpc bench mpc``; 160 gives 0.003 and 220 0.001, but a closer optimum of this cost made the ROS loop
-  worse — the wrist overshot and stuck 10 % past its target in 2 of 3 wrench runs — so the budget stays where the
-  weights were tuned), ``max_solve_ms`` = 18: a wall-clock guard only. A plan is evaluated in ~4 µs by the compiled
-  kernel (kernel.py) and COBYLA sees the joint limits folded into 2·n constraints (solvers.py), so a solve takes
-  ~5 ms on this machine and the evaluation budget binds first; the clock cuts solves only when the process is
-  descheduled. ``blocks=None`` restores the full N·n problem.
-- ``delay_steps`` = 1: the one-period command delay of the driver's default ``command_sync: cycle`` (the command
-  computed at t_k holds over [t_(k+1), t_(k+2)]); the controller rolls the measured state forward through the
-  command already committed before it plans (controller.py). 0 for ``command_sync: immediate``.
-- ``model_correction`` = 0.5: the offset-free velocity correction (controller.py); without it an unknown payload
-  leaves a sag that the integral term, acting through the (wrong) model, removes only slowly.
+  exact gradients); budgets ``max_evals`` / ``slsqp_maxiter`` and ``max_solve_ms`` of wall time per solve (the
+  solver stops there and the best feasible point seen is used); COBYLA's ``rhobeg`` (initial trust radius) and
+  ``xtol`` in the scaled variables v = u/u_max ∈ [−1, 1]. Move blocking ``blocks`` (lengths of runs of equal
+  commands, sum = N; None: every step free).
 """
+
 
 from __future__ import annotations
 
