@@ -1,6 +1,7 @@
 """The disturbance estimator's measurement noise V, measured: the model's one-step residual on the unloaded arm.
 
-    MPLBACKEND=Agg nice -n 5 .venv/bin/python bench/disturbance_noise.py --runs 24 --out bench/results/disturbance_noise.json
+    nice -n 5 .venv/bin/python bench/disturbance_noise.py --runs 24 \
+        --out bench/results/disturbance_noise.json
 
 On the unloaded nominal plant the true input disturbance is zero up to what the model gets wrong, so the spread of
 r_k = x_(k+1) − f(x_k, ũ_k) there is the noise the filter must average out (``MPCConfig.disturbance_noise_q`` /
@@ -14,6 +15,7 @@ expressed as a torque (least squares through B_k per sample), and writes them as
 from __future__ import annotations
 
 import argparse
+import itertools
 import json
 import sys
 from pathlib import Path
@@ -26,7 +28,6 @@ from reach_nnmpc.loop.closed_loop import MPCPolicy, mujoco_plant, run_closed_loo
 from reach_nnmpc.model.modelfile import load_model, packaged_model_path
 from reach_nnmpc.mpc.config import MPCConfig
 from reach_nnmpc.mpc.controller import NNMPC
-
 
 SPEED_BINS = (0.0, 0.05, 0.2, 0.5, 10.0)  # |q̇| [rad/s]
 
@@ -86,10 +87,10 @@ def main(argv: list[str] | None = None) -> int:
         "speed_bins": list(SPEED_BINS),
         "sigma_dq_by_speed": [[float(r[(np.abs(dq[:, j]) >= lo) & (np.abs(dq[:, j]) < hi), n + j].std())
                                if np.any((np.abs(dq[:, j]) >= lo) & (np.abs(dq[:, j]) < hi)) else None
-                               for lo, hi in zip(SPEED_BINS[:-1], SPEED_BINS[1:], strict=True)] for j in range(n)],
+                               for lo, hi in itertools.pairwise(SPEED_BINS)] for j in range(n)],
         "sigma_q_by_speed": [[float(r[(np.abs(dq[:, j]) >= lo) & (np.abs(dq[:, j]) < hi), j].std())
                               if np.any((np.abs(dq[:, j]) >= lo) & (np.abs(dq[:, j]) < hi)) else None
-                              for lo, hi in zip(SPEED_BINS[:-1], SPEED_BINS[1:], strict=True)] for j in range(n)],
+                              for lo, hi in itertools.pairwise(SPEED_BINS)] for j in range(n)],
         "torque_sigma": torque.std(axis=0).tolist(), "torque_p95": np.percentile(np.abs(torque), 95, axis=0).tolist(),
     }
     print(json.dumps(out, indent=1))
