@@ -8,7 +8,7 @@ with the searched fields (``SEARCH``) multiplied by log-uniform factors — one 
 the per-joint fields listed in ``PER_JOINT`` — drawn from ``--search-seed``; candidate 0 is the base itself. Every
 candidate runs on the same ``--cases`` cases of the training seed ``--seed`` (1–999 only: validation seeds are for
 reporting, never for choosing) in the tier-2 loop with the ROS loop's timing (``loop/benchmark.py``). Score
-(lower is better), per candidate:
+(lower is better), per candidate, over the ``--cases`` fixed-base and ``--motion-cases`` moving-base cases:
 
     stalls + (cases − successes) + overshoot p90 / 10 % + IAE mean / IAE mean of the base
 
@@ -23,7 +23,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-from dataclasses import fields
+from dataclasses import fields, replace
 from pathlib import Path
 from typing import Any
 
@@ -77,6 +77,7 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0] if __doc__ else None)
     ap.add_argument("--candidates", type=int, default=30)
     ap.add_argument("--cases", type=int, default=40)
+    ap.add_argument("--motion-cases", type=int, default=0, help="extra cases of the same seed with a moving base")
     ap.add_argument("--seed", type=int, default=11, help="training seed of the cases (1-999)")
     ap.add_argument("--search-seed", type=int, default=0)
     ap.add_argument("--base", default="{}", help="JSON object of MPCConfig fields over the packaged defaults")
@@ -100,6 +101,9 @@ def main(argv: list[str] | None = None) -> int:
     base = MPCConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in base_changes.items()})
     search = json.loads(args.search) if args.search else SEARCH
     cases, _ = draw_cases(args.seed, args.cases, base.u_min, base.u_max)
+    if args.motion_cases:
+        moving, _ = draw_cases(args.seed, args.motion_cases, base.u_min, base.u_max, base_motion=True)
+        cases += [replace(c, index=args.cases + c.index) for c in moving]  # distinct indices for the runner
     rng = np.random.default_rng(args.search_seed)
     results: list[dict[str, Any]] = []
     iae_base = 1.0
@@ -121,6 +125,9 @@ def main(argv: list[str] | None = None) -> int:
     confirmed: list[dict[str, Any]] = []
     if args.confirm:
         more, _ = draw_cases(args.confirm_seed, args.confirm_cases, base.u_min, base.u_max)
+        if args.motion_cases:
+            moving, _ = draw_cases(args.confirm_seed, args.confirm_cases // 2, base.u_min, base.u_max, True)
+            more += [replace(c, index=args.confirm_cases + c.index) for c in moving]
         for entry in ranked[: args.confirm]:
             figures = evaluate(more, base.replace(**entry["changes"]), args.workers, args.duration)
             s = figures["summary"]

@@ -28,7 +28,9 @@ Per ``solve(q, dq, r_q, r_dq=None, now=None)``:
 8. The solver runs within its budgets and returns the best feasible point it saw; the command is
    ``clip(plan[0] + τ_d, u_min, u_max)``. No feasible point (or a solver/model exception, or a non-finite plan):
    the previous plan shifted by one step if it is still within the horizon and feasible (``shifted_plan``), else
-   the last command held (``hold``); ``fallbacks`` counts them by reason.
+   the last command held (``hold``; the torque offset frozen) — for a torque-driven arm under gravity and payload
+   the last command is what was holding it, zero torque would drop the shoulder; ``fallbacks`` counts them by
+   reason.
 
 Memory: everything carried from one solve to the next is one ``ControllerMemory`` (memory.py); ``snapshot()``
 returns a copy, ``restore()`` loads one, ``reset()`` starts afresh. ``set_last_command`` tells the controller what

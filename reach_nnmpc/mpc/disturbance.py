@@ -1,5 +1,5 @@
 """Offset-free estimation: the unknown load as an input-disturbance torque per joint, estimated by a Kalman filter
-on the model's one-step residual (docs/design.md §Offset-free MPC; Pannocchia & Rawlings 2003).
+on the model's one-step residual (docs/design.md "Offset-free MPC"; Pannocchia & Rawlings 2003).
 
 Augmented model, one control period (t_k → t_(k+1)), x = [q, q̇] (2n), d (n) [N·m]::
 
