@@ -10,7 +10,7 @@
     q2: [14.12, 21.76, 7.822, 12.0] # velocity error weight
     r: [0.6, 1.0, 1.563, 23.03]     # command change weight (D raised 3x: it hunted in the ROS loop)
     p: [307.9, 263.0, 1333.8, 60.0] # integral-of-error weight (B lowered 4x with the torque offset on)
-    u_min: [-6.0, -6.0, -6.0, -0.55]  # N·m, inside the driver's current clamp (±9.07 / ±0.60 N·m)
+    u_min: [-6.0, -6.0, -6.0, -0.55]  # N·m, inside the driver's current clamp (±9.07 / ±1.42 N·m)
     u_max: [6.0, 6.0, 6.0, 0.55]
     solver: cobyla                  # cobyla (NLopt LN_COBYLA) | slsqp (exact gradients)
     max_evals: 110

@@ -1,8 +1,8 @@
 """The Reach Alpha 5 as the whole stack sees it: joint specs (device ids, limits, Kt, Gr, η, current limits) and the
 ONE torque <-> current conversion.
 
-Defaults come from ../shared/reference/reach-alpha5-physics.md (datasheet "DS" Table 4 for Kt, Gr and eta; RDML
-joint_limits.yaml for position limits). Every value can be overridden from parameters (config/*.yaml).
+Defaults and their public sources: docs/physics.md (§2.3 for Kt, Gr, η and the current clamps, §1.4 for the
+position limits). Every value can be overridden from parameters (config/*.yaml).
 
 Torque → current "exactly as the driver does" is :meth:`JointSpec.command_current_ma`: mA = τ / (Kt·Gr·η) · 1000,
 clamped to the current limit, then rounded to float32 because that is what the CURRENT packet carries
@@ -74,20 +74,21 @@ class JointSpec:
         return self.current_ma_to_torque(self.command_current_ma(torque_nm))
 
 
-# Kt / Gr / eta: DS Table 4 (E, D, C share one actuator type; B and the jaws another).
-# Current limits: user safety clamps chosen so the torque limit matches the simulator's saturation
-# (physics ref §5.1: 9 N·m for E/D/C at 20.2 N·m/A -> 450 mA; B about 0.6 N·m at 7.10 N·m/A -> 85 mA).
-# Position limits: RDML joint_limits.yaml, with D's lower limit at 0 (ALPHA: "true lower limit is 0").
+# Kt / Gr / eta: the datasheet's actuator table (E, D, C share one actuator type; B and the jaws another).
+# Current limits (user safety clamps, docs/physics.md §2.3): E/D/C 450 mA = 9.07 N·m at 20.2 N·m/A, the public
+# URDFs' 9 N·m effort; B 200 mA = 1.42 N·m at 7.10 N·m/A, the lowest clamp the paper's lab used on a real wrist.
+# Position limits (docs/physics.md §1.4): E, D, C from the lab driver's joint_limits.yaml with D's lower limit at 0;
+# B 0-5.70 rad, inside the maker's 0-6.2 rad (the lab driver's 3.22 rad repeats C's row).
 ALPHA5_JOINTS: tuple[JointSpec, ...] = (
     JointSpec("axis_e", 0x05, 0.0134, 1754.4, 0.86, 450.0, 0.0, 6.10, 0.5236),
     JointSpec("axis_d", 0x04, 0.0134, 1754.4, 0.86, 450.0, 0.0, 3.49, 0.5236),
     JointSpec("axis_c", 0x03, 0.0134, 1754.4, 0.86, 450.0, 0.0, 3.22, 0.5236),
-    JointSpec("axis_b", 0x02, 0.0271, 340.4, 0.77, 85.0, 0.0, 3.22, 0.8727),
+    JointSpec("axis_b", 0x02, 0.0271, 340.4, 0.77, 200.0, 0.0, 5.70, 0.8727),
     JointSpec("axis_a", 0x01, 0.0271, 348.7, 0.77, 100.0, 0.0, 15.0, 3.0, prismatic=True),
 )
 
 MAX_CURRENT_LIMIT_MA = 2000.0
-"""No configured current limit may exceed this: the factory limits are unpublished (physics ref., open gap 1), and
+"""No configured current limit may exceed this: the factory limits are unpublished (docs/physics.md §7), and
 2 A is above every clamp used with the Alpha (200-600 mA) — a typo like 45000 must not switch the clamp off."""
 
 CONTROLLED_JOINTS: tuple[str, ...] = ("axis_e", "axis_d", "axis_c", "axis_b")

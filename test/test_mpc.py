@@ -43,7 +43,7 @@ def test_config_defaults() -> None:
     cfg = MPCConfig()
     assert cfg.horizon == 7 and cfg.dt == 0.05 and cfg.solver == "cobyla"
     assert cfg.n_vars == len(cfg.block_lengths) * 4 and MPCConfig(blocks=None).n_vars == 28
-    assert cfg.q_max == (6.10, 3.49, 3.22, 3.22) and cfg.q_min == (0.0, 0.0, 0.0, 0.0)
+    assert cfg.q_max == (6.10, 3.49, 3.22, 5.70) and cfg.q_min == (0.0, 0.0, 0.0, 0.0)
     assert all(abs(u) <= 9.0 for u in cfg.u_max[:3]) and abs(cfg.u_max[3]) <= 0.6
     assert 60 <= cfg.max_evals <= 120 and cfg.max_solve_ms <= 25
     assert cfg.delay_steps == 1  # the driver's default command_sync: cycle

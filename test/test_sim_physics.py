@@ -1,7 +1,7 @@
 """Physics checks of the simulated Reach Alpha 5 against hand computations and the reference's numbers.
 
-Reference: ../shared/reference/reach-alpha5-physics.md ("ref"). The independent computation is
-reach_nnmpc/sim/statics.py (numpy DH forward kinematics with per-link COM/COB), not MuJoCo.
+Reference: docs/physics.md ("§x.y" below). The independent computation is reach_nnmpc/sim/statics.py (numpy DH
+forward kinematics with per-link COM/COB), not MuJoCo.
 """
 
 from __future__ import annotations
@@ -18,20 +18,20 @@ from reach_nnmpc.driver.protocol import Mode
 from reach_nnmpc.sim import statics
 from reach_nnmpc.sim.mjcf import DH_END_SITE
 from reach_nnmpc.sim.mujoco_arm import CONTROLLED_DEVICE_IDS, JAW_DEVICE_ID, MujocoArm
-from reach_nnmpc.sim.params import ArmParams, Mount
+from reach_nnmpc.sim.params import VISCOUS_FRICTION_RANGE, ArmParams, Mount
 from reach_nnmpc.sim.payloads import Payload, load_payload
 
-R1 = (1.7, 1.8, 1.6, 1.6)  # ref §5.3 / seed paper references
+R1 = (1.7, 1.8, 1.6, 1.6)  # §5.3 / seed paper references
 R2 = (2.5, 2.0, 1.6, 2.2)
 NOMINAL = ArmParams.nominal()
 AIR = dataclasses.replace(NOMINAL, water_density=0.0)
-# The ref §5.3 table's payload assumptions: wrench 0.5 kg steel (64 cm³) with its COM at the TCP or 0.10 m past it
+# The §5.3 table's payload assumptions: wrench 0.5 kg steel (64 cm³) with its COM at the TCP or 0.10 m past it
 # along the forearm; the 1 kg *steel* block with its COM 0.03 m past the TCP (the built-in "weights"); 2 kg, V = 0.
 WRENCH_AT_TCP = Payload("wrench_tcp", 0.5, 6.4e-5)
 WRENCH_PAST_TCP = Payload("wrench_past", 0.5, 6.4e-5, (0.0, 0.0, 0.10))
 TWO_KG = Payload("two_kg", 2.0, 0.0)
 
-# ref §5.3: case -> (params, payload, g(r1), g(r2), max |g_D|, max |g_C| over the D and C ranges)
+# §5.3: case -> (params, payload, g(r1), g(r2), max |g_D|, max |g_C| over the D and C ranges)
 TABLE_5_3: dict[str, tuple[ArmParams, Payload | None, tuple[float, ...], tuple[float, ...], float, float]] = {
     "no payload, air": (AIR, None, (0, 0.90, -0.01, 0), (0, 0.70, 0.07, 0), 1.39, 0.39),
     "no payload, water": (NOMINAL, None, (0, 0.54, -0.01, 0), (0, 0.42, 0.05, 0), 0.86, 0.25),
@@ -78,7 +78,7 @@ def test_forward_kinematics_matches_dh() -> None:
 
 
 def test_outer_reach_from_shoulder() -> None:
-    """ref §1.2: outer reach from the shoulder a1 + √(d3² + a2²) = 331.8 mm (independent of the DH code)."""
+    """§1.2: outer reach from the shoulder a1 + √(d3² + a2²) = 331.8 mm (independent of the DH code)."""
     frames, _ = statics.link_frames(R1)
     shoulder = frames[1][:3, 3]
     reach = max(
@@ -89,7 +89,7 @@ def test_outer_reach_from_shoulder() -> None:
 
 
 def test_model_carries_the_datasheet_masses() -> None:
-    """Each link body + its COB body weighs the DS Table 2 mass; the moving links total 1.038 kg (ref §2.2)."""
+    """Each link body + its COB body weighs the DS Table 2 mass; the moving links total 1.038 kg (§2.2)."""
     arm = MujocoArm()
     masses = [arm.model.body_subtreemass[b] for b in arm.link_body_ids()]
     # subtree masses: link_e carries everything downstream
@@ -109,7 +109,7 @@ def test_static_holding_torque_matches_reference_table(case: str) -> None:
         np.testing.assert_allclose(mj[k], hand, atol=1e-9)  # MuJoCo == the hand computation
         for j in range(4):
             assert _agree(mj[k, j], expected[j]), f"{case} at {q}: joint {j} {mj[k, j]:.3f} vs table {expected[j]}"
-    # max |g| over the D and C ranges (ref §5.3 last column), on a fine grid with E, B at r1
+    # max |g| over the D and C ranges (§5.3 last column), on a fine grid with E, B at r1
     d_grid, c_grid = np.meshgrid(np.linspace(0.0, 3.49, 176), np.linspace(0.0, 3.22, 162))
     poses = np.column_stack([np.full(d_grid.size, 1.7), d_grid.ravel(), c_grid.ravel(), np.full(d_grid.size, 1.6)])
     tau = np.abs(_mujoco_holding(arm, poses))
@@ -130,24 +130,25 @@ def test_mujoco_statics_equal_hand_statics_everywhere(payload_name: str, mount: 
 
 
 def test_inverted_mount_flips_the_restoring_torque() -> None:
-    """ref §5.3: an inverted mount flips the signs; magnitudes are unchanged."""
+    """§5.3: an inverted mount flips the signs; magnitudes are unchanged."""
     up = MujocoArm(payload="weights").holding_torque(R1)
     down = MujocoArm(payload="weights", mount="inverted").holding_torque(R1)
     np.testing.assert_allclose(down, -up, atol=1e-9)
 
 
 def test_wrench_loads_the_wrist_and_block_loads_the_shoulder() -> None:
-    """ref §5.3: B feels gravity only through an off-axis payload COM (the wrench, held across the jaws, 0.43 N·m
-    at 10 cm, comparable to B's 0.6 N·m limit); the 1 kg block loads the shoulder D most."""
+    """§5.3: B feels gravity only through an off-axis payload COM (the wrench, held across the jaws: 0.436 kg net at
+    10 cm, 0.43 N·m, most of the controller's ±0.55 N·m on B and a third of the driver's 1.42 N·m clamp, a larger
+    share than the wrench's load on D of D's clamp); the 1 kg block loads the shoulder D most."""
     grid = np.meshgrid(np.linspace(0.0, 3.49, 15), np.linspace(0.0, 3.22, 15), np.linspace(0.0, 3.22, 33))
     sweep = np.column_stack([np.full(grid[0].size, 1.7), *(axis.ravel() for axis in grid)])
     empty = np.abs(_mujoco_holding(MujocoArm(), sweep)).max(axis=0)
     wrench = np.abs(_mujoco_holding(MujocoArm(payload="wrench"), sweep)).max(axis=0)
     block = np.abs(_mujoco_holding(MujocoArm(payload="weights"), sweep)).max(axis=0)
-    b_limit = NOMINAL.torque_limit[3]
+    b_limit, d_limit = joint_by_name("axis_b").torque_limit, joint_by_name("axis_d").torque_limit
     assert empty[3] < 0.01
-    assert 0.5 * b_limit < wrench[3] < b_limit  # the wrist is the payload-sensitive joint
-    assert wrench[3] / b_limit > (wrench[1] - empty[1]) / NOMINAL.torque_limit[1]
+    assert wrench[3] == pytest.approx(0.436 * 9.81 * 0.10, rel=0.02)  # net weight x 10 cm, at its worst pose
+    assert wrench[3] / b_limit > (wrench[1] - empty[1]) / d_limit  # the wrist is the payload-sensitive joint
     assert block[3] < 0.01  # gripped on the wrist axis
     assert block[1] - empty[1] > max(block[2] - empty[2], wrench[1] - empty[1])  # the block loads D most
 
@@ -275,13 +276,14 @@ def test_randomisation_is_seeded_and_within_ranges() -> None:
         assert np.all(np.abs(ratio - 1) <= 0.20 + 1e-12)
         arm_ratio = n(p.armature) / n(NOMINAL.armature)
         assert np.all((arm_ratio >= 1 / 3 - 1e-12) & (arm_ratio <= 3 + 1e-12))  # ×/÷3
-        assert np.all(np.abs(n(p.viscous_friction) / n(NOMINAL.viscous_friction) - 1) <= 0.5 + 1e-12)  # ±50%
-        fc_max = n([3.0, 3.0, 3.0, 2.0]) * n(NOMINAL.coulomb_friction)  # ref §5.1 0–0.9 N·m; B 0–0.2
+        fv_lo, fv_hi = n(VISCOUS_FRICTION_RANGE).T  # §2.4: both unit readings of the identification
+        assert np.all((n(p.viscous_friction) >= fv_lo) & (n(p.viscous_friction) <= fv_hi))
+        fc_max = n([3.0, 3.0, 3.0, 2.0]) * n(NOMINAL.coulomb_friction)  # §2.4 0–0.9 N·m; B 0–0.2
         assert np.all((n(p.coulomb_friction) >= 0) & (n(p.coulomb_friction) <= fc_max + 1e-12))
         tpa = n(p.torque_per_amp)
-        assert np.all((tpa[:3] >= 11.0) & (tpa[:3] <= 23.5)) and 3.8 <= tpa[3] <= 9.22  # ref §5.1 11–23.5 N·m/A
+        assert np.all((tpa[:3] >= 11.0) & (tpa[:3] <= 23.5)) and 3.8 <= tpa[3] <= 9.22  # §2.3 11–23.5 N·m/A
         assert np.all((n(p.torque_limit[:3]) >= 9.0) & (n(p.torque_limit[:3]) <= 10.0))
-        assert 0.54 <= p.torque_limit[3] <= 0.6
+        assert 1.4 <= p.torque_limit[3] <= 2.8  # §2.3: the 200–400 mA clamps used on real wrists
         assert 15.0 <= p.supply_voltage <= 24.0
         assert 997.0 <= p.water_density <= 1025.0
         assert p.position_min == NOMINAL.position_min and p.position_max == NOMINAL.position_max
@@ -295,4 +297,4 @@ def test_nominal_actuator_map_agrees_with_the_driver() -> None:
         assert NOMINAL.torque_per_amp[k] == spec.torque_per_amp
         assert NOMINAL.current_limit_ma[k] == spec.current_limit_ma
         assert (NOMINAL.position_min[k], NOMINAL.position_max[k]) == (spec.position_min, spec.position_max)
-    np.testing.assert_allclose(NOMINAL.omega_max, [0.737, 0.737, 0.737, 0.809], atol=2e-3)  # ref §1.5
+    np.testing.assert_allclose(NOMINAL.omega_max, [0.737, 0.737, 0.737, 0.809], atol=2e-3)  # §1.5

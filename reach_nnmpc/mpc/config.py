@@ -29,7 +29,7 @@ Defaults (tuned in the tier-2 closed loop, MuJoCo arm + the shipped model; see `
   instead of 1333.8: 23 of 36 over 3 s): the elbow C gets the largest integral weight (least damped joint). B's
   small torque range (±0.55 N·m) makes its Δu weight 20–40× E/D's.
 - Torque bounds ``u_min`` / ``u_max`` [N·m]: ±6 N·m for E, D, C and ±0.55 N·m for B. The driver clamps at the
-  current limit (``arm.py``: 450 mA → 9.07 N·m for E/D/C, 85 mA → 0.60 N·m for B). The MPC keeps inside
+  current limit (``arm.py``: 450 mA → 9.07 N·m for E/D/C, 200 mA → 1.42 N·m for B). The MPC keeps inside
   that clamp so that what the model is told is applied is what the arm gets (a clamped command is a model error),
   with headroom for rounding in the mA conversion. ±6 N·m is 1.5× the largest static load in the reference table
   (the 1 kg block at full shoulder extension needs 3.95 N·m; physics ref §5.3), so holding plus acceleration fits;
