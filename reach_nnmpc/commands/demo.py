@@ -44,6 +44,11 @@ def register(subparsers: Any, name: str) -> None:
                         help="online MPC weight adaptation (off by default: no consistent benefit measured yet)")
     parser.add_argument("--model", help="model file (default: the packaged default model)")
     parser.add_argument("--seed", type=int, default=0, help="simulator randomisation seed (0 = nominal physics)")
+    parser.add_argument("--mount", choices=("upright", "inverted"), default="upright",
+                        help="how the simulated arm is mounted (inverted = base roll π; docs/physics.md §6.1)")
+    parser.add_argument("--base-motion", default="none", metavar="SPEC",
+                        help="vehicle motion under the arm: none, random (from --seed), random:N, or "
+                             "roll=DEG@HZ,pitch=DEG@HZ,heave=M@HZ (docs/physics.md §6.2)")
     parser.add_argument("--out", type=Path, help="output directory (default: out/demo_<time>)")
     parser.add_argument("--json", action="store_true", help="print the summary as JSON")
     parser.add_argument("--controller-param", action="append", default=[], metavar="NAME:=VALUE",
@@ -124,6 +129,10 @@ def run(args: argparse.Namespace) -> int:
     target = tuple(args.target or PAPER_CASES[payload_key][1])
     if not args.duration > 0:
         raise ValueError("--duration must be positive")
+    from reach_nnmpc.sim.base_motion import parse_base_motion
+
+    motion = parse_base_motion(args.base_motion, args.seed)  # a bad spec fails here, before anything starts
+    motion_text = "fixed base" if motion is None else motion.describe()
     out: Path = args.out or Path("out") / time.strftime("demo_%Y%m%d_%H%M%S")
     out.mkdir(parents=True, exist_ok=True)
     env = dict(os.environ)
@@ -139,10 +148,12 @@ def run(args: argparse.Namespace) -> int:
             "sim",
             [sys.executable, "-m", "reach_nnmpc.cli", "sim", "serve", "--plant", "mujoco", "--payload", args.payload,
              "--seed", str(args.seed), "--link", str(port), "--start", *map(str, start),
+             "--mount", args.mount, "--base-motion", args.base_motion,
              "--garbage", str(args.garbage), "--corrupt", str(args.corrupt)],
         )
         _wait_for(lambda: port.exists(), 60.0, stack, "the emulator's device path")
-        print(f"[demo] simulated arm on {port} (payload: {args.payload})", file=progress)
+        print(f"[demo] simulated arm on {port} (payload: {args.payload}, mount: {args.mount}, {motion_text})",
+              file=progress)
         # Discovery every 0.1 s: the controller starts commanding on its first state, and a topic is recorded only
         # from the moment the logger has found it.
         stack.start("logger", [*_node("logger_node"), "--ros-args", "-p", f"output_dir:={bag}",
@@ -177,11 +188,13 @@ def run(args: argparse.Namespace) -> int:
                          payload=args.payload)
     plot_path = plot_report(report, out / "step_response.png")
     summary = report.summary()
-    summary.update({"bag": str(bag), "plot": str(plot_path)})
+    summary.update({"bag": str(bag), "plot": str(plot_path), "mount": args.mount,
+                    "base_motion": None if motion is None else motion.as_dict()})
     (out / "summary.json").write_text(json.dumps(summary, indent=2))
     if args.json:
         print(json.dumps(summary))
     else:
+        print(f"mount {args.mount}, {motion_text}")
         _print_summary(report, summary)
     return 0
 

@@ -2,30 +2,32 @@
 
 Structure: a fixed base (DS link 0, DH frame {0}; the mount rotates it), then bodies ``link_e``, ``link_d``,
 ``link_c``, ``link_b`` with hinge joints ``axis_e``, ``axis_d``, ``axis_c``, ``axis_b`` about each body's z axis.
-Each body frame is the datasheet's inertial frame of that link (ref §2.1 "Frames"): the frame after the
+Each body frame is the datasheet's inertial frame of that link (docs/physics.md §2.1): the frame after the
 ``Rz(θ + offset)`` of DH row k, so a child body sits at ``Tz(d)·Tx(a)·Rx(α)·Rz(offset_child)`` in its parent and
-the hinge angle *is* the firmware's θ (ref §1.2). The jaws are **fixed**: DS link 4 already includes the closed
+the hinge angle *is* the firmware's θ (§1.2). The jaws are **fixed**: DS link 4 already includes the closed
 jaws' mass, the 0–15 mm opening barely moves mass, and a light sliding body would only stiffen the integration;
-the jaw device is emulated kinematically in :mod:`reach_nnmpc.sim.mujoco_arm`.
+the jaw device is emulated kinematically (:mod:`reach_nnmpc.sim.jaws`).
 
-How water is applied (the design choice of issue 3):
+How water is applied (docs/physics.md §3.1; "§" below means that page):
 
-* **Buoyancy**, ρ·V·g upward at each link's COB (DS Table 3), costs nothing per step: each link carries a welded
+* **Buoyancy**, ρ·V·g upward at each link's COB (DS Table 3, §2.2), costs nothing per step: each link carries a welded
   child body ``<link>_cob`` at the COB with a tiny mass ε and ``gravcomp = ρV/ε`` (MuJoCo's gravity compensation,
   which may exceed 1 and then pushes up). The parent's own inertial is reduced by ε and shifted so that mass, COM
   and inertia of the pair equal the datasheet's exactly. The force lands in ``qfrc_gravcomp`` (part of
-  ``qfrc_passive``), so the static holding torque is ``qfrc_bias − qfrc_gravcomp`` at q̇ = 0.
-* **Added inertia** of the water about each joint (ref §3.2) is added to the joint armature (a constant,
+  ``qfrc_passive``), so the static holding torque is ``qfrc_bias − qfrc_gravcomp`` at q̇ = 0. Gravity compensation
+  acts against ``opt.gravity`` whatever its direction, so buoyancy turns and scales with it when the simulator
+  moves the base (``sim/base_motion.py``).
+* **Added inertia** of the water about each joint (§3.2) is added to the joint armature (a constant,
   arm-extended estimate).
 * **Joint friction**: viscous Fv as joint ``damping`` (integrated implicitly by ``implicitfast``), Coulomb Fc as
   ``frictionloss`` (MuJoCo's dry-friction constraint, which also gives static friction).
-* **Quadratic drag** τ = −k_q·|q̇|·q̇ (strip theory, ref §3.2) is not expressible in MJCF; the arm applies it each
+* **Quadratic drag** τ = −k_q·|q̇|·q̇ (strip theory, §3.2) is not expressible in MJCF; the arm applies it each
   physics step as a joint torque (``qfrc_applied``), together with the motor torque.
 * **Payload**: a welded body ``payload`` at the payload COM with mass m + m_added and
   ``gravcomp = (m_added + ρV)/(m + m_added)``: the added mass adds inertia but no weight, buoyancy acts at the COM.
   Its quadratic drag −½ρ·Cd·A·|v|·v is applied by the arm through ``xfrc_applied``.
 
-Limits are ``limited="true"`` hard stops at the position limits (ref §1.4 via arm.py), with a stiff
+Limits are ``limited="true"`` hard stops at the position limits (§1.4 via arm.py), with a stiff
 constraint (time constant 2 steps) so that full torque cannot push through them. Contacts are disabled: the arm has
 no other collision source in this model.
 """
@@ -83,7 +85,7 @@ def _skew_parallel(r: np.ndarray) -> np.ndarray:
 
 
 def tcp_point_in_link_b(offset_tcp: tuple[float, float, float]) -> np.ndarray:
-    """A point given in the TCP frame, in link B's body frame (the TCP sits at z = −180 mm, ref §1.2)."""
+    """A point given in the TCP frame, in link B's body frame (the TCP sits at z = −180 mm, §1.2)."""
     x, y, z = offset_tcp
     return np.array([x, -y, -TCP_DISTANCE - z])
 
@@ -131,7 +133,7 @@ def _payload_xml(params: ArmParams, payload: Payload) -> str:
 def build_mjcf(params: ArmParams, payload: Payload | None = None) -> str:
     """The MJCF XML of the arm with ``payload`` (None = empty jaws)."""
     dh = DH_ROWS
-    # geometry of each link from its joint to the next one (visual only, 20 mm radius: URDF collision, ref §1.3)
+    # geometry of each link from its joint to the next one (visual only, 20 mm radius: URDF collision, §1.3)
     visual_to = [
         (dh[0][2], 0.0, dh[0][0]),
         (dh[1][2], 0.0, dh[1][0]),

@@ -21,15 +21,19 @@ actuator loop in numpy and writes the joint torques into ``qfrc_applied``:
 2. **Current that actually flows**: the motor bridge can only apply ±V, so with back-EMF e = Kv·Gr·q̇ the current
    is clamped to [(−V − e)/R, (V − e)/R] (DS Table 4 R, Kv; supply V in params). This derates the torque linearly
    to zero at the no-load speed ω_max = V/(Kv·Gr) (0.74 rad/s E/D/C, 0.81 rad/s B at 15 V) and brakes above it.
-3. **Torque**: τ = Kt·Gr·η·(I − sat(I, ±I_deadband)) (ref §2.3 RKD form), saturated at ±torque_limit; minus the
-   quadratic water drag k_q·|q̇|·q̇ (ref §3.2). The payload's drag −½ρ·Cd·A·|v|·v is updated every encoder period
-   (10 ms; it is ~1% of the friction torques, ref §3.2) and applied at its COM through ``xfrc_applied``.
+3. **Torque**: τ = Kt·Gr·η·(I − sat(I, ±I_deadband)) (docs/physics.md §2.3, RKD form), saturated at ±torque_limit;
+   minus the quadratic water drag k_q·|q̇|·q̇ (§3.2). The payload's drag −½ρ·Cd·A·|v|·v is updated every encoder period
+   (10 ms; it is ~1% of the friction torques, §3.2) and applied at its COM through ``xfrc_applied``.
 
 Measurements, as the arm reports them: position = true angle + Gaussian noise, quantised to 0.1°; velocity =
 difference of those encoder samples (taken every ``encoder_period``) over ``velocity_window`` (a moving-average
 filter, resolution 0.1°/window); current = the current actually flowing (after the clamps, or the inner loop's),
-plus noise. The jaws (device 0x01) are kinematic: the opening follows VELOCITY / POSITION / CURRENT commands at up to
-3 mm/s within 0–15 mm and does not change the dynamics (the jaws' mass is part of link B, ref §2.1).
+plus noise. The jaws (device 0x01) are kinematic (:mod:`reach_nnmpc.sim.jaws`).
+
+**Moving base** (``base_motion``, :mod:`reach_nnmpc.sim.base_motion`, docs/physics.md §6.2): before each physics
+step ``opt.gravity`` is set to the apparent gravity in the vehicle frame at that step's start, so weight and
+buoyancy turn and scale together. Without motion (None or a still one) gravity is never touched: the plant is then
+exactly the fixed-base plant.
 """
 
 from __future__ import annotations
@@ -43,6 +47,8 @@ import numpy as np
 
 from reach_nnmpc.arm import CONTROLLED_JOINTS, joint_by_name
 from reach_nnmpc.driver.protocol import Mode
+from reach_nnmpc.sim.base_motion import BaseMotion
+from reach_nnmpc.sim.jaws import KinematicJaws
 from reach_nnmpc.sim.mjcf import LINK_BODIES, PAYLOAD_BODY, TCP_SITE, build_mjcf
 from reach_nnmpc.sim.params import ArmParams, Mount
 from reach_nnmpc.sim.payloads import Payload, load_payload
@@ -56,13 +62,13 @@ BROADCAST_ID = 0xFF
 _HOLD_MODES = frozenset({Mode.POSITION_HOLD, Mode.STANDBY})
 _LOOP_MODES = frozenset({Mode.VELOCITY, Mode.POSITION, Mode.POSITION_HOLD, Mode.STANDBY, Mode.ZERO_VELOCITY})
 _OFF_MODES = frozenset({Mode.DISABLE, Mode.PASSIVE})
-_JAW_POSITION_GAIN = 2.0  # 1/s, jaw position loop (kinematic jaw model; assumed)
 
 
 class MujocoArm:
     """The simulated arm. ``params`` defaults to :meth:`ArmParams.nominal`; ``payload`` is a :class:`Payload`, a
     built-in name (``"none"``, ``"wrench"``, ``"weights"``) or a YAML path; ``seed`` seeds the sensor noise;
-    ``mount`` overrides ``params.mount``. Starts at rest at mid-range, every device in STANDBY (holding)."""
+    ``mount`` overrides ``params.mount``; ``base_motion`` moves the vehicle under the arm (None: a fixed base). Starts
+    at rest at mid-range, every device in STANDBY (holding)."""
 
     controlled_device_ids: tuple[int, ...] = CONTROLLED_DEVICE_IDS
     joint_names: tuple[str, ...] = CONTROLLED_JOINTS
@@ -73,6 +79,7 @@ class MujocoArm:
         payload: Payload | str | Path | None = None,
         seed: int = 0,
         mount: Mount | None = None,
+        base_motion: BaseMotion | None = None,
     ) -> None:
         params = params if params is not None else ArmParams.nominal()
         if mount is not None:
@@ -86,6 +93,8 @@ class MujocoArm:
         self._statics_data = mujoco.MjData(self.model)  # scratch state for holding_torque()
         self._rng = np.random.default_rng(seed)
         self._h = float(self.model.opt.timestep)
+        self.base_motion = base_motion
+        self._motion = None if base_motion is None or base_motion.is_still else base_motion
 
         p = params
         specs = [joint_by_name(name) for name in CONTROLLED_JOINTS]
@@ -134,11 +143,8 @@ class MujocoArm:
         self._enc = np.zeros((self._window_samples, 4))  # ring: the last window_samples encoder samples
         self._enc_head = 0
         self._vel_est = np.zeros(4)
-        jaw = p.jaw_min_mm + 0.5 * (p.jaw_max_mm - p.jaw_min_mm)
-        self._jaw = jaw
-        self._jaw_vel = 0.0
-        self._jaw_ref = jaw
-        self._jaw_cmd = 0.0  # velocity (mm/s) or current (mA), by mode
+        self._jaws = KinematicJaws(p)
+        self._set_gravity()
         self.set_joint_positions(0.5 * (self._qmin + self._qmax))
 
     # --- Plant protocol -------------------------------------------------------------------------------------------
@@ -166,7 +172,7 @@ class MujocoArm:
             if self._modes[dev] != mode:
                 self._enter_mode(dev, mode)
             if dev == JAW_DEVICE_ID:
-                self._jaw_setpoint(mode, value)
+                self._jaws.setpoint(mode, value)
                 continue
             i = CONTROLLED_DEVICE_IDS.index(dev)
             if mode == Mode.CURRENT:
@@ -185,15 +191,14 @@ class MujocoArm:
         if n <= 0:
             return
         self._pending -= n * self._h
-        self._advance_jaws(n * self._h)
+        self._jaws.advance(n * self._h)
         self._run(n)
 
     def read(self, device_id: int) -> DeviceReading:
         dev = self._check_device(device_id)
         p = self.params
         if dev == JAW_DEVICE_ID:
-            current = self._jaw_current()
-            return DeviceReading(round(self._jaw, 2), self._jaw_vel, current)
+            return DeviceReading(round(self._jaws.position, 2), self._jaws.velocity, self._jaws.current_ma())
         i = CONTROLLED_DEVICE_IDS.index(dev)
         raw = float(self._qpos[i]) + p.encoder_noise * float(self._rng.standard_normal())
         position = round(raw / p.encoder_resolution) * p.encoder_resolution
@@ -278,8 +283,7 @@ class MujocoArm:
         previous = self._modes[dev]
         self._modes[dev] = mode
         if dev == JAW_DEVICE_ID:
-            self._jaw_ref = self._jaw
-            self._jaw_cmd = 0.0
+            self._jaws.enter_mode(mode)
             return
         i = CONTROLLED_DEVICE_IDS.index(dev)
         if mode == previous:
@@ -324,6 +328,7 @@ class MujocoArm:
         qpos, qvel, qfrc = self._qpos, self._qvel, self._qfrc
         per_encoder = self._steps_per_encoder
         joints = range(4)
+        motion, gravity, g = self._motion, model.opt.gravity, self.params.gravity
         for _ in range(n):
             w_all = qvel.tolist()
             q_all = qpos.tolist() if any_loop else w_all
@@ -350,6 +355,8 @@ class MujocoArm:
                 torque[i] = t
                 applied[i] = t - kq[i] * abs(w) * w
             qfrc[:] = applied
+            if motion is not None:  # the vehicle's attitude and heave at this step's start
+                gravity[:] = motion.gravity_tuple(self._steps * h, g)
             mujoco.mj_step(model, data)
             self._steps += 1
             if self._steps % per_encoder == 0:
@@ -357,6 +364,12 @@ class MujocoArm:
         self._integral = np.array(integral)
         self._current = np.array(current)
         self._torque = np.array(torque)
+        self._set_gravity()
+
+    def _set_gravity(self) -> None:
+        """``opt.gravity`` = the apparent gravity at the present time (moving base only; see the module doc)."""
+        if self._motion is not None:
+            self.model.opt.gravity[:] = self._motion.gravity_tuple(self.time, self.params.gravity)
 
     def _sample_encoders(self) -> None:
         p = self.params
@@ -371,35 +384,3 @@ class MujocoArm:
             mujoco.mj_objectVelocity(self.model, self.data, mujoco.mjtObj.mjOBJ_BODY, self._payload_id, self._vel6, 0)
             v = self._vel6[3:]
             self.data.xfrc_applied[self._payload_id, :3] = -self._payload_drag * float(np.linalg.norm(v)) * v
-
-    # --- jaws (kinematic) ---------------------------------------------------------------------------------------------
-    def _jaw_setpoint(self, mode: Mode, value: float) -> None:
-        p = self.params
-        if mode == Mode.CURRENT:
-            self._jaw_cmd = min(p.jaw_current_limit_ma, max(-p.jaw_current_limit_ma, value))
-        elif mode == Mode.VELOCITY:
-            self._jaw_cmd = min(p.jaw_velocity_limit, max(-p.jaw_velocity_limit, value))
-        elif mode == Mode.POSITION:
-            self._jaw_ref = min(p.jaw_max_mm, max(p.jaw_min_mm, value))
-
-    def _advance_jaws(self, dt: float) -> None:
-        p = self.params
-        mode = self._modes[JAW_DEVICE_ID]
-        vmax = p.jaw_velocity_limit
-        if mode == Mode.VELOCITY:
-            v = self._jaw_cmd
-        elif mode == Mode.CURRENT:  # crude: speed proportional to current, full speed at the current limit
-            v = vmax * self._jaw_cmd / p.jaw_current_limit_ma
-        elif mode == Mode.POSITION:
-            v = min(vmax, max(-vmax, _JAW_POSITION_GAIN * (self._jaw_ref - self._jaw)))
-        else:
-            v = 0.0
-        new = min(p.jaw_max_mm, max(p.jaw_min_mm, self._jaw + v * dt))
-        self._jaw_vel = (new - self._jaw) / dt
-        self._jaw = new
-
-    def _jaw_current(self) -> float:
-        if self._modes[JAW_DEVICE_ID] == Mode.CURRENT:
-            return self._jaw_cmd
-        # moving the jaws costs a little current, proportional to speed (assumed 30 mA at full speed)
-        return 30.0 * self._jaw_vel / self.params.jaw_velocity_limit

@@ -1,11 +1,13 @@
 """Restoring torques g(q) − b(q) and forward kinematics by hand (numpy), independently of MuJoCo.
 
 Used by the physics tests to check the MJCF model (:mod:`reach_nnmpc.sim.mjcf`) and by anyone who wants a
-gravity-and-buoyancy feed-forward. Frames as in ref §2.1: link k's COM and COB are given in the frame that follows
-the ``Rz(θ + offset)`` of DH row k-1 (standard DH, ref §1.2). The payload is a point load at its COM (weight and
-buoyancy), given in the TCP frame of :mod:`reach_nnmpc.sim.payloads`.
+gravity-and-buoyancy feed-forward. Frames as in docs/physics.md §2.1: link k's COM and COB are given in the frame
+that follows the ``Rz(θ + offset)`` of DH row k-1 (standard DH, §1.2). The payload is a point load at its COM (weight
+and buoyancy), given in the TCP frame of :mod:`reach_nnmpc.sim.payloads`. ``gravity`` (a vector in the vehicle
+frame) replaces the default (0, 0, −g), e.g. the apparent gravity of a moving base (``sim/base_motion.py``): weight
+and buoyancy both act along it.
 
-Sign convention: :func:`holding_torque` is the torque the joints must apply at rest, τ = g(q) − b(q), the ref §5.3
+Sign convention: :func:`holding_torque` is the torque the joints must apply at rest, τ = g(q) − b(q), the §5.3
 table's quantity (positive at r1 for the shoulder D, upright mount).
 """
 
@@ -85,13 +87,15 @@ def holding_torque(
     params: ArmParams | None = None,
     payload: Payload | None = None,
     mount: str | None = None,
+    gravity: Sequence[float] | np.ndarray | None = None,
 ) -> np.ndarray:
     """τ = g(q) − b(q) [N·m] for E, D, C, B: the static torque that holds the arm (and payload) at rest at ``q``.
-    For the arm in air pass params with ``water_density=0``."""
+    For the arm in air pass params with ``water_density=0``; ``gravity`` [m/s², vehicle frame] defaults to
+    (0, 0, −params.gravity)."""
     params = params if params is not None else ArmParams.nominal()
     mount = mount if mount is not None else params.mount
     frames, loads = _point_loads(q, params, payload, mount)
-    gravity = np.array([0.0, 0.0, -params.gravity])
+    gravity = np.array([0.0, 0.0, -params.gravity]) if gravity is None else np.asarray(gravity, dtype=float)
     tau = np.zeros(4)
     for j, frame in enumerate(frames):
         axis, origin = frame[:3, 2], frame[:3, 3]
