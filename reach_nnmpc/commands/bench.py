@@ -1,4 +1,5 @@
-"""``reach-nnmpc bench``: benchmarks that print figures. ``bench mpc``: the NNMPC solvers along a closed loop.
+"""``reach-nnmpc bench``: benchmarks that print figures. ``bench mpc``: the NNMPC solvers along a closed loop;
+``bench control``: the randomised control benchmark (``commands/bench_control.py``, docs/benchmarks.md).
 
 ``reach-nnmpc bench mpc [--solver NAME|all] [--steps N] [--json] [--model PATH] [--plot PNG]``
 
@@ -15,11 +16,12 @@ import json
 import sys
 from typing import Any
 
+from reach_nnmpc.commands.bench_control import register_control
 from reach_nnmpc.loop.solver_bench import SOLVER_NAMES, bench_solver, plot, record_states
 
 
 def register(subparsers: Any, name: str) -> None:
-    parser = subparsers.add_parser(name, help="benchmarks (mpc: the NNMPC solvers)",
+    parser = subparsers.add_parser(name, help="benchmarks (mpc: the NNMPC solvers; control: random cases)",
                                    description=__doc__.splitlines()[0] if __doc__ else None)
     sub = parser.add_subparsers(dest="bench", required=True, metavar="BENCH")
     mpc = sub.add_parser("mpc", help="solve time, evaluations and cost gap per solver along a closed loop",
@@ -30,12 +32,13 @@ def register(subparsers: Any, name: str) -> None:
     mpc.add_argument("--plot", default="bench-mpc-solve-ms.png", help="PNG of the solve-time distribution ('' = none)")
     mpc.add_argument("--json", action="store_true", help="print JSON only")
     mpc.set_defaults(func=run)
+    register_control(sub)
     parser.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
     if getattr(args, "bench", None) != "mpc":
-        print("reach-nnmpc bench: choose a benchmark: mpc", file=sys.stderr)
+        print("reach-nnmpc bench: choose a benchmark: mpc, control", file=sys.stderr)
         return 2
     if args.steps < 2:
         raise ValueError("--steps must be >= 2")

@@ -1,2 +1,2 @@
 """ROS-free loops that join the simulator and the controllers: the tier-2 closed loop, collect's loops, the solver
-benchmark. Above mpc/, model/ and sim/; below the nodes and the CLI."""
+benchmark, the control benchmark. Above mpc/, model/ and sim/; below the nodes and the CLI."""

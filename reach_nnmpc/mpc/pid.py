@@ -108,3 +108,8 @@ class JointPID:
         u = self._kp * e + self._ki * self.integral - self._kd * dq_arr + feed
         out: FloatArray = np.clip(u, self._lo, self._hi)
         return out
+
+
+def load_pid_config(config: MPCConfig | None = None) -> tuple[PIDGains, bool]:
+    """The PID baseline as the benchmark and the node run it: (gains, gravity feed-forward on)."""
+    return PIDGains.default(config), False
