@@ -12,7 +12,7 @@
     r: [0.6, 1.0, 1.563, 23.03]     # command change weight [1/(N·m)²]
     p: [307.9, 263.0, 1333.8, 60.0] # the paper's integral-of-error weight [1/(rad·s)²]
     integral_limit: 0.5             # rad·s, |∫e dt| clamp (the paper's integral's anti-windup)
-    u_min: [-6.0, -6.0, -6.0, -0.55]  # N·m, inside the driver's current clamp
+    u_min: [-6.0, -6.0, -6.0, -0.55]  # N·m, inside the driver's current clamp (±9.07 / ±1.42 N·m)
     u_max: [6.0, 6.0, 6.0, 0.55]
     solver: cobyla                  # cobyla (NLopt LN_COBYLA) | slsqp (exact gradients)
     max_evals: 110
