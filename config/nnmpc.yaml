@@ -12,7 +12,7 @@
     p: [307.9, 263.0, 1333.8, 60.0] # integral-of-error weight (B lowered 4x with the torque offset on)
     u_min: [-6.0, -6.0, -6.0, -0.55]  # N·m, inside the driver's current clamp (±9.07 / ±0.60 N·m)
     u_max: [6.0, 6.0, 6.0, 0.55]
-    solver: cobyla                  # cobyla (NLopt LN_COBYLA) | slsqp (exact gradients)
+    solver: cobyla                  # cobyla (NLopt LN_COBYLA) | slsqp (exact gradients) | sqp (Gauss-Newton SQP)
     max_evals: 110
     max_solve_ms: 18.0              # wall-time cut-off per solve
     rhobeg: 0.1                     # COBYLA initial step, scaled units (v = u/u_max)
@@ -26,6 +26,7 @@
     torque_integral_speed: 0.05     # rad/s: only a joint at rest is pushed
     delay_steps: 1                  # command delay compensated [periods]: 1 = driver command_sync: cycle (default),
                                     # 0 = command_sync: immediate
+    delay_fraction: 0.0             # with delay_steps 0: lag of the same-cycle command [periods] (bench_latency.py)
     controller: nnmpc               # nnmpc | pid (the baseline, mpc/pid.py; no model needed)
     adaptation: false               # on-line weight adaptation (reach_nnmpc/mpc/adaptation.py)
     state_timeout: 0.25             # s; older / later states are not commanded on (driver then holds position)

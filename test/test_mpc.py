@@ -69,82 +69,6 @@ def test_config_validation(changes: dict[str, object], match: str) -> None:
 
 
 # --- cost, derivatives, constraints ---------------------------------------------------------------------------------
-def test_cost_matches_the_written_formula() -> None:
-    model = make_model()
-    problem = loaded_problem(model)
-    rng = np.random.default_rng(1)
-    v = rng.uniform(-0.6, 0.6, problem.n_vars)
-    u = problem.to_u(v)
-    w = Weights.from_config(problem.config)
-    x = X0.copy()
-    integral = problem.integral.copy()
-    u_prev = problem.u_prev.copy()
-    expected = 0.0
-    for k in range(problem.horizon):
-        expected += float(np.sum(w.r * (u[k] - u_prev) ** 2))
-        u_prev = u[k]
-        x = model.step(x, u[k])
-        e = R1 - x[:4]
-        integral = integral + 0.05 * e
-        expected += float(np.sum(w.p * integral**2) + np.sum(w.q1 * e**2) + np.sum(w.q2 * (problem.r_dq - x[4:]) ** 2))
-    evaluation = problem.evaluate(v)
-    assert evaluation.cost == pytest.approx(expected, rel=1e-12)
-    assert evaluation.states.shape == (8, 8)
-    assert evaluation.margins.shape == (56,)
-    np.testing.assert_allclose(evaluation.margins[:28], (evaluation.states[1:, :4] - problem.q_lo).ravel())
-
-
-@pytest.mark.parametrize(("activation", "blocks"), [("relu", None), ("tanh", None), ("relu", (1, 2, 4))])
-def test_gradient_and_jacobian_match_finite_differences(activation: str, blocks: tuple[int, ...] | None) -> None:
-    problem = loaded_problem(make_model(3, activation), MPCConfig(blocks=blocks))
-    rng = np.random.default_rng(2)
-    for _ in range(3):
-        v = rng.uniform(-0.7, 0.7, problem.n_vars)
-        cost, grad = problem.cost_and_gradient(v)
-        jac = problem.margins_jacobian(v)
-        eps = 1e-6
-        grad_fd = np.zeros_like(grad)
-        jac_fd = np.zeros_like(jac)
-        for i in range(problem.n_vars):
-            d = np.zeros(problem.n_vars)
-            d[i] = eps
-            grad_fd[i] = (problem.cost(v + d) - problem.cost(v - d)) / (2 * eps)
-            jac_fd[:, i] = (problem.margins(v + d) - problem.margins(v - d)) / (2 * eps)
-        assert cost == pytest.approx(problem.cost(v), rel=1e-14)
-        np.testing.assert_allclose(grad, grad_fd, rtol=1e-5, atol=1e-6 * np.abs(grad).max())
-        np.testing.assert_allclose(jac, jac_fd, atol=1e-7)
-
-
-@pytest.mark.parametrize("blocks", [None, (1, 2, 4)])
-def test_compiled_kernel_matches_the_numpy_rollout(blocks: tuple[int, ...] | None) -> None:
-    model = make_model(5)
-    compiled = loaded_problem(model, MPCConfig(blocks=blocks))
-    plain = loaded_problem(model, MPCConfig(blocks=blocks))
-    plain._kernel = None  # the numpy path (model.step per step + _terms)
-    assert compiled._kernel is not None
-    rng = np.random.default_rng(7)
-    bias = rng.normal(0, 0.01, 8)
-    for problem in (compiled, plain):
-        problem.set_state(X0, R1, [0.1, 0.0, 0.0, -0.1], u_prev=[0.5, 1.0, 0.0, 0.1], integral=[0.1, 0.2, -0.1, 0.05],
-                          weights=Weights.from_config(problem.config).scaled(q1=2.0, r=[1, 2, 3, 4]),
-                          bias=bias)
-    for _ in range(20):
-        v = rng.uniform(-1, 1, compiled.n_vars)
-        a, b = compiled.evaluate(v), plain.evaluate(v)
-        np.testing.assert_allclose(a.states, b.states, rtol=0, atol=1e-12)
-        np.testing.assert_allclose(a.margins, b.margins, rtol=0, atol=1e-12)
-        assert a.cost == pytest.approx(b.cost, rel=1e-12)
-
-
-def test_only_relu_models_are_compiled() -> None:
-    from reach_nnmpc.mpc.kernel import PlanKernel, compilable
-
-    assert compilable(make_model()) and not compilable(make_model(activation="tanh"))
-    assert MPCProblem(make_model(activation="tanh"), MPCConfig())._kernel is None
-    with pytest.raises(ValueError, match="ReLU"):
-        PlanKernel(make_model(activation="tanh"), 7)
-
-
 def test_one_rollout_per_point_is_cached() -> None:
     problem = loaded_problem(make_model())
     v = np.zeros(problem.n_vars)
@@ -175,7 +99,7 @@ def test_joint_limit_margins_flag_violation() -> None:
 
 
 # --- solvers and controller -----------------------------------------------------------------------------------------
-@pytest.mark.parametrize("solver", ["cobyla", "slsqp"])
+@pytest.mark.parametrize("solver", ["cobyla", "slsqp", "sqp"])
 def test_solvers_respect_bounds_and_limits_and_improve_on_the_warm_start(solver: str) -> None:
     cfg = MPCConfig(solver=solver, max_solve_ms=200.0)
     ctl = NNMPC(make_model(), cfg)

@@ -29,7 +29,7 @@ import numpy as np
 
 from reach_nnmpc.mpc.cases import PAPER_CASES
 
-SOLVER_NAMES = ("cobyla", "slsqp")
+SOLVER_NAMES = ("cobyla", "slsqp", "sqp")
 CASES: tuple[tuple[str, tuple[float, ...], tuple[float, ...]], ...] = tuple(
     (payload, *PAPER_CASES[payload]) for payload in ("wrench", "weights"))
 

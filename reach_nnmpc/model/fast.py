@@ -16,6 +16,7 @@ to ~1e-15 in float64 (tests assert 1e-9).
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -27,7 +28,7 @@ if TYPE_CHECKING:
 FloatArray = npt.NDArray[np.float64]
 
 FAST_ACTIVATIONS: tuple[str, ...] = ("relu", "tanh", "softplus")
-_SOFTPLUS_THRESHOLD = 20.0  # torch.nn.Softplus default: linear above it
+SOFTPLUS_THRESHOLD = 20.0  # torch.nn.Softplus default: linear above it
 
 
 def _as_f64(a: npt.ArrayLike, name: str, shape: tuple[int, ...] | None = None) -> FloatArray:
@@ -38,6 +39,32 @@ def _as_f64(a: npt.ArrayLike, name: str, shape: tuple[int, ...] | None = None) -
         raise ValueError(f"{name}: contains NaN or inf")
     arr.setflags(write=False)
     return arr
+
+
+def _read_only(a: FloatArray) -> FloatArray:
+    out = np.array(a, dtype=np.float64, copy=True)
+    out.setflags(write=False)
+    return out
+
+
+@dataclass(frozen=True)
+class FoldedWeights:
+    """The network exactly as inference evaluates it (``FastMLP.folded``), every array read-only.
+
+    Δ = output_offset + output_scale·tanh(W_L a_(L−1) + b_L), a_l = act(W_l a_(l−1) + b_l), a_0 = [x, u]
+    unnormalised: the input normalisation is already folded into W_1 and b_1. The first ``n_state`` columns of W_1
+    take the state x = [q, q̇], the remaining ones the command u. Compiled evaluators (``mpc/kernel.py``) read the
+    network from here instead of re-deriving the fold.
+    """
+
+    weights: tuple[FloatArray, ...]
+    """(out × in) per layer, W_1 folded."""
+    biases: tuple[FloatArray, ...]
+    activation: str
+    """Hidden activation: one of ``FAST_ACTIVATIONS`` (softplus is linear above ``SOFTPLUS_THRESHOLD``)."""
+    output_scale: FloatArray
+    output_offset: FloatArray
+    n_state: int
 
 
 class FastMLP:
@@ -106,6 +133,11 @@ class FastMLP:
         self._w_out_t = np.ascontiguousarray(ws[-1].T)
         self._b_out = bs[-1]
         self._eye = np.eye(2 * n)
+        self.folded = FoldedWeights(
+            weights=(_read_only(self._w1), *(_read_only(w) for w in ws[1:])),
+            biases=(_read_only(b1), *bs[1:]), activation=activation, output_scale=self.output_scale,
+            output_offset=self.output_offset, n_state=2 * n)
+        """The read-only network as inference evaluates it (normalisation folded into W_1)."""
 
     # --- construction ------------------------------------------------------------------------------------------
     @classmethod
@@ -142,9 +174,9 @@ class FastMLP:
             t = np.tanh(h)
             return t, 1.0 - t * t
         # softplus with torch's threshold
-        lin = h > _SOFTPLUS_THRESHOLD
-        sp = np.where(lin, h, np.logaddexp(0.0, np.minimum(h, _SOFTPLUS_THRESHOLD)))
-        sig = np.where(lin, 1.0, 1.0 / (1.0 + np.exp(-np.minimum(h, _SOFTPLUS_THRESHOLD))))
+        lin = h > SOFTPLUS_THRESHOLD
+        sp = np.where(lin, h, np.logaddexp(0.0, np.minimum(h, SOFTPLUS_THRESHOLD)))
+        sig = np.where(lin, 1.0, 1.0 / (1.0 + np.exp(-np.minimum(h, SOFTPLUS_THRESHOLD))))
         return sp, sig
 
     def _act_value(self, h: FloatArray) -> FloatArray:

@@ -69,7 +69,7 @@ import numpy.typing as npt
 
 from reach_nnmpc.arm import CONTROLLED_JOINTS, joint_by_name
 
-SOLVERS: tuple[str, ...] = ("cobyla", "slsqp")
+SOLVERS: tuple[str, ...] = ("cobyla", "slsqp", "sqp")
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -135,6 +135,12 @@ class MPCConfig:
     """Command delay in control periods that the controller compensates (controller.py). 1 = the driver's default
     ``command_sync: cycle``: the command computed from the state of cycle k is sent at the start of cycle k+1 and
     holds over [t_(k+1), t_(k+2)]; 0 = ``command_sync: immediate`` (applied on arrival, over roughly [t_k, t_(k+1)])."""
+    delay_fraction: float = 0.0
+    """α ∈ [0, 1): the part of a period by which a command lags the state it was computed from, beyond
+    ``delay_steps`` (problem.py: over the first α of each predicted step the previous command still acts). 0 with
+    ``command_sync: cycle``; with ``command_sync: immediate`` (the command sent in the same cycle, as soon as the
+    solve is done) the measured lag from the state's sampling to the current on the wire over the period
+    (``bench/bench_latency.py``), with ``delay_steps`` = 0."""
     warm_start_candidates: bool = True
     """Start the solver from the best of a few cheap candidates besides the shifted plan (controller.py)."""
     solver: str = "cobyla"
@@ -144,6 +150,12 @@ class MPCConfig:
     xtol: float = 1e-3
     slsqp_ftol: float = 1e-6
     slsqp_maxiter: int = 40
+    sqp_maxiter: int = 10
+    """Gauss-Newton SQP iterations at most (sqp.py)."""
+    sqp_xtol: float = 1e-5
+    """SQP: converged when the step's largest component (scaled units) is below this."""
+    sqp_ftol: float = 1e-7
+    """SQP: converged when a full step's predicted decrease is below this fraction of the cost."""
     constraint_tol: float = 1e-6
     """A point is feasible when every joint-limit margin is ≥ −constraint_tol [rad]."""
 
@@ -186,6 +198,12 @@ class MPCConfig:
         if isinstance(self.delay_steps, bool) or not isinstance(self.delay_steps, int) or \
                 not 0 <= self.delay_steps <= 10:
             raise MPCConfigError(f"delay_steps must be an integer in 0..10, got {self.delay_steps!r}")
+        if isinstance(self.delay_fraction, bool) or not isinstance(self.delay_fraction, int | float) or \
+                not 0.0 <= self.delay_fraction < 1.0:
+            raise MPCConfigError(f"delay_fraction must be a number in [0, 1), got {self.delay_fraction!r}")
+        if self.delay_fraction > 0 and self.delay_steps > 0:
+            raise MPCConfigError("delay_fraction > 0 needs delay_steps = 0 (a fractional lag is modelled for a "
+                                 f"command sent in the same cycle), got delay_steps = {self.delay_steps}")
         if self.blocks is not None:
             blocks = self.blocks
             if isinstance(blocks, str | bytes) or not isinstance(blocks, Sequence) or not blocks or any(
@@ -200,6 +218,10 @@ class MPCConfig:
             raise MPCConfigError(f"max_evals must be a positive integer, got {self.max_evals!r}")
         if not isinstance(self.slsqp_maxiter, int) or self.slsqp_maxiter < 1:
             raise MPCConfigError(f"slsqp_maxiter must be a positive integer, got {self.slsqp_maxiter!r}")
+        if not isinstance(self.sqp_maxiter, int) or isinstance(self.sqp_maxiter, bool) or self.sqp_maxiter < 1:
+            raise MPCConfigError(f"sqp_maxiter must be a positive integer, got {self.sqp_maxiter!r}")
+        _positive("sqp_xtol", self.sqp_xtol)
+        _positive("sqp_ftol", self.sqp_ftol)
         _positive("max_solve_ms", self.max_solve_ms)
         _positive("rhobeg", self.rhobeg)
         if self.rhobeg > 2.0:

@@ -1,55 +1,85 @@
-"""``PlanKernel``: one plan's rollout, cost and joint-limit margins in a single compiled call (numba).
+"""``PlanKernel``: the one definition of the NNMPC cost, compiled (numba): rollout, cost, joint-limit margins and,
+on request, the exact gradient, the position sensitivities (the constraint Jacobian) and the Gauss-Newton Hessian
+of a plan, in a single call.
 
-Why: a COBYLA solve evaluates ~100 plans, and in numpy one evaluation (7 MLP steps + the cost) is ~100 small array
-operations for ~5,000 floating-point operations: ``MPCProblem.evaluate`` took ~99 µs, nearly all interpreter
-overhead. With this kernel it takes ~12 µs (the kernel itself ~4 µs), which is what keeps the solve well inside
-the 50 ms period on a shared 2-core computer (bench/results/mpc.json).
+Why compiled: a solve evaluates a plan 10–120 times, and in numpy one evaluation (7 MLP steps + the cost) is ~100
+small array operations for ~5,000 floating-point operations — nearly all interpreter overhead (~99 µs per rollout,
+~0.5 ms with the sensitivities). Compiled, a rollout takes a few µs and the derivatives a few tens of µs
+(``docs/benchmarks.md`` §Solvers).
 
-It computes exactly what ``MPCProblem.evaluate``'s numpy path computes (``problem.py`` documents the cost):
-x_{k+1} = x_k + offset + scale·tanh(W_L relu(… relu(W_1 [x_k, u_k] + b_1) …) + b_L) + bias, the integral, position,
-velocity and Δu terms, and the margins [q_k − q_lo (k-major), q_hi − q_k]. Tests compare the two to 1e-12.
-Only ReLU networks are compiled (the shipped model's activation); others use the numpy path.
+What it computes (``problem.py`` documents the cost; ``test/cost_oracle.py`` is the numpy oracle the tests hold
+this to):
 
-Layout: the network is packed once into one float64 vector (per layer W row-major then b, with the input
-normalisation already folded into W_1 by ``FastMLP``; then the output scale and offset), its layer sizes into an
-int64 vector. The per-period problem data (x_0, bias, r_q, r_q̇, u_(−1), I_past, P, Q1, Q2, R, q_lo, q_hi, dt) is
-packed into one vector by ``pack_problem``: numba's call overhead grows with the number of array arguments.
-The compiled code is cached on disk (numba ``cache=True``), so only the first run on a machine pays the ~1 s
-compilation; ``PlanKernel`` triggers it at construction, not in the first control period.
+- the command the model sees over step k: ũ_k = (1 − α)·u_k + α·u_(k−1) + d (u_(−1) = the command in force
+  now, α ∈ [0, 1) the fraction of a period by which a new command lags the measured state, d the input
+  disturbance);
+- x_(k+1) = x_k + offset + scale·tanh(W_L a_(L−1) + b_L) + bias, a_l = act(W_l a_(l−1) + b_l), a_0 = [x_k, ũ_k]
+  (``FastMLP.folded``: normalisation folded into W_1; act = ReLU, tanh or softplus);
+- J = Σ_k ‖I_k‖²_P + ‖r_q − q_k‖²_Q1 + ‖r_q̇ − q̇_k‖²_Q2 + ‖u_k − u_(k−1)‖²_R, I_k = I_past + dt·Σ_(i≤k)(r_q − q_i);
+- margins [q_k − q_lo (k-major), q_hi − q_k].
+
+Derivatives (with ``want_derivatives``), by forward sensitivities with respect to the block torques w (B × n; with
+move blocking, u_k = w_(block(k))): S_0 = 0, S_(k+1) = (I + G_x) S_k + G_u·∂ũ_k/∂w, G = ∂Δ/∂[x, ũ] by the chain
+rule back to front (diag(scale·(1−t²)) W_L diag(act′) … W_1); the integral's sensitivity SI_k = SI_(k−1) − dt·S_q;
+∂J/∂w accumulates 2·(P I·SI − Q1 e·S_q − Q2 e_q̇·S_q̇ + R Δu·∂Δu/∂w); the Gauss-Newton Hessian 2·Σ RᵀR of the
+residuals (√P I, √Q1 e, √Q2 e_q̇, √R Δu) is accumulated from the same rows. At a ReLU kink the derivative taken is
+0 (like torch's), so with ReLU networks this is the derivative almost everywhere.
+
+Layout: the network is packed once into one float64 vector (per layer W row-major then b; then the output scale
+and offset), its layer sizes into an int64 vector; the per-period data (dt, α, x_0, bias, d, then
+``PROBLEM_FIELDS``) into one vector by ``pack_problem`` (numba's call overhead grows with the number of array
+arguments). numba caches the machine code on disk (``cache=True``): only the first run on a machine pays the
+compilation (a few s); ``PlanKernel`` triggers it at construction, not in the first control period.
 """
 
 from __future__ import annotations
-
-from typing import TypeGuard
 
 import numpy as np
 import numpy.typing as npt
 from numba import njit
 
-from reach_nnmpc.model.fast import FastMLP
+from reach_nnmpc.model.fast import FAST_ACTIVATIONS, SOFTPLUS_THRESHOLD, FastMLP
 
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int64]
 
-# order of the per-joint blocks in the packed problem vector (after x0 and bias, 2n each)
+# order of the per-joint blocks in the packed problem vector (after dt, α, x0 and bias (2n each), d (n))
 PROBLEM_FIELDS: tuple[str, ...] = ("r_q", "r_dq", "u_prev", "integral", "p", "q1", "q2", "r", "q_lo", "q_hi")
+_HEADER = 2  # dt, α
 
 
-@njit(cache=True, nogil=True)
-def _evaluate_plan(net: FloatArray, sizes: IntArray, problem: FloatArray, u: FloatArray, states: FloatArray,
-                   margins: FloatArray) -> float:  # pragma: no cover - compiled; tested through PlanKernel
+@njit(cache=True, nogil=True, inline="always")
+def _activate(code: int, h: float) -> tuple[float, float]:  # pragma: no cover - compiled
+    """(act(h), act′(h)) for the activation ``FAST_ACTIVATIONS[code]``."""
+    if code == 0:
+        return (h, 1.0) if h > 0.0 else (0.0, 0.0)
+    if code == 1:
+        t = np.tanh(h)
+        return t, 1.0 - t * t
+    if h > SOFTPLUS_THRESHOLD:
+        return h, 1.0
+    return np.log1p(np.exp(h)), 1.0 / (1.0 + np.exp(-h))
+
+
+@njit(cache=True, nogil=True, fastmath={"contract", "reassoc", "nsz", "arcp"}, error_model="numpy")
+def plan(net: FloatArray, sizes: IntArray, activation: int, problem: FloatArray, u: FloatArray,
+          block: IntArray, want_derivatives: bool, states: FloatArray, margins: FloatArray, grad: FloatArray,
+          sens_q: FloatArray, hess: FloatArray) -> float:  # pragma: no cover - compiled; tested via PlanKernel
     horizon, n = u.shape
     ns = 2 * n
+    n_layers = sizes.shape[0] - 1
     width = 0
     for size in sizes:
         width = max(width, size)
-    a = np.empty(width)
-    b = np.empty(width)
-    # the packed problem: dt, x0, bias, then the per-joint blocks of PROBLEM_FIELDS
+    m = (block[horizon - 1] + 1) * n  # derivative columns: the block torques w
+    # the packed problem
     dt = problem[0]
-    x0 = problem[1:1 + ns]
-    bias = problem[1 + ns:1 + 2 * ns]
-    o = 1 + 2 * ns
+    alpha = problem[1]
+    o = _HEADER
+    x0 = problem[o:o + ns]
+    bias = problem[o + ns:o + 2 * ns]
+    dist = problem[o + 2 * ns:o + 2 * ns + n]
+    o += 2 * ns + n
     r_q = problem[o:o + n]
     r_dq = problem[o + n:o + 2 * n]
     u_prev = problem[o + 2 * n:o + 3 * n]
@@ -60,40 +90,103 @@ def _evaluate_plan(net: FloatArray, sizes: IntArray, problem: FloatArray, u: Flo
     wr = problem[o + 7 * n:o + 8 * n]
     q_lo = problem[o + 8 * n:o + 9 * n]
     q_hi = problem[o + 9 * n:o + 10 * n]
-    n_layers = sizes.shape[0] - 1
-    out_scale_at = 0
+    # network layout: layer l's W at w_at[l] (row-major, sizes[l+1] × sizes[l]), then its b
+    w_at = np.empty(n_layers, dtype=np.int64)
+    p = 0
     for layer in range(n_layers):
-        out_scale_at += sizes[layer + 1] * (sizes[layer] + 1)
-    scale = net[out_scale_at:out_scale_at + ns]
-    offset = net[out_scale_at + ns:out_scale_at + 2 * ns]
+        w_at[layer] = p
+        p += sizes[layer + 1] * (sizes[layer] + 1)
+    scale = net[p:p + ns]
+    offset = net[p + ns:p + 2 * ns]
+    # work arrays
+    act = np.zeros((n_layers, width))  # a_0 … a_(L−1): the inputs of each layer
+    dact = np.zeros((n_layers, width))  # act′ of the hidden layers (row l: of layer l−1's output)
+    out = np.empty(ns)
+    if want_derivatives:
+        sens = np.zeros((ns, m))  # S_k = ∂x_k/∂w
+        sens_i = np.zeros((n, m))  # ∂I_k/∂w
+        new_sens = np.empty((ns, m))
+        chain = np.empty((ns, width))
+        chain_next = np.empty((ns, width))
+        g_in = np.empty((ns, sizes[0]))
+        for c in range(m):
+            grad[c] = 0.0
+        if hess.shape[0]:
+            hess[:, :] = 0.0
+    else:
+        sens = sens_i = new_sens = chain = chain_next = g_in = np.empty((0, 0))
     for i in range(ns):
         states[0, i] = x0[i]
     cost = 0.0
     for k in range(horizon):
+        # the model's input: the state and the command in force over this step
         for i in range(ns):
-            a[i] = states[k, i]
-        for i in range(n):
-            a[ns + i] = u[k, i]
-        p = 0
+            act[0, i] = states[k, i]
+        for j in range(n):
+            before = u_prev[j] if k == 0 else u[k - 1, j]
+            act[0, ns + j] = (1.0 - alpha) * u[k, j] + alpha * before + dist[j]
         for layer in range(n_layers):
             fan_in = sizes[layer]
             fan_out = sizes[layer + 1]
-            bias_at = p + fan_out * fan_in
-            last = layer == n_layers - 1
-            for j in range(fan_out):
-                s = net[bias_at + j]
-                row = p + j * fan_in
-                for i in range(fan_in):
-                    s += net[row + i] * a[i]
-                if last:
-                    b[j] = s
+            wl = w_at[layer]
+            bl = wl + fan_out * fan_in
+            for r in range(fan_out):
+                s = net[bl + r]
+                row = wl + r * fan_in
+                for c in range(fan_in):
+                    s += net[row + c] * act[layer, c]
+                if layer == n_layers - 1:
+                    out[r] = s
                 else:
-                    b[j] = s if s > 0.0 else 0.0
-            p = bias_at + fan_out
-            for j in range(fan_out):
-                a[j] = b[j]
+                    value, slope = _activate(activation, s)
+                    act[layer + 1, r] = value
+                    dact[layer + 1, r] = slope
         for i in range(ns):
-            states[k + 1, i] = states[k, i] + offset[i] + scale[i] * np.tanh(a[i]) + bias[i]
+            t = np.tanh(out[i])
+            states[k + 1, i] = states[k, i] + offset[i] + scale[i] * t + bias[i]
+            out[i] = scale[i] * (1.0 - t * t)  # ∂Δ_i/∂(pre-tanh), for the chain below
+        if want_derivatives:
+            # G = ∂Δ/∂a_0 (ns × sizes[0]), back to front
+            last = n_layers - 1
+            fan_in = sizes[last]
+            wl = w_at[last]
+            for i in range(ns):
+                for c in range(fan_in):
+                    chain[i, c] = out[i] * net[wl + i * fan_in + c] * dact[last, c]
+            for layer in range(last - 1, -1, -1):
+                fan_in = sizes[layer]
+                fan_out = sizes[layer + 1]
+                wl = w_at[layer]
+                for i in range(ns):
+                    for c in range(fan_in):
+                        chain_next[i, c] = 0.0
+                    for r in range(fan_out):  # row-major W: the inner loop runs along a row
+                        cr = chain[i, r]
+                        row = wl + r * fan_in
+                        for c in range(fan_in):
+                            chain_next[i, c] += cr * net[row + c]
+                    for c in range(fan_in):
+                        chain[i, c] = chain_next[i, c] * dact[layer, c] if layer > 0 else chain_next[i, c]
+            for i in range(ns):
+                for c in range(sizes[0]):
+                    g_in[i, c] = chain[i, c]
+            # S_(k+1) = (I + G_x) S_k + G_u ∂ũ_k/∂w
+            for i in range(ns):
+                for c in range(m):
+                    s = sens[i, c]
+                    for a in range(ns):
+                        s += g_in[i, a] * sens[a, c]
+                    new_sens[i, c] = s
+            bk = block[k] * n
+            for i in range(ns):
+                for j in range(n):
+                    new_sens[i, bk + j] += (1.0 - alpha) * g_in[i, ns + j]
+                    if k > 0:
+                        new_sens[i, block[k - 1] * n + j] += alpha * g_in[i, ns + j]
+            for i in range(ns):
+                for c in range(m):
+                    sens[i, c] = new_sens[i, c]
+        # the cost of step k+1 and the margins
         for j in range(n):
             e = r_q[j] - states[k + 1, j]
             integ[j] += dt * e
@@ -102,44 +195,99 @@ def _evaluate_plan(net: FloatArray, sizes: IntArray, problem: FloatArray, u: Flo
             cost += wp[j] * integ[j] * integ[j] + wq1[j] * e * e + wq2[j] * edq * edq + wr[j] * du * du
             margins[k * n + j] = states[k + 1, j] - q_lo[j]
             margins[horizon * n + k * n + j] = q_hi[j] - states[k + 1, j]
+            if want_derivatives:
+                for c in range(m):
+                    sens_i[j, c] -= dt * sens[j, c]
+                    sens_q[k * n + j, c] = sens[j, c]
+                    grad[c] += 2.0 * (wp[j] * integ[j] * sens_i[j, c] - wq1[j] * e * sens[j, c]
+                                      - wq2[j] * edq * sens[n + j, c])
+                # Δu_k = u_k − u_(k−1): +1 on u_k's block, −1 on u_(k−1)'s (they cancel inside a block)
+                c_now = block[k] * n + j
+                c_before = block[k - 1] * n + j if k > 0 else -1
+                if c_now != c_before:
+                    grad[c_now] += 2.0 * wr[j] * du
+                    if c_before >= 0:
+                        grad[c_before] -= 2.0 * wr[j] * du
+                if hess.shape[0]:
+                    for a in range(m):
+                        for c in range(m):
+                            hess[a, c] += 2.0 * (wp[j] * sens_i[j, a] * sens_i[j, c] + wq1[j] * sens[j, a]
+                                                 * sens[j, c] + wq2[j] * sens[n + j, a] * sens[n + j, c])
+                    if c_now != c_before:
+                        hess[c_now, c_now] += 2.0 * wr[j]
+                        if c_before >= 0:
+                            hess[c_before, c_before] += 2.0 * wr[j]
+                            hess[c_now, c_before] -= 2.0 * wr[j]
+                            hess[c_before, c_now] -= 2.0 * wr[j]
     return cost
 
 
-def compilable(model: object) -> TypeGuard[FastMLP]:
-    """True for the models ``PlanKernel`` compiles: a ``FastMLP`` with ReLU hidden layers."""
-    return isinstance(model, FastMLP) and model.activation == "relu"
+def compilable(model: object) -> bool:
+    """True for the models ``PlanKernel`` compiles: a ``FastMLP`` (any of ``FAST_ACTIVATIONS``)."""
+    return isinstance(model, FastMLP) and model.folded.activation in FAST_ACTIVATIONS
 
 
 class PlanKernel:
-    """The compiled evaluation of plans for one ``FastMLP`` (ReLU) and horizon."""
+    """The compiled evaluation of plans for one ``FastMLP``, horizon and move blocking.
 
-    def __init__(self, model: FastMLP, horizon: int) -> None:
+    ``block_of_step`` (N,): the block index of each step (0, 1, 1, 2, 2, 2, 2 for blocks (1, 2, 4); 0 … N−1
+    without blocking); derivatives are taken with respect to the B × n block torques.
+    """
+
+    def __init__(self, model: FastMLP, horizon: int, block_of_step: npt.ArrayLike | None = None) -> None:
         if not compilable(model):
-            raise ValueError(f"PlanKernel compiles ReLU FastMLPs only, got {model!r}")
-        weights = [np.hstack([model._w1x, model._w1u]), *model._hidden_w, model._w_out]
-        biases = [model._b1, *model._hidden_b, model._b_out]
+            raise ValueError(f"PlanKernel compiles FastMLP models only, got {model!r}")
+        folded = model.folded
         parts: list[FloatArray] = []
-        for w, b in zip(weights, biases, strict=True):
+        for w, b in zip(folded.weights, folded.biases, strict=True):
             parts += [np.ascontiguousarray(w, dtype=np.float64).ravel(), np.asarray(b, dtype=np.float64)]
-        parts += [model.output_scale, model.output_offset]
+        parts += [folded.output_scale, folded.output_offset]
         self.net: FloatArray = np.concatenate(parts)
-        self.sizes: IntArray = np.array([weights[0].shape[1], *(w.shape[0] for w in weights)], dtype=np.int64)
-        self.n_joints = model.n_joints
+        self.sizes: IntArray = np.array([folded.weights[0].shape[1], *(w.shape[0] for w in folded.weights)],
+                                        dtype=np.int64)
+        self.activation = FAST_ACTIVATIONS.index(folded.activation)
+        self.n_joints = n = model.n_joints
         self.horizon = horizon
-        self._margins = 2 * horizon * model.n_joints
+        blocks = np.arange(horizon) if block_of_step is None else np.asarray(block_of_step, dtype=np.int64)
+        if blocks.shape != (horizon,) or blocks[0] != 0 or np.any(np.diff(blocks) < 0) or np.any(np.diff(blocks) > 1):
+            raise ValueError(f"block_of_step must count up from 0 in steps of 0 or 1 over {horizon} steps")
+        self.block: IntArray = np.ascontiguousarray(blocks, dtype=np.int64)
+        self.n_cols = int(blocks[-1] + 1) * n
+        self._empty = np.zeros(0)
+        self._empty2 = np.zeros((0, 0))
         # compile (or load from numba's disk cache) now, not inside the first control period
-        n = self.n_joints
-        self.evaluate(np.zeros(1 + 2 * 2 * n + len(PROBLEM_FIELDS) * n), np.zeros((horizon, n)))
+        dummy = np.zeros(_HEADER + 5 * n + len(PROBLEM_FIELDS) * n)
+        self.evaluate(dummy, np.zeros((horizon, n)))
+        self.derivatives(dummy, np.zeros((horizon, n)), hessian=True)
+
+    @property
+    def problem_size(self) -> int:
+        return _HEADER + 5 * self.n_joints + len(PROBLEM_FIELDS) * self.n_joints
 
     def evaluate(self, problem: FloatArray, u: FloatArray) -> tuple[FloatArray, float, FloatArray]:
         """(states (N+1, 2n), cost, margins (2·N·n,)) of the plan u (N × n) for a ``pack_problem`` vector."""
         states = np.empty((self.horizon + 1, 2 * self.n_joints))
-        margins = np.empty(self._margins)
-        cost = _evaluate_plan(self.net, self.sizes, problem, np.ascontiguousarray(u), states, margins)
+        margins = np.empty(2 * self.horizon * self.n_joints)
+        cost = plan(self.net, self.sizes, self.activation, problem, np.ascontiguousarray(u), self.block, False,
+                     states, margins, self._empty, self._empty2, self._empty2)
         return states, float(cost), margins
 
+    def derivatives(self, problem: FloatArray, u: FloatArray, hessian: bool = False
+                    ) -> tuple[FloatArray, float, FloatArray, FloatArray, FloatArray, FloatArray | None]:
+        """``evaluate``'s three, then ∂J/∂w (B·n,), ∂q/∂w (N·n × B·n, k-major rows) and, if ``hessian``, the
+        Gauss-Newton Hessian of J with respect to w (B·n × B·n)."""
+        states = np.empty((self.horizon + 1, 2 * self.n_joints))
+        margins = np.empty(2 * self.horizon * self.n_joints)
+        grad = np.empty(self.n_cols)
+        sens_q = np.empty((self.horizon * self.n_joints, self.n_cols))
+        hess = np.empty((self.n_cols, self.n_cols)) if hessian else self._empty2
+        cost = plan(self.net, self.sizes, self.activation, problem, np.ascontiguousarray(u), self.block, True,
+                     states, margins, grad, sens_q, hess)
+        return states, float(cost), margins, grad, sens_q, hess if hessian else None
 
-def pack_problem(dt: float, x0: FloatArray, bias: FloatArray, per_joint: dict[str, FloatArray]) -> FloatArray:
-    """The problem vector the kernel reads: dt, x0, bias, then ``per_joint[name]`` for name in PROBLEM_FIELDS."""
-    return np.concatenate([[dt], x0, bias, *(np.asarray(per_joint[name], dtype=np.float64)
-                                             for name in PROBLEM_FIELDS)])
+
+def pack_problem(dt: float, alpha: float, x0: FloatArray, bias: FloatArray, disturbance: FloatArray,
+                 per_joint: dict[str, FloatArray]) -> FloatArray:
+    """The vector the kernel reads: dt, α, x0, bias, d, then ``per_joint[name]`` for name in PROBLEM_FIELDS."""
+    return np.concatenate([[dt, alpha], x0, bias, disturbance,
+                           *(np.asarray(per_joint[name], dtype=np.float64) for name in PROBLEM_FIELDS)])

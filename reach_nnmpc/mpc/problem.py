@@ -22,47 +22,39 @@ summed over the horizon like them. The effect is integral action: a persistent e
 I_past, and the optimum then asks the model for an overshoot of the other sign, i.e. more torque, until the
 measured error vanishes.
 
+The model is evaluated at the command in force over each step plus the input disturbance d (n,) [N·m]
+(``set_state(..., disturbance=d)``, constant over the horizon, zero by default): ũ_k = (1 − α)·u_k + α·u_(k−1) + d,
+u_(−1) = u_prev. α = ``MPCConfig.delay_fraction`` is the part of a period by which a new command lags the state
+it was computed from (0 with the driver's ``command_sync: cycle``, where ``delay_steps`` = 1 covers the whole
+period; about 0.4 when the command goes out in the same cycle, ``command_sync: immediate``), so over the first α
+of each step the previous command still acts. The bounds stay on u (the command), not on ũ.
+
 Constraints: q_min + margin ≤ q_k ≤ q_max − margin for k = 1..N, all 2·N·n of them returned by one vectorised
 function as margins g(v) ≥ 0: ``[q_k − q_lo (N·n, k-major), q_hi − q_k (N·n)]``. One rollout per v is cached, so the
-solver's separate calls for cost and constraints at the same point cost one rollout. For a ReLU ``FastMLP`` the
-rollout, cost and margins are one call of the numba-compiled ``kernel.PlanKernel`` (``evaluate`` ~12 µs instead of
-~99 µs in numpy); other models take the numpy path (``model.step`` per step, then ``_terms``), and the tests hold
-the two equal to 1e-12.
+solver's separate calls for cost and constraints at the same point cost one rollout.
 
-Exact derivatives by forward sensitivities (nnmpc-solvers.md §B): with (x_{k+1}, A_k, B_k) = model.step_jacobian,
-S_{k+1} = A_k S_k + B_k E_k, S_0 = 0, where S_k = ∂x_k/∂u (2n × N·n) and E_k selects u_k. The cost gradient
-accumulates ∂J/∂x_k · S_k (the integral term through a reverse cumulative sum) plus the Δu terms, and the
-constraint Jacobian is ±(position rows of S_k). Both are chained to v by the factor s. With ReLU networks this is
-the derivative almost everywhere.
+One definition: the rollout, this cost, the margins and their exact derivatives (forward sensitivities through the
+MLP: the cost gradient, the constraint Jacobian ±∂q_k/∂v and the Gauss-Newton Hessian) are computed by the
+compiled ``kernel.PlanKernel`` only — this module packs the problem for it and chains its derivatives (taken with
+respect to the block torques) to the scaled variables v by the factor s. The tests hold the kernel to a numpy
+oracle of the formula above (``test/cost_oracle.py``) and to finite differences.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Protocol
 
 import numpy as np
 import numpy.typing as npt
 
+from reach_nnmpc.model.fast import FastMLP
 from reach_nnmpc.mpc.config import MPCConfig
-
-try:  # numba is a pinned dependency; without it (a broken install) the numpy path still controls the arm
-    from reach_nnmpc.mpc.kernel import PlanKernel, compilable, pack_problem
-except ImportError:  # pragma: no cover - exercised only on a machine without numba
-    PlanKernel = None  # type: ignore[assignment,misc]
+from reach_nnmpc.mpc.kernel import PlanKernel, compilable, pack_problem
 
 FloatArray = npt.NDArray[np.float64]
 
-
-class StepModel(Protocol):
-    """What the problem needs from the model (``reach_nnmpc.model.fast.FastMLP`` provides it)."""
-
-    joint_names: tuple[str, ...]
-    dt: float
-
-    def step(self, x: npt.ArrayLike, u: npt.ArrayLike) -> FloatArray: ...
-
-    def step_jacobian(self, x: npt.ArrayLike, u: npt.ArrayLike) -> tuple[FloatArray, FloatArray, FloatArray]: ...
+StepModel = FastMLP
+"""The model the problem compiles (its ``folded`` weights view) and the controller steps through the delay."""
 
 
 @dataclass(frozen=True)
@@ -101,6 +93,19 @@ class Evaluation:
         return float(max(0.0, -float(np.min(self.margins))))
 
 
+@dataclass(frozen=True)
+class Derivatives:
+    """An evaluation with its exact first derivatives in the scaled variables v (and optionally the
+    Gauss-Newton Hessian 2·Σ RᵀR of the cost's residuals, positive semi-definite)."""
+
+    evaluation: Evaluation
+    gradient: FloatArray
+    """∂J/∂v (B·n,)."""
+    jacobian: FloatArray
+    """∂g/∂v (2·N·n × B·n) of the margins g."""
+    hessian: FloatArray | None = None
+
+
 class MPCProblem:
     """The problem of one period; ``set_state`` loads the measured state, reference and history."""
 
@@ -123,6 +128,7 @@ class MPCProblem:
             row += length
         self._m_pinv: FloatArray = np.asarray(np.linalg.pinv(self._m), dtype=np.float64)
         self._identity_blocks = self.n_blocks == self.horizon
+        block_of_step = np.repeat(np.arange(self.n_blocks), lengths)
         self._s_blocks: FloatArray = np.tile(self.u_half, self.n_blocks)
         self.q_lo: FloatArray = config.array("q_min") + config.limit_margin
         self.q_hi: FloatArray = config.array("q_max") - config.limit_margin
@@ -134,23 +140,30 @@ class MPCProblem:
         self.u_prev: FloatArray = np.zeros(n)
         self.integral: FloatArray = np.zeros(n)
         self.bias: FloatArray = np.zeros(2 * n)
+        self.disturbance: FloatArray = np.zeros(n)
+        self.delay_fraction = config.delay_fraction
         self.weights = Weights.from_config(config)
-        # plans are evaluated by the compiled kernel for ReLU FastMLPs (kernel.py), else step by step in numpy
-        self._kernel = PlanKernel(model, self.horizon) if PlanKernel is not None and compilable(model) else None
-        self._packed: FloatArray = np.zeros(0)
+        if not compilable(model):
+            raise ValueError(f"the MPC problem needs a FastMLP model (compiled by mpc/kernel.py), got {model!r}")
+        self.kernel = PlanKernel(model, self.horizon, block_of_step)
+        self._packed: FloatArray = np.zeros(self.kernel.problem_size)
         self.nfev = 0
         self.ngev = 0
         self._cache_key: bytes | None = None
         self._cache: Evaluation | None = None
         self._gcache_key: bytes | None = None
-        self._gcache: tuple[Evaluation, FloatArray, FloatArray] | None = None
+        self._gcache: Derivatives | None = None
+        self.set_state(self.x0, self.r_q)
 
     # --- set-up --------------------------------------------------------------------------------------------------
     def set_state(self, x0: npt.ArrayLike, r_q: npt.ArrayLike, r_dq: npt.ArrayLike | None = None,
                   u_prev: npt.ArrayLike | None = None, integral: npt.ArrayLike | None = None,
-                  weights: Weights | None = None, bias: npt.ArrayLike | None = None) -> None:
-        """``bias`` (2n,): an additive correction of every predicted step, x_{k+1} = step(x_k, u_k) + bias
-        (the controller's optional model-error correction; zero by default)."""
+                  weights: Weights | None = None, bias: npt.ArrayLike | None = None,
+                  disturbance: npt.ArrayLike | None = None) -> None:
+        """``bias`` (2n,): an additive correction of every predicted step, x_{k+1} = step(x_k, ũ_k) + bias
+        (the controller's optional model-error correction; zero by default). ``disturbance`` d (n,) [N·m]: an
+        input-disturbance torque, constant over the horizon, that the model sees added to the command (ũ_k + d);
+        zero by default. The torque bounds stay on the command."""
         n = self.n_joints
         self.x0 = finite_vector(x0, 2 * n, "x0")
         self.r_q = finite_vector(r_q, n, "r_q")
@@ -158,17 +171,27 @@ class MPCProblem:
         self.u_prev = np.zeros(n) if u_prev is None else finite_vector(u_prev, n, "u_prev")
         self.integral = np.zeros(n) if integral is None else finite_vector(integral, n, "integral")
         self.bias = np.zeros(2 * n) if bias is None else finite_vector(bias, 2 * n, "bias")
+        self.disturbance = np.zeros(n) if disturbance is None else finite_vector(disturbance, n, "disturbance")
         if weights is not None:
             self.weights = weights
-        if self._kernel is not None:
-            w = self.weights
-            self._packed = pack_problem(self.dt, self.x0, self.bias, {
-                "r_q": self.r_q, "r_dq": self.r_dq, "u_prev": self.u_prev, "integral": self.integral,
-                "p": w.p, "q1": w.q1, "q2": w.q2, "r": w.r, "q_lo": self.q_lo, "q_hi": self.q_hi})
+        w = self.weights
+        self._packed = pack_problem(self.dt, self.delay_fraction, self.x0, self.bias, self.disturbance, {
+            "r_q": self.r_q, "r_dq": self.r_dq, "u_prev": self.u_prev, "integral": self.integral,
+            "p": w.p, "q1": w.q1, "q2": w.q2, "r": w.r, "q_lo": self.q_lo, "q_hi": self.q_hi})
         self.nfev = 0
         self.ngev = 0
         self._cache_key = self._gcache_key = None
         self._cache = self._gcache = None
+
+    @property
+    def blocking_matrix(self) -> FloatArray:
+        """M (N × B): u_k = c + s·(M v)_k (the identity without move blocking)."""
+        return self._m
+
+    @property
+    def packed(self) -> FloatArray:
+        """The per-period problem vector the compiled kernel reads (``kernel.pack_problem``)."""
+        return self._packed
 
     # --- variable scaling ----------------------------------------------------------------------------------------
     def to_u(self, v: npt.ArrayLike) -> FloatArray:
@@ -189,21 +212,6 @@ class MPCProblem:
         return v
 
     # --- evaluation ----------------------------------------------------------------------------------------------
-    def _terms(self, states: FloatArray, u: FloatArray) -> tuple[float, FloatArray, FloatArray, FloatArray,
-                                                                 FloatArray, FloatArray]:
-        n = self.n_joints
-        w = self.weights
-        q = states[1:, :n]
-        dq = states[1:, n:]
-        e = self.r_q - q
-        edq = self.r_dq - dq
-        integ = self.integral + self.dt * np.cumsum(e, axis=0)
-        du = np.diff(np.vstack([self.u_prev[None, :], u]), axis=0)
-        cost = float(np.sum(w.p * integ * integ) + np.sum(w.q1 * e * e) + np.sum(w.q2 * edq * edq)
-                     + np.sum(w.r * du * du))
-        margins = np.concatenate([(q - self.q_lo).ravel(), (self.q_hi - q).ravel()])
-        return cost, margins, e, edq, integ, du
-
     def evaluate(self, v: npt.ArrayLike) -> Evaluation:
         """Rollout, cost and margins at v (cached for the last point)."""
         v_arr = np.ascontiguousarray(v, dtype=np.float64)
@@ -211,72 +219,39 @@ class MPCProblem:
         if key == self._cache_key and self._cache is not None:
             return self._cache
         if key == self._gcache_key and self._gcache is not None:
-            return self._gcache[0]
-        u = self.to_u(v_arr)
+            return self._gcache.evaluation
         self.nfev += 1
-        if self._kernel is not None:
-            states, cost, margins = self._kernel.evaluate(self._packed, u)
-        else:
-            states = np.empty((self.horizon + 1, 2 * self.n_joints))
-            states[0] = x = self.x0
-            for k in range(self.horizon):
-                x = self.model.step(x, u[k]) + self.bias
-                states[k + 1] = x
-            with np.errstate(all="ignore"):
-                cost, margins, *_ = self._terms(states, u)
-        if not np.isfinite(cost):
-            cost = float("inf")
-        result = Evaluation(states, cost, margins)
+        states, cost, margins = self.kernel.evaluate(self._packed, self.to_u(v_arr))
+        result = Evaluation(states, cost if np.isfinite(cost) else float("inf"), margins)
         self._cache_key, self._cache = key, result
         return result
 
-    def evaluate_with_derivatives(self, v: npt.ArrayLike) -> tuple[Evaluation, FloatArray, FloatArray]:
-        """(evaluation, ∂J/∂v (N·n,), ∂g/∂v (2·N·n × N·n)) by forward sensitivities (cached for the last point)."""
+    def derivatives(self, v: npt.ArrayLike, hessian: bool = False) -> Derivatives:
+        """Evaluation, ∂J/∂v, ∂g/∂v and (if ``hessian``) the Gauss-Newton Hessian at v, by forward sensitivities
+        (cached for the last point; a cached point without the Hessian is recomputed when one is asked for)."""
         v_arr = np.ascontiguousarray(v, dtype=np.float64)
         key = v_arr.tobytes()
-        if key == self._gcache_key and self._gcache is not None:
-            return self._gcache
-        n, big_n = self.n_joints, self.horizon
-        m = big_n * n  # sensitivities with respect to every u_k; chained to the blocks at the end
-        u = self.to_u(v_arr)
-        states = np.empty((big_n + 1, 2 * n))
-        sens = np.zeros((big_n + 1, 2 * n, m))  # S_k = ∂x_k/∂u
-        states[0] = x = self.x0
-        for k in range(big_n):
-            x_next, a, b = self.model.step_jacobian(x, u[k])
-            sens[k + 1] = a @ sens[k]
-            sens[k + 1][:, k * n:(k + 1) * n] += b
-            states[k + 1] = x = x_next + self.bias
+        cached = self._gcache
+        if key == self._gcache_key and cached is not None and (cached.hessian is not None or not hessian):
+            return cached
+        states, cost, margins, grad_w, sens_q, hess_w = self.kernel.derivatives(self._packed, self.to_u(v_arr),
+                                                                                 hessian)
         self.nfev += 1
         self.ngev += 1
-        w = self.weights
-        with np.errstate(all="ignore"):
-            cost, margins, e, edq, integ, du = self._terms(states, u)
-            # ∂J/∂q_k = −2 Q1 e_k − 2 dt Σ_{m ≥ k} P I_m ;  ∂J/∂q̇_k = −2 Q2 edq_k
-            p_i = w.p * integ
-            rev = np.cumsum(p_i[::-1], axis=0)[::-1]
-            gq = -2.0 * w.q1 * e - 2.0 * self.dt * rev
-            gdq = -2.0 * w.q2 * edq
-            gx = np.hstack([gq, gdq])  # (N, 2n) for k = 1..N
-            grad_u = np.einsum("ki,kim->m", gx, sens[1:])
-            rdu = 2.0 * w.r * du  # ∂/∂u_k of ‖u_k − u_{k−1}‖²_R is +rdu_k, and of the next term −rdu_{k+1}
-            g_du = rdu.copy()
-            g_du[:-1] -= rdu[1:]
-            grad_u += g_du.ravel()
-        sq = sens[1:, :n, :].reshape(big_n * n, m)
-        if self._identity_blocks:
-            grad_v = grad_u * self._s_blocks
-            sq = sq * self._s_blocks[None, :]
-        else:
-            grad_v = (self._m.T @ grad_u.reshape(big_n, n)).ravel() * self._s_blocks
-            sq = np.einsum("ckj,kb->cbj", sq.reshape(-1, big_n, n), self._m).reshape(-1, self.n_vars)
-            sq = sq * self._s_blocks[None, :]
+        s = self._s_blocks  # u-block = c + s·v-block
+        grad_v = grad_w * s
+        sq = sens_q * s[None, :]
         jac = np.vstack([sq, -sq])
-        if not np.isfinite(cost):
-            cost = float("inf")
-        evaluation = Evaluation(states, cost, margins)
-        self._gcache_key, self._gcache = key, (evaluation, grad_v, jac)
-        return self._gcache
+        hess_v = None if hess_w is None else hess_w * s[:, None] * s[None, :]
+        result = Derivatives(Evaluation(states, cost if np.isfinite(cost) else float("inf"), margins),
+                             grad_v, jac, hess_v)
+        self._gcache_key, self._gcache = key, result
+        return result
+
+    def evaluate_with_derivatives(self, v: npt.ArrayLike) -> tuple[Evaluation, FloatArray, FloatArray]:
+        """(evaluation, ∂J/∂v (B·n,), ∂g/∂v (2·N·n × B·n)) at v."""
+        d = self.derivatives(v)
+        return d.evaluation, d.gradient, d.jacobian
 
     # --- solver-facing wrappers ----------------------------------------------------------------------------------
     def cost(self, v: npt.ArrayLike) -> float:

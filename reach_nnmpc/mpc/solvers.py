@@ -18,76 +18,22 @@ from __future__ import annotations
 
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass
-from typing import Protocol
 
 import numpy as np
 import numpy.typing as npt
 
 from reach_nnmpc.mpc.config import MPCConfig
-from reach_nnmpc.mpc.problem import Evaluation, MPCProblem
+from reach_nnmpc.mpc.problem import MPCProblem
+from reach_nnmpc.mpc.sqp import SqpSolver
+from reach_nnmpc.mpc.tracker import Solver, SolverResult, Tracker
+
+__all__ = ["CobylaSolver", "SlsqpSolver", "Solver", "SolverResult", "SqpSolver", "make_solver", "reference_solve"]
 
 FloatArray = npt.NDArray[np.float64]
 
 
-@dataclass(frozen=True)
-class SolverResult:
-    """The best feasible point found (None if none), its cost and violation, and how the solve ended.
-
-    ``status``: ``converged`` (the solver's own tolerance), ``max_evals``, ``max_time`` (budgets),
-    ``roundoff``, ``failed`` (the solver reported failure) or ``error`` (it raised; ``message`` says what).
-    """
-
-    v: FloatArray | None
-    cost: float
-    max_violation: float
-    nfev: int
-    status: str
-    message: str = ""
-    evaluations: int = 0
-    """The solver's own objective calls (``nfev`` also counts the warm-start and cached rollouts): COBYLA re-run
-    with ``max_evals`` = this and no clock retraces the same path — how a replay reproduces a solve the wall-time
-    budget cut."""
-
-    @property
-    def feasible(self) -> bool:
-        return self.v is not None
-
-
-class Solver(Protocol):
-    name: str
-
-    def solve(self, problem: MPCProblem, v0: FloatArray) -> SolverResult: ...
-
-
 class _OutOfTimeError(Exception):
     pass
-
-
-class _Tracker:
-    """Keeps the best feasible evaluated point and the deadline of one solve."""
-
-    def __init__(self, tol: float, budget_s: float) -> None:
-        self.tol = tol
-        self.calls = 0
-        self.deadline = time.perf_counter() + budget_s
-        self.best_v: FloatArray | None = None
-        self.best_cost = float("inf")
-        self.least_violation = float("inf")
-
-    def see(self, v: FloatArray, evaluation: Evaluation) -> None:
-        violation = evaluation.max_violation
-        self.least_violation = min(self.least_violation, violation)
-        if violation <= self.tol and evaluation.cost < self.best_cost:
-            self.best_cost = evaluation.cost
-            self.best_v = np.array(v, dtype=np.float64)
-
-    def result(self, problem: MPCProblem, status: str, message: str = "") -> SolverResult:
-        if self.best_v is None:
-            return SolverResult(None, float("inf"), self.least_violation, problem.nfev, status,
-                                message or "no feasible point evaluated", self.calls)
-        violation = problem.evaluate(self.best_v).max_violation
-        return SolverResult(self.best_v, self.best_cost, violation, problem.nfev, status, message, self.calls)
 
 
 _NLOPT_STATUS = {
@@ -115,7 +61,7 @@ class CobylaSolver:
         nlopt = self._nlopt
         cfg = self.config
         n = problem.n_vars
-        tracker = _Tracker(cfg.constraint_tol, cfg.max_solve_ms / 1000.0)
+        tracker = Tracker(cfg.constraint_tol, cfg.max_solve_ms / 1000.0)
         opt = nlopt.opt(nlopt.LN_COBYLA, n)
         opt.set_lower_bounds(-np.ones(n))
         opt.set_upper_bounds(np.ones(n))
@@ -171,7 +117,7 @@ class SlsqpSolver:
 
         cfg = self.config
         n = problem.n_vars
-        tracker = _Tracker(cfg.constraint_tol, cfg.max_solve_ms / 1000.0 if self.timed else 1e9)
+        tracker = Tracker(cfg.constraint_tol, cfg.max_solve_ms / 1000.0 if self.timed else 1e9)
 
         def fun(v: FloatArray) -> tuple[float, FloatArray]:
             if self.timed and time.perf_counter() > tracker.deadline:
@@ -213,6 +159,8 @@ def make_solver(config: MPCConfig) -> Solver:
         return CobylaSolver(config)
     if config.solver == "slsqp":
         return SlsqpSolver(config)
+    if config.solver == "sqp":
+        return SqpSolver(config)
     raise ValueError(f"unknown solver {config.solver!r}")
 
 

@@ -3,13 +3,14 @@
 Parameters (defaults: MPCConfig for the controller's, reach_nnmpc.interfaces.NNMPC_NODE_PARAMETERS for the node's
 own; config/nnmpc.yaml repeats both)
   model_path      the model file ("" = the packaged default model)
-  joints, horizon, dt, solver (cobyla | slsqp), max_evals, max_solve_ms, rhobeg, xtol, model_correction
+  joints, horizon, dt, solver (cobyla | slsqp | sqp), max_evals, max_solve_ms, rhobeg, xtol, model_correction
   q1, q2, r, p    per-joint weight lists;  u_min, u_max  per-joint torque bounds [N·m]
   blocks          move blocking (empty = MPCConfig's)
   torque_integral_gain, torque_integral_limit   per-joint lists (the torque-offset integrator, mpc/controller.py)
   torque_integral_deadband [rad], torque_integral_speed [rad/s]
   delay_steps     command delay compensated, in periods: 1 = the driver's ``command_sync: cycle`` (its default),
                   0 = ``command_sync: immediate``
+  delay_fraction  with delay_steps 0: the lag of a command sent in the same cycle, in periods (0 ≤ α < 1)
   adaptation      the on-line weight law of mpc/adaptation.py
   controller      nnmpc | pid (pid: the baseline mpc/pid.py, same topics and torque bounds, no model)
   state_timeout [s], reference (empty: hold the first measured position), diagnostics_period [s]
@@ -69,6 +70,7 @@ from reach_nnmpc.interfaces import (
     STATUS,
     EmptyList,
 )
+from reach_nnmpc.model.fast import FastMLP
 from reach_nnmpc.mpc.adaptation import WeightAdaptation
 from reach_nnmpc.mpc.config import MPCConfig, MPCConfigError
 from reach_nnmpc.mpc.controller import NNMPC, MPCResult
@@ -79,7 +81,7 @@ from reach_nnmpc.nodes.runner import run_node
 
 PER_JOINT = ("q1", "q2", "r", "p", "u_min", "u_max", "torque_integral_gain", "torque_integral_limit")
 SCALARS = ("horizon", "dt", "solver", "max_evals", "max_solve_ms", "rhobeg", "xtol", "model_correction",
-           "delay_steps", "torque_integral_deadband", "torque_integral_speed")
+           "delay_steps", "delay_fraction", "torque_integral_deadband", "torque_integral_speed")
 """MPCConfig fields that are node parameters as they are; the per-joint lists and ``blocks`` default to empty
 (= MPCConfig's value, which depends on the number of joints)."""
 
@@ -102,7 +104,7 @@ def build_config(p: dict[str, Any]) -> MPCConfig:
         "joints": tuple(p["joints"]), "horizon": p["horizon"], "dt": p["dt"], "solver": p["solver"],
         "max_evals": p["max_evals"], "max_solve_ms": p["max_solve_ms"], "rhobeg": p["rhobeg"], "xtol": p["xtol"],
         "model_correction": p["model_correction"], "delay_steps": p["delay_steps"],
-        "torque_integral_deadband": p["torque_integral_deadband"], "torque_integral_speed": p["torque_integral_speed"],
+        "delay_fraction": p["delay_fraction"], "torque_integral_deadband": p["torque_integral_deadband"], "torque_integral_speed": p["torque_integral_speed"],
     }
     if p["blocks"]:
         changes["blocks"] = tuple(p["blocks"])
@@ -152,7 +154,7 @@ class NNMPCNode(Node):
         if self.kind == "pid":  # the baseline: same topics, same bounds, no model
             self.pid = JointPID(PIDGains.default(self.config))
             model_path: Path | str = "(none: PID baseline)"
-            model: StepModel = _NoModel(self.joints, self.config.dt)
+            model: StepModel = _no_model(self.joints, self.config.dt)
         else:
             from reach_nnmpc.model.modelfile import ModelFileError, load_model, packaged_model_path
 
@@ -262,7 +264,7 @@ class NNMPCNode(Node):
             # clock the solve was given (the integrators' Δt) and the solver's evaluation count (a solve cut by the
             # wall clock is re-run with that budget): with them the replay is exact
             "horizon": str(self.config.horizon), "delay_steps": str(self.config.delay_steps),
-            "now": repr(now), "evals": str(res.solver_evals),
+            "delay_fraction": repr(self.config.delay_fraction), "now": repr(now), "evals": str(res.solver_evals),
         }
         if self.pid is None:
             # the controller's memory after this solve, at full precision: a replay of a recording that starts
@@ -325,18 +327,12 @@ class NNMPCNode(Node):
         self.diag_pub.publish(array)
 
 
-class _NoModel:
-    """Stands in for the model when the node runs the PID baseline (never stepped)."""
-
-    def __init__(self, joints: tuple[str, ...], dt: float) -> None:
-        self.joint_names = joints
-        self.dt = dt
-
-    def step(self, x: Any, u: Any) -> np.ndarray:
-        raise RuntimeError("the PID baseline has no model")
-
-    def step_jacobian(self, x: Any, u: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        raise RuntimeError("the PID baseline has no model")
+def _no_model(joints: tuple[str, ...], dt: float) -> FastMLP:
+    """Stands in for the model when the node runs the PID baseline: a zero network (Δ = 0), never used to control
+    (the NNMPC object only keeps the counters the status reports)."""
+    n = len(joints)
+    return FastMLP([np.zeros((1, 3 * n)), np.zeros((2 * n, 1))], [np.zeros(1), np.zeros(2 * n)], np.zeros(3 * n),
+                   np.ones(3 * n), np.ones(2 * n), np.zeros(2 * n), joints, dt)
 
 
 def _layout(n: int) -> Any:

@@ -1,0 +1,245 @@
+"""Tier 1: the compiled cost kernel against the numpy oracle and finite differences; the disturbance and the
+fractional command delay as specified; the QP; the Gauss-Newton SQP's guarantees (feasible, never worse than a
+feasible warm start); the model's public weights view."""
+
+from __future__ import annotations
+
+import cost_oracle
+import numpy as np
+import pytest
+from test_mpc import R1, UNIT_WEIGHTS, X0, make_model
+
+from reach_nnmpc.model.fast import FastMLP
+from reach_nnmpc.mpc.config import MPCConfig, MPCConfigError
+from reach_nnmpc.mpc.controller import NNMPC
+from reach_nnmpc.mpc.kernel import PlanKernel
+from reach_nnmpc.mpc.problem import MPCProblem, Weights
+from reach_nnmpc.mpc.qp import solve_qp
+from reach_nnmpc.mpc.solvers import SqpSolver, make_solver, reference_solve
+
+RTOL = 1e-10
+CASES = [  # (activation, blocks, delay fraction α, with a disturbance)
+    ("relu", None, 0.0, False), ("relu", (1, 2, 4), 0.0, True), ("relu", None, 0.4, True),
+    ("relu", (1, 2, 4), 0.45, True), ("tanh", None, 0.3, True), ("softplus", (2, 5), 0.0, True),
+]
+
+
+def _problem(activation: str, blocks: tuple[int, ...] | None, alpha: float, disturbed: bool,
+             seed: int = 3) -> tuple[MPCProblem, FastMLP]:
+    model = make_model(seed, activation)
+    problem = MPCProblem(model, MPCConfig(blocks=blocks, delay_fraction=alpha, delay_steps=0 if alpha else 1))
+    rng = np.random.default_rng(seed)
+    problem.set_state(X0, R1, [0.1, 0.0, 0.0, -0.1], u_prev=[0.5, 1.0, 0.0, 0.1], integral=[0.1, 0.2, -0.1, 0.05],
+                      weights=Weights.from_config(problem.config).scaled(q1=[1, 2, 0.5, 1], r=[1, 2, 3, 4]),
+                      bias=rng.normal(0, 0.01, 8), disturbance=rng.normal(0, 0.5, 4) if disturbed else None)
+    return problem, model
+
+
+def _close(actual: np.ndarray, expected: np.ndarray) -> None:
+    scale = float(np.max(np.abs(expected))) if np.size(expected) else 1.0
+    np.testing.assert_allclose(actual, expected, rtol=RTOL, atol=RTOL * scale)
+
+
+@pytest.mark.parametrize(("activation", "blocks", "alpha", "disturbed"), CASES)
+def test_kernel_matches_the_numpy_oracle(activation: str, blocks: tuple[int, ...] | None, alpha: float,
+                                         disturbed: bool) -> None:
+    problem, model = _problem(activation, blocks, alpha, disturbed)
+    rng = np.random.default_rng(11)
+    for _ in range(5):
+        v = rng.uniform(-1, 1, problem.n_vars)
+        expected = cost_oracle.rollout(problem, model, v)
+        evaluation = problem.evaluate(v)
+        _close(evaluation.states, expected.states)
+        _close(evaluation.margins, expected.margins)
+        assert evaluation.cost == pytest.approx(expected.cost, rel=RTOL)
+        grad, jac, hess = cost_oracle.derivatives(problem, model, v)
+        d = problem.derivatives(v, hessian=True)
+        assert d.hessian is not None
+        assert d.evaluation.cost == pytest.approx(expected.cost, rel=RTOL)
+        _close(d.gradient, grad)
+        _close(d.jacobian, jac)
+        _close(d.hessian, hess)
+
+
+@pytest.mark.parametrize(("activation", "blocks", "alpha", "disturbed"), CASES)
+def test_gradient_and_jacobian_match_finite_differences(activation: str, blocks: tuple[int, ...] | None,
+                                                        alpha: float, disturbed: bool) -> None:
+    problem, _ = _problem(activation, blocks, alpha, disturbed)
+    rng = np.random.default_rng(2)
+    for _ in range(3):
+        v = rng.uniform(-0.7, 0.7, problem.n_vars)
+        d = problem.derivatives(v)
+        eps = 1e-6
+        grad_fd = np.zeros(problem.n_vars)
+        jac_fd = np.zeros_like(d.jacobian)
+        for i in range(problem.n_vars):
+            step = np.zeros(problem.n_vars)
+            step[i] = eps
+            grad_fd[i] = (problem.cost(v + step) - problem.cost(v - step)) / (2 * eps)
+            jac_fd[:, i] = (problem.margins(v + step) - problem.margins(v - step)) / (2 * eps)
+        np.testing.assert_allclose(d.gradient, grad_fd, rtol=1e-5, atol=1e-6 * np.abs(d.gradient).max())
+        np.testing.assert_allclose(d.jacobian, jac_fd, atol=1e-7)
+
+
+def test_gauss_newton_hessian_is_twice_the_residual_jacobian_product() -> None:
+    """H = 2·∂ρᵀ∂ρ with ∂ρ by finite differences of the oracle's residuals (J = ‖ρ‖² checked too)."""
+    problem, model = _problem("relu", (1, 2, 4), 0.4, True)
+    v = np.random.default_rng(4).uniform(-0.5, 0.5, problem.n_vars)
+    rho = cost_oracle.rollout(problem, model, v).residuals
+    assert rho @ rho == pytest.approx(problem.cost(v), rel=RTOL)
+    eps = 1e-6
+    jr = np.column_stack([(cost_oracle.rollout(problem, model, v + eps * e).residuals
+                           - cost_oracle.rollout(problem, model, v - eps * e).residuals) / (2 * eps)
+                          for e in np.eye(problem.n_vars)])
+    hessian = problem.derivatives(v, hessian=True).hessian
+    assert hessian is not None
+    np.testing.assert_allclose(hessian, 2 * jr.T @ jr, rtol=1e-5, atol=1e-6 * np.abs(hessian).max())
+    assert np.min(np.linalg.eigvalsh(hessian)) > 0  # the Δu terms make it positive definite
+
+
+def test_disturbance_is_added_to_the_command_the_model_sees() -> None:
+    """States and cost with (u, u_prev, d) equal those with (u + d, u_prev + d, 0): d enters where the command does
+    (also through the blend, which is affine) and is constant, so Δu does not change; zero is the default; the
+    torque bounds stay on the command."""
+    for alpha in (0.0, 0.4):
+        model = make_model(5)
+        cfg = MPCConfig(blocks=None, delay_fraction=alpha, delay_steps=0 if alpha else 1)
+        d = np.array([0.3, -0.5, 0.2, 0.05])
+        u = np.random.default_rng(1).uniform(-0.5, 0.5, (7, 4)) * cfg.array("u_max")  # u + d inside the box
+        u_prev = np.array([0.5, 1.0, 0.0, 0.1])
+        with_d, shifted = MPCProblem(model, cfg), MPCProblem(model, cfg)
+        with_d.set_state(X0, R1, u_prev=u_prev, disturbance=d)
+        shifted.set_state(X0, R1, u_prev=u_prev + d)
+        a, b = with_d.evaluate(with_d.to_v(u)), shifted.evaluate(shifted.to_v(u + d))
+        _close(a.states, b.states)
+        assert a.cost == pytest.approx(b.cost, rel=RTOL)  # Δu is the same: d is constant
+        # zero disturbance is the default, and a non-zero one changes the prediction
+        plain = MPCProblem(model, cfg)
+        plain.set_state(X0, R1, u_prev=u_prev)
+        assert np.max(np.abs(plain.evaluate(plain.to_v(u)).states - a.states)) > 1e-4
+    ctl = NNMPC(model, MPCConfig(solver="sqp", max_solve_ms=1000.0))
+    ctl.problem.set_state(X0, R1, disturbance=[5.0, 5.0, 5.0, 0.5])
+    res = make_solver(ctl.config).solve(ctl.problem, np.zeros(ctl.problem.n_vars))
+    assert res.v is not None and np.all(np.abs(res.v) <= 1.0)  # bounds on u, not on u + d
+
+
+def test_bad_disturbance_and_delay_fraction_are_clear_errors() -> None:
+    problem = MPCProblem(make_model(), MPCConfig())
+    with pytest.raises(ValueError, match="disturbance: expected 4 values"):
+        problem.set_state(X0, R1, disturbance=[1.0, 2.0])
+    with pytest.raises(ValueError, match="disturbance: contains NaN"):
+        problem.set_state(X0, R1, disturbance=[1.0, float("nan"), 0.0, 0.0])
+    with pytest.raises(MPCConfigError, match="delay_fraction must be a number in"):
+        MPCConfig(delay_fraction=1.0, delay_steps=0)
+    with pytest.raises(MPCConfigError, match="needs delay_steps = 0"):
+        MPCConfig(delay_fraction=0.4, delay_steps=1)
+
+
+def test_delay_fraction_blends_the_previous_command_into_each_step() -> None:
+    """With α the first step sees (1 − α)·u_0 + α·u_prev; α = 0 is the plain plan."""
+    model = make_model(2)
+    problem = MPCProblem(model, MPCConfig(blocks=None, delay_fraction=0.4, delay_steps=0))
+    u = np.random.default_rng(3).uniform(-0.9, 0.9, (7, 4)) * problem.u_half  # inside the box
+    u_prev = np.array([1.0, -1.0, 0.5, 0.2])
+    problem.set_state(X0, R1, u_prev=u_prev)
+    states = problem.evaluate(problem.to_v(u)).states
+    np.testing.assert_allclose(states[1], model.step(X0, 0.6 * u[0] + 0.4 * u_prev), rtol=1e-12)
+    np.testing.assert_allclose(states[2], model.step(states[1], 0.6 * u[1] + 0.4 * u[0]), rtol=1e-12)
+
+
+def test_every_fast_activation_compiles_and_other_models_are_refused() -> None:
+    for activation in ("relu", "tanh", "softplus"):
+        assert MPCProblem(make_model(activation=activation), MPCConfig()).kernel is not None
+    with pytest.raises(ValueError, match="FastMLP"):
+        MPCProblem(object(), MPCConfig())  # type: ignore[arg-type]
+    with pytest.raises(ValueError, match="block_of_step"):
+        PlanKernel(make_model(), 7, [0, 2, 2, 2, 2, 2, 2])
+
+
+def test_folded_weights_view_is_read_only_and_reproduces_the_model() -> None:
+    model = make_model(7, "tanh")
+    folded = model.folded
+    for array in (*folded.weights, *folded.biases, folded.output_scale, folded.output_offset):
+        with pytest.raises(ValueError, match="read-only"):
+            array[...] = 0.0
+    x, u = np.random.default_rng(0).normal(size=(2, 8)), np.random.default_rng(1).normal(size=(2, 4))
+    a = np.hstack([x, u])
+    for w, b in zip(folded.weights[:-1], folded.biases[:-1], strict=True):
+        a = np.tanh(a @ w.T + b)
+    delta = folded.output_offset + folded.output_scale * np.tanh(a @ folded.weights[-1].T + folded.biases[-1])
+    np.testing.assert_allclose(delta, model.delta(x, u), rtol=1e-12)
+
+
+# --- the QP ---------------------------------------------------------------------------------------------------------
+def test_qp_solution_satisfies_the_kkt_conditions() -> None:
+    rng = np.random.default_rng(0)
+    for _ in range(5):
+        n, rows = 12, 60
+        half = rng.normal(size=(n, n))
+        h = half @ half.T + 0.1 * np.eye(n)
+        g = rng.normal(size=n) * 10
+        a = rng.normal(size=(rows, n))
+        a /= np.linalg.norm(a, axis=1)[:, None]
+        inside = rng.uniform(-0.5, 0.5, n)  # a feasible point; p = 0 violates some rows (no feasible start needed)
+        b = a @ inside + rng.uniform(0.0, 0.3, rows)
+        assert np.any(b < 0)
+        p, lam = np.zeros(n), np.zeros(rows)
+        assert solve_qp(h, g, a, b, 1e-9, 50, p, lam) >= 0
+        assert np.max(a @ p - b) < 1e-8  # primal feasible
+        assert np.min(lam) >= 0  # dual feasible
+        np.testing.assert_allclose(h @ p + g + a.T @ lam, 0, atol=1e-7)  # stationary
+        assert np.max(np.abs(lam * (b - a @ p))) < 1e-7  # complementary
+    p = np.zeros(2)
+    assert solve_qp(np.eye(2), np.array([1.0, -2.0]), np.zeros((0, 2)), np.zeros(0), 1e-9, 50, p, np.zeros(0)) == 0
+    np.testing.assert_allclose(p, [-1.0, 2.0])
+
+
+# --- solvers ---------------------------------------------------------------------------------------------------------
+@pytest.mark.parametrize("solver", ["cobyla", "slsqp", "sqp"])
+def test_never_worse_than_a_feasible_warm_start_and_constraints_hold(solver: str) -> None:
+    """Random states near and away from the limits, random feasible warm starts."""
+    cfg = MPCConfig(solver=solver, max_solve_ms=1000.0, **UNIT_WEIGHTS)
+    model = make_model(4)
+    problem = MPCProblem(model, cfg)
+    rng = np.random.default_rng(5)
+    seen = 0
+    for _ in range(12):
+        x0 = np.r_[rng.uniform(0.02, 0.4, 4), rng.normal(0, 0.3, 4)]  # near q_min
+        problem.set_state(x0, rng.uniform(0.0, 0.5, 4), u_prev=rng.uniform(-1, 1, 4))
+        v0 = rng.uniform(-0.3, 0.3, problem.n_vars)
+        start = problem.evaluate(v0)
+        if start.max_violation > cfg.constraint_tol:
+            continue
+        seen += 1
+        res = make_solver(cfg).solve(problem, v0)
+        assert res.v is not None
+        assert res.cost <= start.cost + 1e-12
+        assert res.max_violation <= cfg.constraint_tol
+        assert np.all(np.abs(res.v) <= 1.0)
+    assert seen >= 4
+
+
+@pytest.mark.parametrize(("seed", "blocks"), [(1, None), (2, (1, 2, 4)), (5, None)])
+def test_sqp_converges_to_the_reference_on_a_smooth_model(seed: int, blocks: tuple[int, ...] | None) -> None:
+    """Cold start, softplus network (smooth: no kinks to stall on), tight tolerances: the SQP reaches the tightly
+    converged SLSQP reference to 1e-5 (measured 1e-8..3e-7 on these seeds)."""
+    cfg = MPCConfig(solver="sqp", max_solve_ms=2000.0, blocks=blocks, sqp_ftol=1e-10, sqp_xtol=1e-8,
+                    **UNIT_WEIGHTS)
+    problem, _ = _problem("softplus", blocks, 0.0, False, seed=seed)
+    problem.set_state(X0, R1, u_prev=[0.5, 1.0, 0.0, 0.1], weights=Weights.from_config(cfg))
+    res = SqpSolver(cfg, maxiter=60).solve(problem, np.zeros(problem.n_vars))
+    ref = reference_solve(problem, [np.zeros(problem.n_vars), *([] if res.v is None else [res.v])])
+    assert res.v is not None and ref.v is not None
+    assert res.status == "converged"
+    assert (res.cost - ref.cost) / ref.cost < 1e-5
+
+
+def test_sqp_with_an_infeasible_start_returns_a_feasible_point_or_none() -> None:
+    """A start that violates the lower limit: the elastic QP steps towards feasibility; the answer is feasible."""
+    cfg = MPCConfig(solver="sqp", max_solve_ms=1000.0, **UNIT_WEIGHTS)
+    problem = MPCProblem(make_model(4), cfg)
+    problem.set_state(np.r_[0.05, 1.0, 1.0, 1.0, -0.3, 0.0, 0.0, 0.0], np.r_[0.0, 1.0, 1.0, 1.0])
+    v0 = -np.ones(problem.n_vars)  # full negative torque into the limit
+    assert problem.evaluate(v0).max_violation > cfg.constraint_tol
+    res = SqpSolver(cfg).solve(problem, v0)
+    assert res.v is None or res.max_violation <= cfg.constraint_tol
