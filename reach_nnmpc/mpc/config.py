@@ -70,6 +70,7 @@ import numpy.typing as npt
 from reach_nnmpc.arm import CONTROLLED_JOINTS, joint_by_name
 
 SOLVERS: tuple[str, ...] = ("cobyla", "slsqp", "sqp")
+COBYLA_SCALINGS: tuple[str, ...] = ("box", "hessian")
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -148,6 +149,9 @@ class MPCConfig:
     max_solve_ms: float = 18.0
     rhobeg: float = 0.1
     xtol: float = 1e-3
+    cobyla_scaling: str = "box"
+    """COBYLA's variables: ``"box"`` v = u/u_max, ``"hessian"`` v scaled by the Gauss-Newton curvature at the warm
+    start (solvers.py); ``rhobeg`` and ``xtol`` are in those units."""
     slsqp_ftol: float = 1e-6
     slsqp_maxiter: int = 40
     sqp_maxiter: int = 10
@@ -224,7 +228,9 @@ class MPCConfig:
         _positive("sqp_ftol", self.sqp_ftol)
         _positive("max_solve_ms", self.max_solve_ms)
         _positive("rhobeg", self.rhobeg)
-        if self.rhobeg > 2.0:
+        if self.cobyla_scaling not in COBYLA_SCALINGS:
+            raise MPCConfigError(f"cobyla_scaling must be one of {COBYLA_SCALINGS}, got {self.cobyla_scaling!r}")
+        if self.cobyla_scaling == "box" and self.rhobeg > 2.0:
             raise MPCConfigError(f"rhobeg is in scaled units (v ∈ [-1, 1]); {self.rhobeg} > 2 makes no sense")
         _positive("xtol", self.xtol)
         _positive("slsqp_ftol", self.slsqp_ftol)

@@ -222,6 +222,77 @@ def plan(net: FloatArray, sizes: IntArray, activation: int, problem: FloatArray,
     return cost
 
 
+@njit(cache=True, nogil=True)
+def scaled_to_u(v: FloatArray, block: IntArray, center: FloatArray, half: FloatArray,
+                u: FloatArray) -> None:  # pragma: no cover - compiled
+    """u_k = c + s·v_(block(k)): the scaled block variables v (B·n,) → the plan u (N × n), in place."""
+    n = center.shape[0]
+    for k in range(block.shape[0]):
+        for j in range(n):
+            u[k, j] = center[j] + half[j] * v[block[k] * n + j]
+
+
+@njit(cache=True, nogil=True)
+def evaluate_folded(net: FloatArray, sizes: IntArray, activation: int, problem: FloatArray, block: IntArray,
+                    center: FloatArray, half: FloatArray, start: FloatArray, scale: FloatArray, z: FloatArray,
+                    v: FloatArray, folded: FloatArray) -> float:  # pragma: no cover - compiled
+    """The derivative-free solvers' evaluation in one call: v = clip(start + scale·z, −1, 1) (written to ``v``),
+    ``plan``'s cost at v, and the margins folded per joint and side to their smallest over the horizon, negated
+    (``folded`` (2n,): > 0 violated; +inf for a non-finite rollout)."""
+    horizon = block.shape[0]
+    n = center.shape[0]
+    for i in range(v.shape[0]):
+        v[i] = min(max(start[i] + scale[i] * z[i], -1.0), 1.0)
+    u = np.empty((horizon, n))
+    scaled_to_u(v, block, center, half, u)
+    states = np.empty((horizon + 1, 2 * n))
+    margins = np.empty(2 * horizon * n)
+    empty = np.empty((0, 0))
+    cost = plan(net, sizes, activation, problem, u, block, False, states, margins, np.empty(0), empty, empty)
+    for side in range(2):
+        for j in range(n):
+            worst = np.inf
+            for k in range(horizon):
+                worst = min(worst, margins[side * horizon * n + k * n + j])
+            folded[side * n + j] = -worst if np.isfinite(worst) else np.inf
+    return cost
+
+
+@njit(cache=True, nogil=True)
+def evaluate_scaled(net: FloatArray, sizes: IntArray, activation: int, problem: FloatArray, block: IntArray,
+                    center: FloatArray, half: FloatArray, v: FloatArray, states: FloatArray,
+                    margins: FloatArray) -> float:  # pragma: no cover - compiled
+    """``plan``'s cost, states and margins at the scaled variables v."""
+    u = np.empty((block.shape[0], center.shape[0]))
+    scaled_to_u(v, block, center, half, u)
+    empty = np.empty((0, 0))
+    return plan(net, sizes, activation, problem, u, block, False, states, margins, np.empty(0), empty, empty)
+
+
+@njit(cache=True, nogil=True)
+def derivatives_scaled(net: FloatArray, sizes: IntArray, activation: int, problem: FloatArray, block: IntArray,
+                       center: FloatArray, half: FloatArray, v: FloatArray, states: FloatArray, margins: FloatArray,
+                       grad: FloatArray, jac: FloatArray, hess: FloatArray) -> float:  # pragma: no cover
+    """``plan`` with derivatives at the scaled variables v, chained to v (u-block = c + s·v-block): ∂J/∂v (B·n,),
+    the margins' Jacobian ∂g/∂v (2·N·n × B·n) and, when ``hess`` is not empty, the Gauss-Newton Hessian."""
+    horizon = block.shape[0]
+    n = center.shape[0]
+    m = v.shape[0]
+    u = np.empty((horizon, n))
+    scaled_to_u(v, block, center, half, u)
+    sens_q = np.empty((horizon * n, m))
+    cost = plan(net, sizes, activation, problem, u, block, True, states, margins, grad, sens_q, hess)
+    for c in range(m):
+        s = half[c % n]
+        grad[c] *= s
+        for r in range(horizon * n):
+            jac[r, c] = sens_q[r, c] * s
+            jac[horizon * n + r, c] = -sens_q[r, c] * s
+        for a in range(hess.shape[0]):
+            hess[a, c] *= s * half[a % n]
+    return cost
+
+
 def compilable(model: object) -> bool:
     """True for the models ``PlanKernel`` compiles: a ``FastMLP`` (any of ``FAST_ACTIVATIONS``)."""
     return isinstance(model, FastMLP) and model.folded.activation in FAST_ACTIVATIONS
@@ -253,37 +324,17 @@ class PlanKernel:
             raise ValueError(f"block_of_step must count up from 0 in steps of 0 or 1 over {horizon} steps")
         self.block: IntArray = np.ascontiguousarray(blocks, dtype=np.int64)
         self.n_cols = int(blocks[-1] + 1) * n
-        self._empty = np.zeros(0)
-        self._empty2 = np.zeros((0, 0))
         # compile (or load from numba's disk cache) now, not inside the first control period
-        dummy = np.zeros(_HEADER + 5 * n + len(PROBLEM_FIELDS) * n)
-        self.evaluate(dummy, np.zeros((horizon, n)))
-        self.derivatives(dummy, np.zeros((horizon, n)), hessian=True)
-
-    @property
-    def problem_size(self) -> int:
-        return _HEADER + 5 * self.n_joints + len(PROBLEM_FIELDS) * self.n_joints
-
-    def evaluate(self, problem: FloatArray, u: FloatArray) -> tuple[FloatArray, float, FloatArray]:
-        """(states (N+1, 2n), cost, margins (2·N·n,)) of the plan u (N × n) for a ``pack_problem`` vector."""
-        states = np.empty((self.horizon + 1, 2 * self.n_joints))
-        margins = np.empty(2 * self.horizon * self.n_joints)
-        cost = plan(self.net, self.sizes, self.activation, problem, np.ascontiguousarray(u), self.block, False,
-                     states, margins, self._empty, self._empty2, self._empty2)
-        return states, float(cost), margins
-
-    def derivatives(self, problem: FloatArray, u: FloatArray, hessian: bool = False
-                    ) -> tuple[FloatArray, float, FloatArray, FloatArray, FloatArray, FloatArray | None]:
-        """``evaluate``'s three, then ∂J/∂w (B·n,), ∂q/∂w (N·n × B·n, k-major rows) and, if ``hessian``, the
-        Gauss-Newton Hessian of J with respect to w (B·n × B·n)."""
-        states = np.empty((self.horizon + 1, 2 * self.n_joints))
-        margins = np.empty(2 * self.horizon * self.n_joints)
-        grad = np.empty(self.n_cols)
-        sens_q = np.empty((self.horizon * self.n_joints, self.n_cols))
-        hess = np.empty((self.n_cols, self.n_cols)) if hessian else self._empty2
-        cost = plan(self.net, self.sizes, self.activation, problem, np.ascontiguousarray(u), self.block, True,
-                     states, margins, grad, sens_q, hess)
-        return states, float(cost), margins, grad, sens_q, hess if hessian else None
+        m, size = self.n_cols, _HEADER + 5 * n + len(PROBLEM_FIELDS) * n
+        packed, v = np.zeros(size), np.zeros(m)
+        center, half = np.zeros(n), np.ones(n)
+        states, margins = np.empty((horizon + 1, 2 * n)), np.empty(2 * horizon * n)
+        evaluate_scaled(self.net, self.sizes, self.activation, packed, self.block, center, half, v, states, margins)
+        evaluate_folded(self.net, self.sizes, self.activation, packed, self.block, center, half, v, np.ones(m), v,
+                        np.empty(m), np.empty(2 * n))
+        derivatives_scaled(self.net, self.sizes, self.activation, packed, self.block, center, half, v, states,
+                           margins, np.empty(m), np.empty((margins.size, m)), np.empty((m, m)))
+        self.problem_size = size
 
 
 def pack_problem(dt: float, alpha: float, x0: FloatArray, bias: FloatArray, disturbance: FloatArray,

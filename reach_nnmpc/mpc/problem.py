@@ -49,7 +49,7 @@ import numpy.typing as npt
 
 from reach_nnmpc.model.fast import FastMLP
 from reach_nnmpc.mpc.config import MPCConfig
-from reach_nnmpc.mpc.kernel import PlanKernel, compilable, pack_problem
+from reach_nnmpc.mpc.kernel import PlanKernel, compilable, derivatives_scaled, evaluate_scaled, pack_problem
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -129,7 +129,6 @@ class MPCProblem:
         self._m_pinv: FloatArray = np.asarray(np.linalg.pinv(self._m), dtype=np.float64)
         self._identity_blocks = self.n_blocks == self.horizon
         block_of_step = np.repeat(np.arange(self.n_blocks), lengths)
-        self._s_blocks: FloatArray = np.tile(self.u_half, self.n_blocks)
         self.q_lo: FloatArray = config.array("q_min") + config.limit_margin
         self.q_hi: FloatArray = config.array("q_max") - config.limit_margin
         self.dt = config.dt
@@ -221,7 +220,11 @@ class MPCProblem:
         if key == self._gcache_key and self._gcache is not None:
             return self._gcache.evaluation
         self.nfev += 1
-        states, cost, margins = self.kernel.evaluate(self._packed, self.to_u(v_arr))
+        k = self.kernel
+        states = np.empty((self.horizon + 1, 2 * self.n_joints))
+        margins = np.empty(2 * self.horizon * self.n_joints)
+        cost = evaluate_scaled(k.net, k.sizes, k.activation, self._packed, k.block, self.u_center, self.u_half, v_arr,
+                               states, margins)
         result = Evaluation(states, cost if np.isfinite(cost) else float("inf"), margins)
         self._cache_key, self._cache = key, result
         return result
@@ -234,17 +237,18 @@ class MPCProblem:
         cached = self._gcache
         if key == self._gcache_key and cached is not None and (cached.hessian is not None or not hessian):
             return cached
-        states, cost, margins, grad_w, sens_q, hess_w = self.kernel.derivatives(self._packed, self.to_u(v_arr),
-                                                                                 hessian)
+        k, n = self.kernel, self.n_vars
+        states = np.empty((self.horizon + 1, 2 * self.n_joints))
+        margins = np.empty(2 * self.horizon * self.n_joints)
+        grad = np.empty(n)
+        jac = np.empty((margins.size, n))
+        hess = np.empty((n, n) if hessian else (0, 0))
+        cost = derivatives_scaled(k.net, k.sizes, k.activation, self._packed, k.block, self.u_center, self.u_half,
+                                  v_arr, states, margins, grad, jac, hess)
         self.nfev += 1
         self.ngev += 1
-        s = self._s_blocks  # u-block = c + s·v-block
-        grad_v = grad_w * s
-        sq = sens_q * s[None, :]
-        jac = np.vstack([sq, -sq])
-        hess_v = None if hess_w is None else hess_w * s[:, None] * s[None, :]
         result = Derivatives(Evaluation(states, cost if np.isfinite(cost) else float("inf"), margins),
-                             grad_v, jac, hess_v)
+                             grad, jac, hess if hessian else None)
         self._gcache_key, self._gcache = key, result
         return result
 

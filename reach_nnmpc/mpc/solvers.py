@@ -23,6 +23,7 @@ import numpy as np
 import numpy.typing as npt
 
 from reach_nnmpc.mpc.config import MPCConfig
+from reach_nnmpc.mpc.kernel import evaluate_folded
 from reach_nnmpc.mpc.problem import MPCProblem
 from reach_nnmpc.mpc.sqp import SqpSolver
 from reach_nnmpc.mpc.tracker import Solver, SolverResult, Tracker
@@ -47,7 +48,15 @@ _NLOPT_STATUS = {
 
 
 class CobylaSolver:
-    """NLopt LN_COBYLA with the budget of ``MPCConfig`` (max_evals, max_solve_ms, rhobeg, xtol)."""
+    """NLopt LN_COBYLA with the budget of ``MPCConfig`` (max_evals, max_solve_ms, rhobeg, xtol, cobyla_scaling).
+
+    Scaling (``cobyla_scaling``): ``"hessian"`` (default) searches in z = diag(√H_ii)·(v − v0), H the Gauss-Newton
+    Hessian of the cost at the warm start v0 (one derivative call of the compiled kernel): the cost's curvature is
+    1 along every axis, so one trust radius fits all variables — in v, the cost is ~100× stiffer along the
+    shoulder's first command than along the wrist's last block, and COBYLA's spherical trust region crawls (measured
+    in ``docs/benchmarks.md`` §Solvers). The search itself stays derivative-free. ``"box"`` searches in v directly
+    (v = u/u_max). ``rhobeg`` and ``xtol`` are in the searched variables' units.
+    """
 
     name = "cobyla"
 
@@ -62,35 +71,50 @@ class CobylaSolver:
         cfg = self.config
         n = problem.n_vars
         tracker = Tracker(cfg.constraint_tol, cfg.max_solve_ms / 1000.0)
-        opt = nlopt.opt(nlopt.LN_COBYLA, n)
-        opt.set_lower_bounds(-np.ones(n))
-        opt.set_upper_bounds(np.ones(n))
-
-        def objective(x: FloatArray, grad: FloatArray) -> float:
-            tracker.calls += 1
-            evaluation = problem.evaluate(x)
-            tracker.see(x, evaluation)
-            return evaluation.cost if np.isfinite(evaluation.cost) else 1e30
-
+        start = np.clip(np.asarray(v0, dtype=np.float64), -1.0, 1.0)
+        if cfg.cobyla_scaling == "hessian":
+            hessian = problem.derivatives(start, hessian=True).hessian
+            assert hessian is not None
+            diag = np.diag(hessian)
+            scale = 1.0 / np.sqrt(np.maximum(diag, 1e-12 * max(float(np.max(diag)), 1e-300)))
+        else:
+            scale = np.ones(n)
+        kernel = problem.kernel
         # COBYLA's cost per iteration grows with the number of constraints, so it sees the 2·N·n joint-limit
         # margins folded into 2·n: per joint and side, the smallest margin over the horizon (the same feasible set;
         # the fold is piecewise linear, which COBYLA's linear models follow well enough near an active limit).
-        shape = (2, problem.horizon, problem.n_joints)
+        folded = np.zeros(2 * problem.n_joints)
+        v = np.empty(n)
+        tol = cfg.constraint_tol
 
-        def constraints(result: FloatArray, x: FloatArray, grad: FloatArray) -> None:
-            worst = problem.evaluate(x).margins.reshape(shape).min(axis=1).ravel()
-            result[:] = np.where(np.isfinite(worst), -worst, 1e30)
+        def objective(z: FloatArray, grad: FloatArray) -> float:
+            # NLopt's COBYLA asks for the constraints right after the objective, at the same point
+            tracker.calls += 1
+            problem.nfev += 1
+            cost = evaluate_folded(kernel.net, kernel.sizes, kernel.activation, problem.packed, kernel.block,
+                                   problem.u_center, problem.u_half, start, scale, z, v, folded)
+            if not np.isfinite(cost):
+                folded[:] = 1e30
+                return 1e30
+            if cost < tracker.best_cost and float(np.max(folded)) <= tol:
+                tracker.best_cost = cost
+                tracker.best_v = v.copy()
+            return cost
 
+        def constraints(result: FloatArray, z: FloatArray, grad: FloatArray) -> None:
+            result[:] = np.minimum(folded, 1e30)
+
+        opt = nlopt.opt(nlopt.LN_COBYLA, n)
+        opt.set_lower_bounds((-1.0 - start) / scale)
+        opt.set_upper_bounds((1.0 - start) / scale)
         opt.set_min_objective(objective)
-        opt.add_inequality_mconstraint(constraints, np.full(2 * problem.n_joints, cfg.constraint_tol))
+        opt.add_inequality_mconstraint(constraints, np.full(2 * problem.n_joints, tol))
         opt.set_initial_step(np.full(n, cfg.rhobeg))
-        opt.set_xtol_rel(cfg.xtol)
         opt.set_xtol_abs(np.full(n, cfg.xtol))
         opt.set_maxeval(cfg.max_evals)
         opt.set_maxtime(cfg.max_solve_ms / 1000.0)
-        x0 = np.clip(np.asarray(v0, dtype=np.float64), -1.0, 1.0)
         try:
-            opt.optimize(x0)
+            opt.optimize(np.zeros(n))
             code = int(opt.last_optimize_result())
         except nlopt.RoundoffLimited:
             return tracker.result(problem, "roundoff", "nlopt: roundoff limited")

@@ -18,9 +18,11 @@ One iteration at the point v:
    multiplier (Armijo condition on φ's directional derivative);
 4. stop when the step is below ``sqp_xtol`` (in v), or the full step's decrease is below ``sqp_ftol``·J.
 
-One iteration is one compiled call (``_iteration``: the kernel's derivatives, the QP, the line search's rollouts),
-so Python runs once per iteration, where it checks the wall-time budget. As every solver here, it returns the best
-feasible point it evaluated, so the answer is never worse than a feasible warm start.
+An iteration is three kinds of compiled call (the kernel's derivatives, the QP built and solved by
+``qp.sqp_step``, the line search's rollouts); between iterations it checks the wall-time budget. Each compiled
+function calls only functions of its own module: numba's disk cache does not notice a change in another module.
+As every solver here, it returns the best feasible point it evaluated, so the answer is never worse than a feasible
+warm start.
 """
 
 from __future__ import annotations
@@ -29,16 +31,14 @@ import time
 
 import numpy as np
 import numpy.typing as npt
-from numba import njit
 
 from reach_nnmpc.mpc.config import MPCConfig
-from reach_nnmpc.mpc.kernel import plan
+from reach_nnmpc.mpc.kernel import derivatives_scaled, evaluate_scaled
 from reach_nnmpc.mpc.problem import MPCProblem
 from reach_nnmpc.mpc.qp import sqp_step
 from reach_nnmpc.mpc.tracker import SolverResult
 
 FloatArray = npt.NDArray[np.float64]
-IntArray = npt.NDArray[np.int64]
 
 _REGULARISATION = 1e-9  # relative to the largest diagonal entry of H
 _ELASTIC_WEIGHT = 1e3  # ζ's cost relative to the largest scaled gradient entry: far above any multiplier
@@ -50,118 +50,6 @@ _QP_MAX_ITER = 50
 _RATIO_LOW, _RATIO_HIGH = 0.25, 0.75
 _DAMPING_UP = 4.0
 _DAMPING_MIN = 1e-4
-CONTINUE, CONVERGED, FAILED = 0, 1, 2
-
-
-@njit(cache=True, nogil=True)
-def _violation_sum(margins: FloatArray) -> float:  # pragma: no cover - compiled
-    total = 0.0
-    for r in range(margins.shape[0]):
-        if not np.isfinite(margins[r]):
-            return np.inf
-        total += max(0.0, -margins[r])
-    return total
-
-
-@njit(cache=True, nogil=True)
-def _to_u(v: FloatArray, block: IntArray, center: FloatArray, half: FloatArray,
-          u: FloatArray) -> None:  # pragma: no cover - compiled
-    n = center.shape[0]
-    for k in range(block.shape[0]):
-        for j in range(n):
-            u[k, j] = center[j] + half[j] * v[block[k] * n + j]
-
-
-@njit(cache=True, nogil=True)
-def _keep_if_best(v: FloatArray, cost: float, margins: FloatArray, tol: float, best_v: FloatArray,
-                  best: FloatArray) -> None:  # pragma: no cover - compiled
-    """The best feasible point so far: ``best`` = [cost], ``best_v`` its v."""
-    if np.isfinite(cost) and cost < best[0] and np.all(np.isfinite(margins)) and -np.min(margins) <= tol:
-        best[0] = cost
-        best_v[:] = v
-
-
-@njit(cache=True, nogil=True)
-def _iteration(net: FloatArray, sizes: IntArray, activation: int, problem: FloatArray, block: IntArray,
-               center: FloatArray, half: FloatArray, v: FloatArray, state: FloatArray, tol: float, xtol: float,
-               ftol: float, best_v: FloatArray, best: FloatArray) -> tuple[int, int]:  # pragma: no cover
-    """One SQP iteration from v (updated in place to the accepted point): derivatives, QP, line search. Keeps the
-    best feasible point seen; ``state`` = [merit penalty ν, damping μ] carries over between iterations. Returns
-    (CONTINUE | CONVERGED | FAILED, rollouts evaluated)."""
-    nu = state[0]
-    damping = state[1]
-    horizon = block.shape[0]
-    n = center.shape[0]
-    m = v.shape[0]
-    u = np.empty((horizon, n))
-    states = np.empty((horizon + 1, 2 * n))
-    margins = np.empty(2 * horizon * n)
-    grad = np.empty(m)
-    sens_q = np.empty((horizon * n, m))
-    hess = np.empty((m, m))
-    _to_u(v, block, center, half, u)
-    cost = plan(net, sizes, activation, problem, u, block, True, states, margins, grad, sens_q, hess)
-    violation = _violation_sum(margins)
-    if not (np.isfinite(cost) and np.isfinite(violation)):
-        return FAILED, 1
-    _keep_if_best(v, cost, margins, tol, best_v, best)
-    # chain to the scaled variables (u-block = c + s·v-block)
-    s_rep = np.empty(m)
-    for i in range(m):
-        s_rep[i] = half[i % n]
-    jac = np.empty((2 * horizon * n, m))
-    for r in range(horizon * n):
-        for c in range(m):
-            jac[r, c] = sens_q[r, c] * s_rep[c]
-            jac[horizon * n + r, c] = -jac[r, c]
-    for a in range(m):
-        grad[a] *= s_rep[a]
-        for c in range(m):
-            hess[a, c] *= s_rep[a] * s_rep[c]
-    step = np.empty(m)
-    lam_max = sqp_step(v, hess, grad, margins, jac, tol, _REGULARISATION + damping, _ELASTIC_WEIGHT, _QP_MAX_ITER,
-                       step)
-    if lam_max < 0.0:
-        return FAILED, 1
-    largest = 0.0
-    slope = 0.0
-    curvature = 0.0
-    for a in range(m):
-        largest = max(largest, abs(step[a]))
-        slope += grad[a] * step[a]
-        for c in range(m):
-            curvature += step[a] * hess[a, c] * step[c]
-    if largest <= xtol:
-        return CONVERGED, 1
-    predicted = -(slope + 0.5 * curvature)
-    nu = max(nu, 1.5 * lam_max)
-    state[0] = nu
-    phi0 = cost + nu * violation
-    dphi = min(slope - nu * violation, 0.0)
-    trial = np.empty(m)
-    t = 1.0
-    for b in range(_BACKTRACKS):
-        for a in range(m):
-            trial[a] = min(max(v[a] + t * step[a], -1.0), 1.0)
-        _to_u(trial, block, center, half, u)
-        trial_cost = plan(net, sizes, activation, problem, u, block, False, states, margins, grad[:0],
-                          sens_q[:0], hess[:0])
-        _keep_if_best(trial, trial_cost, margins, tol, best_v, best)
-        phi = trial_cost + nu * _violation_sum(margins)
-        if b == 0:
-            # Levenberg-Marquardt: damp the next step when the model over-promised, relax it when it held
-            ratio = (phi0 - phi) / max(predicted + nu * violation, 1e-300)
-            if ratio < _RATIO_LOW:
-                state[1] = max(_DAMPING_UP * damping, _DAMPING_MIN)
-            elif ratio > _RATIO_HIGH:
-                state[1] = damping / _DAMPING_UP if damping > _DAMPING_MIN else 0.0
-        if phi <= phi0 + _ARMIJO * t * dphi:
-            v[:] = trial
-            if b == 0 and predicted <= ftol * max(abs(trial_cost), 1e-12):
-                return CONVERGED, 2 + b
-            return CONTINUE, 2 + b
-        t *= 0.5
-    return CONVERGED, 1 + _BACKTRACKS  # no descent along the step: a (local) minimum, up to the ReLU kinks
 
 
 class SqpSolver:
@@ -174,34 +62,91 @@ class SqpSolver:
         self.maxiter = config.sqp_maxiter if maxiter is None else maxiter
         self.timed = timed
         self.last_iterations = 0
+        # load the QP's machine code (numba's disk cache) now, not inside the first control period
+        sqp_step(np.zeros(1), np.eye(1), np.ones(1), np.ones(1), np.ones((1, 1)), 0.0, 1e-9, 1.0, 5, np.empty(1))
 
     def solve(self, problem: MPCProblem, v0: FloatArray) -> SolverResult:
         cfg = self.config
         deadline = time.perf_counter() + (cfg.max_solve_ms / 1000.0 if self.timed else 1e9)
-        kernel = problem.kernel
+        k = problem.kernel
+        model = (k.net, k.sizes, k.activation, problem.packed, k.block, problem.u_center, problem.u_half)
+        tol = cfg.constraint_tol
+        n = problem.n_vars
+        n_margins = 2 * problem.horizon * problem.n_joints
+        states = np.empty((problem.horizon + 1, 2 * problem.n_joints))
+        margins = np.empty(n_margins)
+        grad, jac, hess = np.empty(n), np.empty((n_margins, n)), np.empty((n, n))
+        step = np.empty(n)
         v = np.clip(np.asarray(v0, dtype=np.float64), -1.0, 1.0)
-        best_v = v.copy()
-        best = np.array([np.inf])
-        state = np.zeros(2)  # merit penalty, damping
+        best_v: FloatArray | None = None
+        best_cost = np.inf
+        nu = damping = 0.0
         evals = 0
         status = "max_evals"
         self.last_iterations = 0
-        for _ in range(self.maxiter):
-            if self.timed and time.perf_counter() > deadline:
-                status = "max_time"
-                break
-            self.last_iterations += 1
-            code, used = _iteration(kernel.net, kernel.sizes, kernel.activation, problem.packed, kernel.block,
-                                    problem.u_center, problem.u_half, v, state, cfg.constraint_tol, cfg.sqp_xtol,
-                                    cfg.sqp_ftol, best_v, best)
-            evals += used
-            if code != CONTINUE:
-                status = "converged" if code == CONVERGED else "failed"
-                break
+
+        def keep(point: FloatArray, cost: float) -> None:
+            nonlocal best_v, best_cost
+            if np.isfinite(cost) and cost < best_cost and np.all(np.isfinite(margins)) and -margins.min() <= tol:
+                best_v, best_cost = point.copy(), cost
+
+        try:
+            for _ in range(self.maxiter):
+                if self.timed and time.perf_counter() > deadline:
+                    status = "max_time"
+                    break
+                self.last_iterations += 1
+                cost = derivatives_scaled(*model, v, states, margins, grad, jac, hess)
+                evals += 1
+                violation = float(np.sum(np.maximum(0.0, -margins)))
+                if not (np.isfinite(cost) and np.isfinite(violation)):
+                    status = "failed"
+                    break
+                keep(v, cost)
+                lam_max = sqp_step(v, hess, grad, margins, jac, tol, _REGULARISATION + damping, _ELASTIC_WEIGHT,
+                                   _QP_MAX_ITER, step)
+                if lam_max < 0.0:
+                    status = "failed"
+                    break
+                if float(np.max(np.abs(step))) <= cfg.sqp_xtol:
+                    status = "converged"
+                    break
+                slope = float(grad @ step)
+                predicted = -(slope + 0.5 * float(step @ hess @ step))
+                nu = max(nu, 1.5 * lam_max)
+                phi0 = cost + nu * violation
+                dphi = min(slope - nu * violation, 0.0)
+                t = 1.0
+                for b in range(_BACKTRACKS):
+                    trial = np.clip(v + t * step, -1.0, 1.0)
+                    trial_cost = evaluate_scaled(*model, trial, states, margins)
+                    evals += 1
+                    keep(trial, trial_cost)
+                    phi = trial_cost + nu * float(np.sum(np.maximum(0.0, -margins)))
+                    if b == 0:  # Levenberg-Marquardt: damp when the model over-promised, relax when it held
+                        ratio = (phi0 - phi) / max(predicted + nu * violation, 1e-300)
+                        if ratio < _RATIO_LOW:
+                            damping = max(_DAMPING_UP * damping, _DAMPING_MIN)
+                        elif ratio > _RATIO_HIGH:
+                            damping = damping / _DAMPING_UP if damping > _DAMPING_MIN else 0.0
+                    if phi <= phi0 + _ARMIJO * t * dphi:  # also false for NaN
+                        break
+                    t *= 0.5
+                else:
+                    status = "converged"  # no descent along the step: a (local) minimum, up to the ReLU kinks
+                    break
+                v = trial
+                if t == 1.0 and predicted <= cfg.sqp_ftol * max(abs(trial_cost), 1e-12):
+                    status = "converged"
+                    break
+        except Exception as exc:  # a model may raise anything: the best point seen is still returned
+            status = "error"
+            message = f"{type(exc).__name__}: {exc}"
+        else:
+            message = ""
         problem.nfev += evals
-        if not np.isfinite(best[0]):
-            violation = problem.evaluate(v).max_violation
-            return SolverResult(None, float("inf"), violation, problem.nfev, status, "no feasible point evaluated",
-                                evals)
+        if best_v is None:
+            return SolverResult(None, float("inf"), problem.evaluate(v).max_violation, problem.nfev, status,
+                                message or "no feasible point evaluated", evals)
         evaluation = problem.evaluate(best_v)
-        return SolverResult(best_v, evaluation.cost, evaluation.max_violation, problem.nfev, status, "", evals)
+        return SolverResult(best_v, evaluation.cost, evaluation.max_violation, problem.nfev, status, message, evals)

@@ -181,8 +181,9 @@ def replay_controller(
     solver = status_values[0].get("solver", "cobyla") if status_values else "cobyla"
     adaptive = any("adaptation_gain" in v for v in status_values)
     overrides = dict(config_overrides or {})
+    delay_fraction = float(status_values[0].get("delay_fraction", "0")) if status_values else 0.0
     cfg = MPCConfig(**{"joints": joints, "horizon": horizon, "dt": round(dt, 9), "solver": solver,
-                       "delay_steps": delay_steps, **overrides})
+                       "delay_steps": delay_steps, "delay_fraction": delay_fraction, **overrides})
     report.config = {"joints": list(joints), "horizon": horizon, "dt": cfg.dt, "solver": solver,
                      "adaptation": adaptive, "max_evals": cfg.max_evals, **{k: str(v) for k, v in overrides.items()}}
     report.notes.append("nnmpc_node does not record its weights, bounds or budgets: MPCConfig defaults assumed "
