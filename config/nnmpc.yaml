@@ -15,7 +15,8 @@
     solver: cobyla                  # cobyla (NLopt LN_COBYLA) | slsqp (exact gradients) | sqp (Gauss-Newton SQP)
     max_evals: 110
     max_solve_ms: 18.0              # wall-time cut-off per solve
-    rhobeg: 0.1                     # COBYLA initial step, scaled units (v = u/u_max)
+    rhobeg: 1.5                     # COBYLA initial step, in the cobyla_scaling variables
+    cobyla_scaling: hessian         # COBYLA variables: hessian (Gauss-Newton curvature) | box (v = u/u_max)
     xtol: 0.001
     blocks: [1, 2, 4]               # move blocking (sum = horizon); [] = MPCConfig default
     model_correction: 0.5           # offset-free velocity correction, 0 = off (not in the paper)

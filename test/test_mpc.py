@@ -59,7 +59,9 @@ def test_config_defaults() -> None:
     ({"solver": "ipopt"}, "unknown solver"),
     ({"max_evals": 0}, "max_evals"),
     ({"max_solve_ms": 0.0}, "max_solve_ms"),
-    ({"rhobeg": 5.0}, "rhobeg"),
+    ({"rhobeg": 5.0, "cobyla_scaling": "box"}, "rhobeg"),
+    ({"cobyla_scaling": "newton"}, "cobyla_scaling"),
+    ({"sqp_maxiter": 0}, "sqp_maxiter"),
     ({"delay_steps": -1}, "delay_steps"),
     ({"delay_steps": 1.5}, "delay_steps"),
 ])
@@ -113,8 +115,10 @@ def test_solvers_respect_bounds_and_limits_and_improve_on_the_warm_start(solver:
     assert res.nfev >= 1 and res.solve_ms > 0
 
 
-def test_cobyla_near_the_tight_reference_solution() -> None:
-    cfg = MPCConfig(max_evals=1000, max_solve_ms=5000.0, xtol=1e-6, rhobeg=0.3, blocks=None, **UNIT_WEIGHTS)
+@pytest.mark.parametrize(("scaling", "rhobeg"), [("box", 0.3), ("hessian", 1.5)])
+def test_cobyla_near_the_tight_reference_solution(scaling: str, rhobeg: float) -> None:
+    cfg = MPCConfig(max_evals=1000, max_solve_ms=5000.0, xtol=1e-6, rhobeg=rhobeg, cobyla_scaling=scaling,
+                    blocks=None, **UNIT_WEIGHTS)
     problem = loaded_problem(make_model(5), cfg)
     v0 = np.zeros(28)
     res = CobylaSolver(cfg).solve(problem, v0)

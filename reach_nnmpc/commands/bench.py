@@ -2,10 +2,12 @@
 
 ``reach-nnmpc bench mpc [--solver NAME|all] [--steps N] [--json] [--model PATH] [--plot PNG]``
 
-Per solver: solve_ms p50/p95/p99/max, nfev p50, cost gap p50/p95 and fallbacks (how they are measured:
-:mod:`reach_nnmpc.loop.solver_bench`); ``--json`` prints one dict per solver (a list for several) with the keys
-``solver, solve_ms_p50, solve_ms_p95, solve_ms_p99, solve_ms_max, nfev_p50, cost_gap_p50, cost_gap_p95,
-fallbacks`` (plus a few more). A PNG of the solve-time distribution is written to ``--plot``.
+The solvers side by side on the same problems, then the converged reference solve: solve_ms p50/p95/p99/max,
+rollouts p50, cost gap p50/p95/max to one reference cost per problem, fallbacks (how they are measured:
+:mod:`reach_nnmpc.loop.solver_bench`). ``--json`` prints one dict per solver (a list, the reference last, for
+``--solver all``; the solver's dict alone for one solver) with the keys ``solver, solve_ms_p50, solve_ms_p95,
+solve_ms_p99, solve_ms_max, nfev_p50, cost_gap_p50, cost_gap_p95, cost_gap_max, fallbacks`` (plus the budget).
+A PNG of the solve-time and cost-gap distributions is written to ``--plot``.
 """
 
 from __future__ import annotations
@@ -15,7 +17,7 @@ import json
 import sys
 from typing import Any
 
-from reach_nnmpc.loop.solver_bench import SOLVER_NAMES, bench_solver, plot, record_states
+from reach_nnmpc.loop.solver_bench import SOLVER_NAMES, bench_solvers, plot, record_states
 
 
 def register(subparsers: Any, name: str) -> None:
@@ -46,23 +48,19 @@ def run(args: argparse.Namespace) -> int:
     if not args.json:
         print(f"recording {args.steps} closed-loop problems (MuJoCo arm, wrench + weights cases) ...", flush=True)
     recorded = record_states(model, args.steps)
-    results = []
-    for name in names:
-        if not args.json:
-            print(f"solving with {name} ...", flush=True)
-        results.append(bench_solver(model, name, recorded))
+    results = bench_solvers(model, names, recorded, None if args.json else lambda m: print(m, flush=True))
     if args.plot:
         plot(results, args.plot)
     public = [{k: v for k, v in r.items() if not k.startswith("_")} for r in results]
     if args.json:
-        print(json.dumps(public if len(public) > 1 else public[0], indent=2))
+        print(json.dumps(public if len(names) > 1 else public[0], indent=2))
         return 0
-    print(f"{'solver':8s} {'ms p50':>7s} {'p95':>6s} {'p99':>6s} {'max':>6s} {'nfev':>5s} {'gap p50':>8s} "
-          f"{'gap p95':>8s} {'fallbacks':>9s}")
+    print(f"{'solver':9s} {'ms p50':>7s} {'p95':>6s} {'p99':>6s} {'max':>7s} {'nfev':>5s} {'gap p50':>8s} "
+          f"{'gap p95':>8s} {'gap max':>8s} {'fallbacks':>9s}")
     for r in public:
-        print(f"{r['solver']:8s} {r['solve_ms_p50']:7.2f} {r['solve_ms_p95']:6.2f} {r['solve_ms_p99']:6.2f} "
-              f"{r['solve_ms_max']:6.2f} {r['nfev_p50']:5.0f} {r['cost_gap_p50']:8.4f} {r['cost_gap_p95']:8.4f} "
-              f"{r['fallbacks']:9d}")
+        print(f"{r['solver']:9s} {r['solve_ms_p50']:7.2f} {r['solve_ms_p95']:6.2f} {r['solve_ms_p99']:6.2f} "
+              f"{r['solve_ms_max']:7.2f} {r['nfev_p50']:5.0f} {r['cost_gap_p50']:8.4f} {r['cost_gap_p95']:8.4f} "
+              f"{r['cost_gap_max']:8.4f} {r['fallbacks']:9d}")
     if args.plot:
         print(f"plot: {args.plot}")
     return 0

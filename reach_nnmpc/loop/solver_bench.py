@@ -1,21 +1,24 @@
 """The solver benchmark (``reach-nnmpc bench mpc``): the NNMPC solvers on the problems of a simulated closed loop.
 
-``record_states(model, steps)`` then ``bench_solver(model, name, recorded)`` per solver; ``plot(results, png)``.
+``record_states(model, steps)``, then ``bench_solvers(model, names, recorded)`` (every solver on the same problems,
+one reference cost per problem), ``plot(results, png)``.
 
 1. Record states: the MuJoCo arm (the paper's two payload cases, wrench then weights, ``steps`` periods in
    total) is driven by the NNMPC with a tightly converged, untimed SLSQP through the ROS loop's one-period command
    delay, and every period's problem is kept as the controller posed it (the state after the delay step, the
    committed command, the continued integral, the model correction, the weights).
 2. Per solver, the recorded problems are solved in order with that solver's own warm start (its previous solution
-   shifted, as in the controller) and its default budget; the solve is timed (wall clock).
-3. For each problem a reference cost J* comes from SLSQP polishes (ftol 1e-10, untimed) started from the solver's
-   answer, from its warm start, from zero torque and from the recorded plan; J* is the best feasible cost found
-   (including the solver's own). Cost gap = (J − J*)/J* (fractions). A solve without a feasible point is a
-   fallback (counted; its gap is left out).
+   shifted, as in the controller, through the controller's warm-start candidates) and its default budget; the
+   solve (warm-start choice included) is timed (wall clock).
+3. The converged reference solve, ``reference``: tightly converged SLSQP polishes (ftol 1e-10, no budget) from zero
+   torque and from the recorded plan, timed like a solver. Its row shows what converging costs.
+4. One reference cost J* per problem: the best feasible cost among the reference solve, every solver's answer and
+   SLSQP polishes started from every solver's answer (untimed). Cost gap = (J − J*)/J* (fractions), the same J* for
+   every solver. A solve without a feasible point is a fallback (counted; its gap is left out).
 
-Output per solver (``bench_solver``): a dict with the keys ``solver, solve_ms_p50, solve_ms_p95, solve_ms_p99,
-solve_ms_max, nfev_p50, cost_gap_p50, cost_gap_p95, fallbacks`` (plus a few more; ``_solve_ms``, every solve time,
-feeds ``plot``, the PNG of the solve-time distribution).
+Output per solver: a dict with the keys ``solver, solve_ms_p50, solve_ms_p95, solve_ms_p99, solve_ms_max,
+nfev_p50, cost_gap_p50, cost_gap_p95, cost_gap_max, fallbacks`` (plus the budget; ``_solve_ms`` and ``_gaps``,
+every solve time and gap, feed ``plot``: the solve-time and cost-gap distributions side by side).
 Figures are from whatever machine runs it; on the shared 2-core development machines they are pessimistic.
 """
 
@@ -70,19 +73,29 @@ def record_states(model: Any, steps: int) -> list[Recorded]:
     return out
 
 
-def bench_solver(model: Any, name: str, recorded: list[Recorded]) -> dict[str, Any]:
+@dataclass
+class SolverRun:
+    """One solver along the recorded problems: per problem the answer (None: fallback), its cost, time, rollouts."""
+
+    name: str
+    v: list[np.ndarray | None]
+    cost: list[float]
+    ms: list[float]
+    nfev: list[int]
+    config: Any
+
+
+def solve_along(model: Any, name: str, recorded: list[Recorded]) -> SolverRun:
+    """The recorded problems in order with solver ``name``'s defaults and the controller's warm start."""
     from reach_nnmpc.mpc.config import MPCConfig
     from reach_nnmpc.mpc.controller import NNMPC
-    from reach_nnmpc.mpc.solvers import make_solver, reference_solve
+    from reach_nnmpc.mpc.solvers import make_solver
 
     cfg = MPCConfig(solver=name)
     ctl = NNMPC(model, cfg)  # for its problem and warm-start logic
     solver = make_solver(cfg)
     problem = ctl.problem
-    ms: list[float] = []
-    nfev: list[int] = []
-    gaps: list[float] = []
-    fallbacks = 0
+    run = SolverRun(name, [], [], [], [], cfg)
     prev_plan: np.ndarray | None = None
     prev_case_ref: np.ndarray | None = None
     for rec in recorded:
@@ -98,48 +111,114 @@ def bench_solver(model: Any, name: str, recorded: list[Recorded]) -> dict[str, A
         if cfg.warm_start_candidates:
             v0 = ctl.best_start(problem, v0)
         result = solver.solve(problem, v0)
-        ms.append((time.perf_counter() - start) * 1000.0)
-        nfev.append(result.nfev)
-        if result.v is None:
-            fallbacks += 1
-            prev_plan = shifted
-            continue
-        prev_plan = problem.to_u(result.v)
-        starts = [result.v, v0, problem.to_v(np.zeros((cfg.horizon, cfg.n_joints))), problem.to_v(rec.plan)]
-        ref = reference_solve(problem, starts)
-        j_star = min(ref.cost, result.cost)
-        gaps.append((result.cost - j_star) / max(j_star, 1e-12))
+        run.ms.append((time.perf_counter() - start) * 1000.0)
+        run.nfev.append(result.nfev)
+        run.v.append(result.v)
+        run.cost.append(result.cost if result.v is not None else float("inf"))
+        prev_plan = shifted if result.v is None else problem.to_u(result.v)
+    return run
+
+
+def reference_along(model: Any, recorded: list[Recorded], runs: list[SolverRun]) -> tuple[SolverRun, list[float]]:
+    """(the converged reference solve timed like a solver, J* per problem — see the module docstring)."""
+    from reach_nnmpc.mpc.config import MPCConfig
+    from reach_nnmpc.mpc.problem import MPCProblem
+    from reach_nnmpc.mpc.solvers import reference_solve
+
+    cfg = MPCConfig()
+    problem = MPCProblem(model, cfg)
+    reference = SolverRun("reference", [], [], [], [], cfg)
+    j_star: list[float] = []
+    for i, rec in enumerate(recorded):
+        problem.set_state(rec.x0, rec.r_q, None, rec.u_prev, rec.integral, rec.weights, rec.bias)
+        problem.nfev = 0
+        start = time.perf_counter()
+        ref = reference_solve(problem, [problem.to_v(np.zeros((cfg.horizon, cfg.n_joints))), problem.to_v(rec.plan)])
+        reference.ms.append((time.perf_counter() - start) * 1000.0)
+        reference.nfev.append(problem.nfev)
+        reference.v.append(ref.v)
+        reference.cost.append(ref.cost)
+        answers = [v for v in (run.v[i] for run in runs) if v is not None]
+        best = min([ref.cost, *(run.cost[i] for run in runs)])
+        if answers:
+            best = min(best, reference_solve(problem, answers).cost)
+        j_star.append(best)
+    return reference, j_star
+
+
+def summarise(run: SolverRun, j_star: list[float]) -> dict[str, Any]:
+    gaps = [(c - j) / max(j, 1e-12) for c, j in zip(run.cost, j_star, strict=True) if np.isfinite(c)]
     gap = np.asarray(gaps) if gaps else np.asarray([np.nan])
-    t = np.asarray(ms)
+    t = np.asarray(run.ms)
+    cfg = run.config
     return {
-        "solver": name, "steps": len(recorded),
+        "solver": run.name, "steps": len(run.ms),
         "solve_ms_p50": float(np.percentile(t, 50)), "solve_ms_p95": float(np.percentile(t, 95)),
         "solve_ms_p99": float(np.percentile(t, 99)), "solve_ms_max": float(t.max()),
-        "nfev_p50": float(np.median(nfev)), "cost_gap_p50": float(np.percentile(gap, 50)),
+        "nfev_p50": float(np.median(run.nfev)), "cost_gap_p50": float(np.percentile(gap, 50)),
         "cost_gap_p95": float(np.percentile(gap, 95)), "cost_gap_max": float(np.max(gap)),
-        "fallbacks": fallbacks, "max_evals": cfg.max_evals, "max_solve_ms": cfg.max_solve_ms,
-        "blocks": list(cfg.block_lengths), "_solve_ms": ms,
+        "fallbacks": sum(1 for v in run.v if v is None), "max_solve_ms": cfg.max_solve_ms,
+        "blocks": list(cfg.block_lengths), "_solve_ms": run.ms, "_gaps": gaps,
+        **_budget(run.name, cfg),
     }
 
 
+def _budget(name: str, cfg: Any) -> dict[str, Any]:
+    if name == "cobyla":
+        return {"max_evals": cfg.max_evals, "rhobeg": cfg.rhobeg, "xtol": cfg.xtol, "scaling": cfg.cobyla_scaling}
+    if name == "slsqp":
+        return {"maxiter": cfg.slsqp_maxiter, "ftol": cfg.slsqp_ftol}
+    if name == "sqp":
+        return {"maxiter": cfg.sqp_maxiter, "xtol": cfg.sqp_xtol, "ftol": cfg.sqp_ftol}
+    return {"ftol": 1e-10, "starts": 2}
+
+
+def bench_solvers(model: Any, names: list[str], recorded: list[Recorded],
+                  progress: Any = None) -> list[dict[str, Any]]:
+    """Every solver in ``names`` on the same recorded problems, then the reference row (the last)."""
+    runs = []
+    for name in names:
+        if progress is not None:
+            progress(f"solving with {name} ...")
+        runs.append(solve_along(model, name, recorded))
+    if progress is not None:
+        progress("converged reference solves and J* ...")
+    reference, j_star = reference_along(model, recorded, runs)
+    return [summarise(run, j_star) for run in [*runs, reference]]
+
+
 def plot(results: list[dict[str, Any]], path: str) -> None:
+    """Solve-time histogram and cost-gap distribution (empirical CDF, log scale) per solver, side by side."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(7, 4))
-    top = max(max(r["_solve_ms"]) for r in results)
-    bins = [float(b) for b in np.linspace(0, max(top, 1.0) * 1.05, 50)]
-    for r in results:
-        ax.hist(r["_solve_ms"], bins=bins, alpha=0.6,
-                label=f"{r['solver']}: p50 {r['solve_ms_p50']:.1f}, p99 {r['solve_ms_p99']:.1f} ms")
-    ax.axvline(25.0, color="k", ls="--", lw=1, label="25 ms (p99 target)")
-    ax.axvline(50.0, color="r", ls=":", lw=1, label="50 ms period")
-    ax.set_xlabel("solve time per period [ms]")
-    ax.set_ylabel("periods")
-    ax.set_title("NNMPC solve time along the closed loop")
-    ax.legend()
+    fig, (ax_t, ax_g) = plt.subplots(1, 2, figsize=(12, 4.5))
+    timed = [r for r in results if r["solver"] != "reference"]
+    top = max(max(r["_solve_ms"]) for r in timed)
+    bins = [float(b) for b in np.linspace(0, max(top, 1.0) * 1.05, 60)]
+    for r in timed:
+        ax_t.hist(r["_solve_ms"], bins=bins, alpha=0.55,
+                  label=f"{r['solver']}: p50 {r['solve_ms_p50']:.1f}, p99 {r['solve_ms_p99']:.1f} ms")
+    ax_t.axvline(50.0, color="r", ls=":", lw=1, label="50 ms period")
+    ax_t.set_xlabel("solve time per period [ms] (wall clock, warm-start choice included)")
+    ax_t.set_ylabel("periods")
+    ax_t.set_title("solve time along the closed loop")
+    ax_t.legend(fontsize=8)
+    floor = 1e-8
+    for r in timed:
+        g = np.sort(np.maximum(np.asarray(r["_gaps"], dtype=float), floor))
+        if g.size:
+            ax_g.step(g, np.arange(1, g.size + 1) / g.size, where="post",
+                      label=f"{r['solver']}: p50 {r['cost_gap_p50']:.1e}, p95 {r['cost_gap_p95']:.1e}")
+    for level, style in ((0.01, "--"), (0.02, ":")):
+        ax_g.axvline(level, color="k", ls=style, lw=1, label=f"{level:.0%} gap")
+    ax_g.set_xscale("log")
+    ax_g.set_xlabel(f"cost gap (J − J*)/J* to the converged reference (values below {floor:g} drawn at it)")
+    ax_g.set_ylabel("fraction of periods ≤ gap")
+    ax_g.set_title("cost gap")
+    ax_g.legend(fontsize=8, loc="lower right")
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)

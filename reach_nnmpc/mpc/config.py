@@ -36,20 +36,16 @@ Defaults (tuned in the tier-2 closed loop, MuJoCo arm + the shipped model; see `
   on B the wrench's off-axis torque (0.2–0.4 N·m) fits inside ±0.55 N·m.
 - Joint position limits ``q_min`` / ``q_max`` [rad]: ``arm.py`` (RDML joint_limits.yaml), tightened by
   ``limit_margin`` inside the optimisation (the predicted q_k must stay ``limit_margin`` inside the hard limit).
-- Solver: ``"cobyla"`` (NLopt LN_COBYLA, derivative-free, the paper's algorithm) or ``"slsqp"`` (scipy SLSQP with
-  the exact forward-sensitivity gradients). Budget: ``max_evals`` evaluations and ``max_solve_ms`` of wall time per
-  solve (the solver stops there and the best feasible point seen is used). ``rhobeg`` is COBYLA's initial trust
-  radius and ``xtol`` its step tolerance, both in the scaled variables v = u/u_max ∈ [−1, 1].
-- Move blocking ``blocks`` = (1, 2, 4) by default: u_0 free, u_1 = u_2, u_3 = … = u_6 — 12 variables instead of 28.
-  COBYLA spends n+1 evaluations on its first linear model and its step cost grows with n, so at 28 variables a
-  60–120 evaluation budget barely leaves the initial simplex (median cost gap ~80% in our bench); with 12 the same
-  budget converges (see the bench figures in the report). ``max_evals`` = 110 (COBYLA median cost gap ≈ 0.008 in
-  ``reach-nnmpc bench mpc``; 160 gives 0.003 and 220 0.001, but a closer optimum of this cost made the ROS loop
-  worse — the wrist overshot and stuck 10 % past its target in 2 of 3 wrench runs — so the budget stays where the
-  weights were tuned), ``max_solve_ms`` = 18: a wall-clock guard only. A plan is evaluated in ~4 µs by the compiled
-  kernel (kernel.py) and COBYLA sees the joint limits folded into 2·n constraints (solvers.py), so a solve takes
-  ~5 ms on this machine and the evaluation budget binds first; the clock cuts solves only when the process is
-  descheduled. ``blocks=None`` restores the full N·n problem.
+- Solver: ``"cobyla"`` (NLopt LN_COBYLA, derivative-free, the paper's algorithm), ``"slsqp"`` (scipy SLSQP with the
+  exact gradients of the compiled kernel) or ``"sqp"`` (Gauss-Newton SQP, sqp.py). Budget: ``max_evals`` COBYLA
+  evaluations, ``slsqp_maxiter`` / ``sqp_maxiter`` iterations, and ``max_solve_ms`` of wall time per solve (a
+  guard: the solver stops there and the best feasible point seen is used). COBYLA searches in variables scaled by
+  the Gauss-Newton curvature at the warm start (``cobyla_scaling`` = "hessian"), ``rhobeg`` = 1.5 and ``xtol`` in
+  those units; 110 evaluations then reach a cost gap p95 of ~1.6 % on ``reach-nnmpc bench mpc`` (in v = u/u_max,
+  the previous scaling, ~15 %); figures and the choice in ``docs/benchmarks.md`` §Solvers.
+- Move blocking ``blocks`` = (1, 2, 4) by default: u_0 free, u_1 = u_2, u_3 = … = u_6 — 12 variables instead of 28
+  (COBYLA spends n+1 evaluations on its first linear model and its step cost grows with n). ``blocks=None``
+  restores the full N·n problem.
 - ``delay_steps`` = 1: the one-period command delay of the driver's default ``command_sync: cycle`` (the command
   computed at t_k holds over [t_(k+1), t_(k+2)]); the controller rolls the measured state forward through the
   command already committed before it plans (controller.py). 0 for ``command_sync: immediate``.
@@ -147,9 +143,9 @@ class MPCConfig:
     solver: str = "cobyla"
     max_evals: int = 110
     max_solve_ms: float = 18.0
-    rhobeg: float = 0.1
+    rhobeg: float = 1.5
     xtol: float = 1e-3
-    cobyla_scaling: str = "box"
+    cobyla_scaling: str = "hessian"
     """COBYLA's variables: ``"box"`` v = u/u_max, ``"hessian"`` v scaled by the Gauss-Newton curvature at the warm
     start (solvers.py); ``rhobeg`` and ``xtol`` are in those units."""
     slsqp_ftol: float = 1e-6

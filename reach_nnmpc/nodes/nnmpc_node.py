@@ -3,7 +3,8 @@
 Parameters (defaults: MPCConfig for the controller's, reach_nnmpc.interfaces.NNMPC_NODE_PARAMETERS for the node's
 own; config/nnmpc.yaml repeats both)
   model_path      the model file ("" = the packaged default model)
-  joints, horizon, dt, solver (cobyla | slsqp | sqp), max_evals, max_solve_ms, rhobeg, xtol, model_correction
+  joints, horizon, dt, solver (cobyla | slsqp | sqp), max_evals, max_solve_ms, rhobeg, xtol, cobyla_scaling,
+  model_correction
   q1, q2, r, p    per-joint weight lists;  u_min, u_max  per-joint torque bounds [N·m]
   blocks          move blocking (empty = MPCConfig's)
   torque_integral_gain, torque_integral_limit   per-joint lists (the torque-offset integrator, mpc/controller.py)
@@ -80,8 +81,8 @@ from reach_nnmpc.nodes.params import ParameterError, declare_and_get
 from reach_nnmpc.nodes.runner import run_node
 
 PER_JOINT = ("q1", "q2", "r", "p", "u_min", "u_max", "torque_integral_gain", "torque_integral_limit")
-SCALARS = ("horizon", "dt", "solver", "max_evals", "max_solve_ms", "rhobeg", "xtol", "model_correction",
-           "delay_steps", "delay_fraction", "torque_integral_deadband", "torque_integral_speed")
+SCALARS = ("horizon", "dt", "solver", "max_evals", "max_solve_ms", "rhobeg", "xtol", "cobyla_scaling",
+           "model_correction", "delay_steps", "delay_fraction", "torque_integral_deadband", "torque_integral_speed")
 """MPCConfig fields that are node parameters as they are; the per-joint lists and ``blocks`` default to empty
 (= MPCConfig's value, which depends on the number of joints)."""
 
@@ -103,8 +104,10 @@ def build_config(p: dict[str, Any]) -> MPCConfig:
     changes: dict[str, Any] = {
         "joints": tuple(p["joints"]), "horizon": p["horizon"], "dt": p["dt"], "solver": p["solver"],
         "max_evals": p["max_evals"], "max_solve_ms": p["max_solve_ms"], "rhobeg": p["rhobeg"], "xtol": p["xtol"],
+        "cobyla_scaling": p["cobyla_scaling"],
         "model_correction": p["model_correction"], "delay_steps": p["delay_steps"],
-        "delay_fraction": p["delay_fraction"], "torque_integral_deadband": p["torque_integral_deadband"], "torque_integral_speed": p["torque_integral_speed"],
+        "delay_fraction": p["delay_fraction"], "torque_integral_deadband": p["torque_integral_deadband"],
+        "torque_integral_speed": p["torque_integral_speed"],
     }
     if p["blocks"]:
         changes["blocks"] = tuple(p["blocks"])
