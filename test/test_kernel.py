@@ -243,3 +243,22 @@ def test_sqp_with_an_infeasible_start_returns_a_feasible_point_or_none() -> None
     assert problem.evaluate(v0).max_violation > cfg.constraint_tol
     res = SqpSolver(cfg).solve(problem, v0)
     assert res.v is None or res.max_violation <= cfg.constraint_tol
+
+
+@pytest.mark.parametrize("solver", ["cobyla", "slsqp", "sqp"])
+def test_an_active_joint_limit_holds(solver: str) -> None:
+    """A reference beyond joint E's upper limit, just below it: the plan stops at the limit (a margin close to 0, so
+    the constraint is active) and never past it; the warm start (full negative torque) is feasible."""
+    cfg = MPCConfig(solver=solver, max_solve_ms=1000.0, **UNIT_WEIGHTS)
+    problem = MPCProblem(make_model(4), cfg)
+    hi = problem.q_hi[0]
+    problem.set_state(np.r_[hi - 0.05, 1.0, 1.0, 1.0, 0.0, 0.0, 0.0, 0.0], np.r_[hi + 0.5, 1.0, 1.0, 1.0])
+    unconstrained = MPCProblem(make_model(4), cfg.replace(q_max=(hi + 10.0, *cfg.q_max[1:])))
+    unconstrained.set_state(problem.x0, problem.r_q)
+    free = SqpSolver(cfg, maxiter=50).solve(unconstrained, np.zeros(problem.n_vars))
+    assert free.v is not None and problem.evaluate(free.v).max_violation > 1e-3  # the limit matters here
+    v0 = -np.ones(problem.n_vars)
+    assert problem.evaluate(v0).max_violation <= cfg.constraint_tol
+    res = make_solver(cfg).solve(problem, v0)
+    assert res.v is not None and res.max_violation <= cfg.constraint_tol
+    assert float(np.min(problem.evaluate(res.v).margins)) < 0.05

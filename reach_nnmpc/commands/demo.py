@@ -29,6 +29,7 @@ from typing import IO, Any
 
 from reach_nnmpc.commands.demo_report import DemoReport, analyse_bag, plot_report
 from reach_nnmpc.mpc.cases import PAPER_CASES
+from reach_nnmpc.mpc.config import SAME_CYCLE_DELAY_FRACTION
 
 
 def register(subparsers: Any, name: str) -> None:
@@ -39,7 +40,7 @@ def register(subparsers: Any, name: str) -> None:
     parser.add_argument("--target", type=float, nargs=4, metavar="Q", help="reference [rad] (default: the case's)")
     parser.add_argument("--duration", type=float, default=6.0, help="seconds after the first command")
     parser.add_argument("--controller", choices=("nnmpc", "pid"), default="nnmpc")
-    parser.add_argument("--solver", default="cobyla", help="NNMPC solver (cobyla, slsqp)")
+    parser.add_argument("--solver", default="cobyla", help="NNMPC solver (cobyla, slsqp, sqp)")
     parser.add_argument("--adaptation", choices=("on", "off"), default="off",
                         help="online MPC weight adaptation (off by default: no consistent benefit measured yet)")
     parser.add_argument("--model", help="model file (default: the packaged default model)")
@@ -48,6 +49,12 @@ def register(subparsers: Any, name: str) -> None:
     parser.add_argument("--json", action="store_true", help="print the summary as JSON")
     parser.add_argument("--controller-param", action="append", default=[], metavar="NAME:=VALUE",
                         help="extra nnmpc_node parameter, e.g. 'r:=[0.4, 1.0, 3.0, 23.0]' (repeatable)")
+    parser.add_argument("--driver-param", action="append", default=[], metavar="NAME:=VALUE",
+                        help="extra driver_node parameter, e.g. 'command_sync:=immediate' (repeatable)")
+    parser.add_argument("--command-sync", choices=("cycle", "same"), default="cycle",
+                        help="cycle: the command goes out at the next cycle (driver command_sync: cycle, controller "
+                             "delay_steps 1); same: in the same cycle once the solve is done (command_sync: "
+                             "immediate, delay_steps 0, delay_fraction = the measured lag)")
     parser.add_argument("--garbage", type=float, default=0.0, help="serial fault: probability of garbage per reply")
     parser.add_argument("--corrupt", type=float, default=0.0, help="serial fault: probability of a broken CRC")
     parser.set_defaults(func=run)
@@ -147,16 +154,15 @@ def run(args: argparse.Namespace) -> int:
         # from the moment the logger has found it.
         stack.start("logger", [*_node("logger_node"), "--ros-args", "-p", f"output_dir:={bag}",
                                "-p", "discovery_period_s:=0.1"])
+        driver_args, controller_args = _sync_params(args.command_sync)
         stack.start("driver", [*_node("driver_node"), "--ros-args", "-p", f"port:={port}",
-                               "-p", "capture_serial:=true"])
-        controller_args = ["-p", f"reference:={_ros_list(target)}", "-p", f"controller:={args.controller}",
-                           "-p", f"solver:={args.solver}", "-p", f"adaptation:={args.adaptation == 'on'}"]
+                               "-p", "capture_serial:=true", *driver_args,
+                               *_params(args.driver_param, "--driver-param")])
+        controller_args += ["-p", f"reference:={_ros_list(target)}", "-p", f"controller:={args.controller}",
+                            "-p", f"solver:={args.solver}", "-p", f"adaptation:={args.adaptation == 'on'}"]
         if args.model:
             controller_args += ["-p", f"model_path:={Path(args.model).resolve()}"]
-        for extra in args.controller_param:
-            if ":=" not in extra:
-                raise ValueError(f"--controller-param takes NAME:=VALUE, got {extra!r}")
-            controller_args += ["-p", extra]
+        controller_args += _params(args.controller_param, "--controller-param")
         time.sleep(2.0)  # let the logger discover the driver's topics before the step begins
         stack.check_alive()
         stack.start("controller", [*_node("nnmpc_node"), "--ros-args", *controller_args])
@@ -184,6 +190,24 @@ def run(args: argparse.Namespace) -> int:
     else:
         _print_summary(report, summary)
     return 0
+
+
+def _params(extras: list[str], option: str) -> list[str]:
+    """``-p NAME:=VALUE`` arguments; ValueError for an entry without ``:=``."""
+    out: list[str] = []
+    for extra in extras:
+        if ":=" not in extra:
+            raise ValueError(f"{option} takes NAME:=VALUE, got {extra!r}")
+        out += ["-p", extra]
+    return out
+
+
+def _sync_params(mode: str) -> tuple[list[str], list[str]]:
+    """(driver, controller) parameters of a ``--command-sync`` mode (later ``--*-param`` entries override them)."""
+    if mode == "cycle":
+        return [], []
+    return (["-p", "command_sync:=immediate"],
+            ["-p", "delay_steps:=0", "-p", f"delay_fraction:={SAME_CYCLE_DELAY_FRACTION!r}"])
 
 
 def _wait_for(condition: Any, timeout: float, stack: _Stack, what: str) -> None:

@@ -67,6 +67,11 @@ from reach_nnmpc.arm import CONTROLLED_JOINTS, joint_by_name
 
 SOLVERS: tuple[str, ...] = ("cobyla", "slsqp", "sqp")
 COBYLA_SCALINGS: tuple[str, ...] = ("box", "hessian")
+SAME_CYCLE_DELAY_FRACTION = 0.5
+"""``delay_fraction`` for a command sent in the same cycle (driver ``command_sync: immediate``, ``delay_steps`` 0):
+the median dead time from the state request to the current on the wire over the period, measured through ROS on
+the simulated arm by ``bench/bench_latency.py`` (``docs/benchmarks.md`` §Solvers); the wire time of the replies
+(~14 ms of 50 at 115200 baud) is most of it, so it carries over to the real arm's link."""
 
 FloatArray = npt.NDArray[np.float64]
 
