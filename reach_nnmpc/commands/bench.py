@@ -3,10 +3,12 @@
 ``reach-nnmpc bench mpc [--solver NAME|all] [--steps N] [--json] [--model PATH] [--plot PNG]``
 
 The solvers side by side on the same problems, then the converged reference solve: solve_ms p50/p95/p99/max,
-rollouts p50, cost gap p50/p95/max to one reference cost per problem, fallbacks (how they are measured:
+rollouts p50, cost gap p50/p95/max to the converged polish of each answer, the gap p95 to the best cost any row
+found, fallbacks (how they are measured:
 :mod:`reach_nnmpc.loop.solver_bench`). ``--json`` prints one dict per solver (a list, the reference last, for
 ``--solver all``; the solver's dict alone for one solver) with the keys ``solver, solve_ms_p50, solve_ms_p95,
-solve_ms_p99, solve_ms_max, nfev_p50, cost_gap_p50, cost_gap_p95, cost_gap_max, fallbacks`` (plus the budget).
+solve_ms_p99, solve_ms_max, nfev_p50, cost_gap_p50, cost_gap_p95, cost_gap_max, best_gap_p95, fallbacks`` (plus
+the budget).
 A PNG of the solve-time and cost-gap distributions is written to ``--plot``.
 """
 
@@ -56,11 +58,11 @@ def run(args: argparse.Namespace) -> int:
         print(json.dumps(public if len(names) > 1 else public[0], indent=2))
         return 0
     print(f"{'solver':9s} {'ms p50':>7s} {'p95':>6s} {'p99':>6s} {'max':>7s} {'nfev':>5s} {'gap p50':>8s} "
-          f"{'gap p95':>8s} {'gap max':>8s} {'fallbacks':>9s}")
+          f"{'gap p95':>8s} {'gap max':>8s} {'best p95':>8s} {'fallbacks':>9s}")
     for r in public:
         print(f"{r['solver']:9s} {r['solve_ms_p50']:7.2f} {r['solve_ms_p95']:6.2f} {r['solve_ms_p99']:6.2f} "
               f"{r['solve_ms_max']:7.2f} {r['nfev_p50']:5.0f} {r['cost_gap_p50']:8.4f} {r['cost_gap_p95']:8.4f} "
-              f"{r['cost_gap_max']:8.4f} {r['fallbacks']:9d}")
+              f"{r['cost_gap_max']:8.4f} {r['best_gap_p95']:8.4f} {r['fallbacks']:9d}")
     if args.plot:
         print(f"plot: {args.plot}")
     return 0

@@ -12,12 +12,15 @@ one reference cost per problem), ``plot(results, png)``.
    solve (warm-start choice included) is timed (wall clock).
 3. The converged reference solve, ``reference``: tightly converged SLSQP polishes (ftol 1e-10, no budget) from zero
    torque and from the recorded plan, timed like a solver. Its row shows what converging costs.
-4. One reference cost J* per problem: the best feasible cost among the reference solve, every solver's answer and
-   SLSQP polishes started from every solver's answer (untimed). Cost gap = (J − J*)/J* (fractions), the same J* for
-   every solver. A solve without a feasible point is a fallback (counted; its gap is left out).
+4. Per solver and problem a reference cost J*: the best feasible cost of SLSQP polishes (ftol 1e-10, untimed)
+   started from the solver's answer, from its warm start, from zero torque and from the recorded plan, and of the
+   answer itself. Cost gap = (J − J*)/J* (fractions): how far the solve is from converged, in the basin it is in.
+   ``best_gap_*``: the same against the best cost any row found for the problem (every solver's J* and the
+   reference) — the share of a different local minimum (the network makes the problem non-convex). A solve
+   without a feasible point is a fallback (counted; its gap is left out).
 
-Output per solver: a dict with the keys ``solver, solve_ms_p50, solve_ms_p95, solve_ms_p99, solve_ms_max,
-nfev_p50, cost_gap_p50, cost_gap_p95, cost_gap_max, fallbacks`` (plus the budget; ``_solve_ms`` and ``_gaps``,
+Output per row: a dict with the keys ``solver, solve_ms_p50, solve_ms_p95, solve_ms_p99, solve_ms_max, nfev_p50,
+cost_gap_p50, cost_gap_p95, cost_gap_max, best_gap_p95, fallbacks`` (plus the budget; ``_solve_ms`` and ``_gaps``,
 every solve time and gap, feed ``plot``: the solve-time and cost-gap distributions side by side).
 Figures are from whatever machine runs it; on the shared 2-core development machines they are pessimistic.
 """
@@ -25,7 +28,7 @@ Figures are from whatever machine runs it; on the shared 2-core development mach
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -83,6 +86,8 @@ class SolverRun:
     ms: list[float]
     nfev: list[int]
     config: Any
+    starts: list[np.ndarray] = field(default_factory=list)
+    j_star: list[float] = field(default_factory=list)
 
 
 def solve_along(model: Any, name: str, recorded: list[Recorded]) -> SolverRun:
@@ -112,6 +117,7 @@ def solve_along(model: Any, name: str, recorded: list[Recorded]) -> SolverRun:
             v0 = ctl.best_start(problem, v0)
         result = solver.solve(problem, v0)
         run.ms.append((time.perf_counter() - start) * 1000.0)
+        run.starts.append(v0)
         run.nfev.append(result.nfev)
         run.v.append(result.v)
         run.cost.append(result.cost if result.v is not None else float("inf"))
@@ -120,7 +126,8 @@ def solve_along(model: Any, name: str, recorded: list[Recorded]) -> SolverRun:
 
 
 def reference_along(model: Any, recorded: list[Recorded], runs: list[SolverRun]) -> tuple[SolverRun, list[float]]:
-    """(the converged reference solve timed like a solver, J* per problem — see the module docstring)."""
+    """The converged reference solve timed like a solver; every run's J* (``run.j_star``); the best cost any row
+    found per problem (see the module docstring)."""
     from reach_nnmpc.mpc.config import MPCConfig
     from reach_nnmpc.mpc.problem import MPCProblem
     from reach_nnmpc.mpc.solvers import reference_solve
@@ -128,27 +135,33 @@ def reference_along(model: Any, recorded: list[Recorded], runs: list[SolverRun])
     cfg = MPCConfig()
     problem = MPCProblem(model, cfg)
     reference = SolverRun("reference", [], [], [], [], cfg)
-    j_star: list[float] = []
+    best: list[float] = []
     for i, rec in enumerate(recorded):
         problem.set_state(rec.x0, rec.r_q, None, rec.u_prev, rec.integral, rec.weights, rec.bias)
+        zero, plan = problem.to_v(np.zeros((cfg.horizon, cfg.n_joints))), problem.to_v(rec.plan)
         problem.nfev = 0
         start = time.perf_counter()
-        ref = reference_solve(problem, [problem.to_v(np.zeros((cfg.horizon, cfg.n_joints))), problem.to_v(rec.plan)])
+        ref = reference_solve(problem, [zero, plan])
         reference.ms.append((time.perf_counter() - start) * 1000.0)
         reference.nfev.append(problem.nfev)
         reference.v.append(ref.v)
         reference.cost.append(ref.cost)
-        answers = [v for v in (run.v[i] for run in runs) if v is not None]
-        best = min([ref.cost, *(run.cost[i] for run in runs)])
-        if answers:
-            best = min(best, reference_solve(problem, answers).cost)
-        j_star.append(best)
-    return reference, j_star
+        reference.j_star.append(ref.cost)
+        for run in runs:
+            v = run.v[i]
+            polish = reference_solve(problem, [*([] if v is None else [v]), run.starts[i], zero, plan])
+            run.j_star.append(min(polish.cost, run.cost[i]))
+        best.append(min([ref.cost, *(run.j_star[i] for run in runs)]))
+    return reference, best
 
 
-def summarise(run: SolverRun, j_star: list[float]) -> dict[str, Any]:
-    gaps = [(c - j) / max(j, 1e-12) for c, j in zip(run.cost, j_star, strict=True) if np.isfinite(c)]
+def summarise(run: SolverRun, best: list[float]) -> dict[str, Any]:
+    def gaps_to(reference: list[float]) -> list[float]:
+        return [(c - j) / max(j, 1e-12) for c, j in zip(run.cost, reference, strict=True) if np.isfinite(c)]
+
+    gaps = gaps_to(run.j_star)
     gap = np.asarray(gaps) if gaps else np.asarray([np.nan])
+    best_gap = np.asarray(gaps_to(best) or [np.nan])
     t = np.asarray(run.ms)
     cfg = run.config
     return {
@@ -157,6 +170,7 @@ def summarise(run: SolverRun, j_star: list[float]) -> dict[str, Any]:
         "solve_ms_p99": float(np.percentile(t, 99)), "solve_ms_max": float(t.max()),
         "nfev_p50": float(np.median(run.nfev)), "cost_gap_p50": float(np.percentile(gap, 50)),
         "cost_gap_p95": float(np.percentile(gap, 95)), "cost_gap_max": float(np.max(gap)),
+        "best_gap_p50": float(np.percentile(best_gap, 50)), "best_gap_p95": float(np.percentile(best_gap, 95)),
         "fallbacks": sum(1 for v in run.v if v is None), "max_solve_ms": cfg.max_solve_ms,
         "blocks": list(cfg.block_lengths), "_solve_ms": run.ms, "_gaps": gaps,
         **_budget(run.name, cfg),
@@ -182,9 +196,9 @@ def bench_solvers(model: Any, names: list[str], recorded: list[Recorded],
             progress(f"solving with {name} ...")
         runs.append(solve_along(model, name, recorded))
     if progress is not None:
-        progress("converged reference solves and J* ...")
-    reference, j_star = reference_along(model, recorded, runs)
-    return [summarise(run, j_star) for run in [*runs, reference]]
+        progress("converged reference solves, J* ...")
+    reference, best = reference_along(model, recorded, runs)
+    return [summarise(run, best) for run in [*runs, reference]]
 
 
 def plot(results: list[dict[str, Any]], path: str) -> None:
@@ -215,7 +229,7 @@ def plot(results: list[dict[str, Any]], path: str) -> None:
     for level, style in ((0.01, "--"), (0.02, ":")):
         ax_g.axvline(level, color="k", ls=style, lw=1, label=f"{level:.0%} gap")
     ax_g.set_xscale("log")
-    ax_g.set_xlabel(f"cost gap (J − J*)/J* to the converged reference (values below {floor:g} drawn at it)")
+    ax_g.set_xlabel(f"cost gap (J − J*)/J*, J* the converged polish (values below {floor:g} drawn at it)")
     ax_g.set_ylabel("fraction of periods ≤ gap")
     ax_g.set_title("cost gap")
     ax_g.legend(fontsize=8, loc="lower right")

@@ -155,7 +155,7 @@ class MPCConfig:
     start (solvers.py); ``rhobeg`` and ``xtol`` are in those units."""
     slsqp_ftol: float = 1e-6
     slsqp_maxiter: int = 40
-    sqp_maxiter: int = 10
+    sqp_maxiter: int = 6
     """Gauss-Newton SQP iterations at most (sqp.py)."""
     sqp_xtol: float = 1e-5
     """SQP: converged when the step's largest component (scaled units) is below this."""
