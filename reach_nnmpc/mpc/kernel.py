@@ -208,17 +208,22 @@ def plan(net: FloatArray, sizes: IntArray, activation: int, problem: FloatArray,
                     grad[c_now] += 2.0 * wr[j] * du
                     if c_before >= 0:
                         grad[c_before] -= 2.0 * wr[j] * du
-                if hess.shape[0]:
+                if hess.shape[0]:  # the upper triangle; mirrored at the end
                     for a in range(m):
-                        for c in range(m):
-                            hess[a, c] += 2.0 * (wp[j] * sens_i[j, a] * sens_i[j, c] + wq1[j] * sens[j, a]
-                                                 * sens[j, c] + wq2[j] * sens[n + j, a] * sens[n + j, c])
+                        pa = 2.0 * wp[j] * sens_i[j, a]
+                        qa = 2.0 * wq1[j] * sens[j, a]
+                        da = 2.0 * wq2[j] * sens[n + j, a]
+                        for c in range(a, m):
+                            hess[a, c] += pa * sens_i[j, c] + qa * sens[j, c] + da * sens[n + j, c]
                     if c_now != c_before:
                         hess[c_now, c_now] += 2.0 * wr[j]
                         if c_before >= 0:
                             hess[c_before, c_before] += 2.0 * wr[j]
-                            hess[c_now, c_before] -= 2.0 * wr[j]
-                            hess[c_before, c_now] -= 2.0 * wr[j]
+                            hess[min(c_now, c_before), max(c_now, c_before)] -= 2.0 * wr[j]
+    if want_derivatives and hess.shape[0]:
+        for a in range(m):
+            for c in range(a):
+                hess[a, c] = hess[c, a]
     return cost
 
 
