@@ -29,10 +29,8 @@ class OracleResult:
 
 
 def model_inputs(problem: MPCProblem, u: FloatArray) -> FloatArray:
-    """ũ_k = (1 − α)·u_k + α·u_(k−1) + d, u_(−1) = u_prev."""
-    alpha = problem.delay_fraction
-    before = np.vstack([problem.u_prev[None, :], u[:-1]])
-    return (1.0 - alpha) * u + alpha * before + problem.disturbance
+    """What the model is evaluated at: u_k + d."""
+    return u + problem.disturbance
 
 
 def rollout(problem: MPCProblem, model: FastMLP, v: npt.ArrayLike) -> OracleResult:
@@ -67,14 +65,11 @@ def derivatives(problem: MPCProblem, model: FastMLP, v: npt.ArrayLike
     n, big_n = problem.n_joints, problem.horizon
     u = problem.to_u(v)
     inputs = model_inputs(problem, u)
-    alpha = problem.delay_fraction
     m = big_n * n
-    # ∂ũ_k/∂u: (1 − α) on u_k, α on u_(k−1)
+    # ∂(u_k + d)/∂u selects u_k
     d_input = np.zeros((big_n, n, m))
     for k in range(big_n):
-        d_input[k][:, k * n:(k + 1) * n] += (1.0 - alpha) * np.eye(n)
-        if k > 0:
-            d_input[k][:, (k - 1) * n:k * n] += alpha * np.eye(n)
+        d_input[k][:, k * n:(k + 1) * n] = np.eye(n)
     sens = np.zeros((big_n + 1, 2 * n, m))
     x = problem.x0
     for k in range(big_n):

@@ -1,6 +1,6 @@
-"""Tier 1: the compiled cost kernel against the numpy oracle and finite differences; the disturbance and the
-fractional command delay as specified; the QP; the Gauss-Newton SQP's guarantees (feasible, never worse than a
-feasible warm start); the model's public weights view."""
+"""Tier 1: the compiled cost kernel against the numpy oracle and finite differences; the disturbance as specified; the
+fractional command lag of the same-cycle mode; the QP; the solvers' guarantees (feasible, never worse than a
+feasible warm start, an active limit held); the model's public weights view."""
 
 from __future__ import annotations
 
@@ -18,16 +18,16 @@ from reach_nnmpc.mpc.qp import solve_qp
 from reach_nnmpc.mpc.solvers import SqpSolver, make_solver, reference_solve
 
 RTOL = 1e-10
-CASES = [  # (activation, blocks, delay fraction α, with a disturbance)
-    ("relu", None, 0.0, False), ("relu", (1, 2, 4), 0.0, True), ("relu", None, 0.4, True),
-    ("relu", (1, 2, 4), 0.45, True), ("tanh", None, 0.3, True), ("softplus", (2, 5), 0.0, True),
+CASES = [  # (activation, blocks, with a disturbance)
+    ("relu", None, False), ("relu", (1, 2, 4), True), ("relu", None, True), ("tanh", None, True),
+    ("tanh", (1, 2, 4), False), ("softplus", (2, 5), True),
 ]
 
 
-def _problem(activation: str, blocks: tuple[int, ...] | None, alpha: float, disturbed: bool,
+def _problem(activation: str, blocks: tuple[int, ...] | None, disturbed: bool,
              seed: int = 3) -> tuple[MPCProblem, FastMLP]:
     model = make_model(seed, activation)
-    problem = MPCProblem(model, MPCConfig(blocks=blocks, delay_fraction=alpha, delay_steps=0 if alpha else 1))
+    problem = MPCProblem(model, MPCConfig(blocks=blocks))
     rng = np.random.default_rng(seed)
     problem.set_state(X0, R1, [0.1, 0.0, 0.0, -0.1], u_prev=[0.5, 1.0, 0.0, 0.1], integral=[0.1, 0.2, -0.1, 0.05],
                       weights=Weights.from_config(problem.config).scaled(q1=[1, 2, 0.5, 1], r=[1, 2, 3, 4]),
@@ -40,10 +40,9 @@ def _close(actual: np.ndarray, expected: np.ndarray) -> None:
     np.testing.assert_allclose(actual, expected, rtol=RTOL, atol=RTOL * scale)
 
 
-@pytest.mark.parametrize(("activation", "blocks", "alpha", "disturbed"), CASES)
-def test_kernel_matches_the_numpy_oracle(activation: str, blocks: tuple[int, ...] | None, alpha: float,
-                                         disturbed: bool) -> None:
-    problem, model = _problem(activation, blocks, alpha, disturbed)
+@pytest.mark.parametrize(("activation", "blocks", "disturbed"), CASES)
+def test_kernel_matches_the_numpy_oracle(activation: str, blocks: tuple[int, ...] | None, disturbed: bool) -> None:
+    problem, model = _problem(activation, blocks, disturbed)
     rng = np.random.default_rng(11)
     for _ in range(5):
         v = rng.uniform(-1, 1, problem.n_vars)
@@ -61,10 +60,10 @@ def test_kernel_matches_the_numpy_oracle(activation: str, blocks: tuple[int, ...
         _close(d.hessian, hess)
 
 
-@pytest.mark.parametrize(("activation", "blocks", "alpha", "disturbed"), CASES)
+@pytest.mark.parametrize(("activation", "blocks", "disturbed"), CASES)
 def test_gradient_and_jacobian_match_finite_differences(activation: str, blocks: tuple[int, ...] | None,
-                                                        alpha: float, disturbed: bool) -> None:
-    problem, _ = _problem(activation, blocks, alpha, disturbed)
+                                                        disturbed: bool) -> None:
+    problem, _ = _problem(activation, blocks, disturbed)
     rng = np.random.default_rng(2)
     for _ in range(3):
         v = rng.uniform(-0.7, 0.7, problem.n_vars)
@@ -83,7 +82,7 @@ def test_gradient_and_jacobian_match_finite_differences(activation: str, blocks:
 
 def test_gauss_newton_hessian_is_twice_the_residual_jacobian_product() -> None:
     """H = 2·∂ρᵀ∂ρ with ∂ρ by finite differences of the oracle's residuals (J = ‖ρ‖² checked too)."""
-    problem, model = _problem("relu", (1, 2, 4), 0.4, True)
+    problem, model = _problem("relu", (1, 2, 4), True)
     v = np.random.default_rng(4).uniform(-0.5, 0.5, problem.n_vars)
     rho = cost_oracle.rollout(problem, model, v).residuals
     assert rho @ rho == pytest.approx(problem.cost(v), rel=RTOL)
@@ -98,25 +97,24 @@ def test_gauss_newton_hessian_is_twice_the_residual_jacobian_product() -> None:
 
 
 def test_disturbance_is_added_to_the_command_the_model_sees() -> None:
-    """States and cost with (u, u_prev, d) equal those with (u + d, u_prev + d, 0): d enters where the command does
-    (also through the blend, which is affine) and is constant, so Δu does not change; zero is the default; the
-    torque bounds stay on the command."""
-    for alpha in (0.0, 0.4):
-        model = make_model(5)
-        cfg = MPCConfig(blocks=None, delay_fraction=alpha, delay_steps=0 if alpha else 1)
-        d = np.array([0.3, -0.5, 0.2, 0.05])
-        u = np.random.default_rng(1).uniform(-0.5, 0.5, (7, 4)) * cfg.array("u_max")  # u + d inside the box
-        u_prev = np.array([0.5, 1.0, 0.0, 0.1])
-        with_d, shifted = MPCProblem(model, cfg), MPCProblem(model, cfg)
-        with_d.set_state(X0, R1, u_prev=u_prev, disturbance=d)
-        shifted.set_state(X0, R1, u_prev=u_prev + d)
-        a, b = with_d.evaluate(with_d.to_v(u)), shifted.evaluate(shifted.to_v(u + d))
-        _close(a.states, b.states)
-        assert a.cost == pytest.approx(b.cost, rel=RTOL)  # Δu is the same: d is constant
-        # zero disturbance is the default, and a non-zero one changes the prediction
-        plain = MPCProblem(model, cfg)
-        plain.set_state(X0, R1, u_prev=u_prev)
-        assert np.max(np.abs(plain.evaluate(plain.to_v(u)).states - a.states)) > 1e-4
+    """States and cost with (u, u_prev, d) equal those with (u + d, u_prev + d, 0): d enters where the command does and
+    is constant, so Δu does not change; zero is the default; derivatives with d match the oracle (the kernel test);
+    the torque bounds stay on the command."""
+    model = make_model(5)
+    cfg = MPCConfig(blocks=None)
+    d = np.array([0.3, -0.5, 0.2, 0.05])
+    u = np.random.default_rng(1).uniform(-0.5, 0.5, (7, 4)) * cfg.array("u_max")  # u + d inside the box
+    u_prev = np.array([0.5, 1.0, 0.0, 0.1])
+    with_d, shifted, plain = MPCProblem(model, cfg), MPCProblem(model, cfg), MPCProblem(model, cfg)
+    with_d.set_state(X0, R1, u_prev=u_prev, disturbance=d)
+    shifted.set_state(X0, R1, u_prev=u_prev + d)
+    plain.set_state(X0, R1, u_prev=u_prev)
+    a, b = with_d.evaluate(with_d.to_v(u)), shifted.evaluate(shifted.to_v(u + d))
+    _close(a.states, b.states)
+    assert a.cost == pytest.approx(b.cost, rel=RTOL)  # Δu is the same: d is constant
+    np.testing.assert_allclose(a.states[1], model.step(X0, u[0] + d), rtol=1e-12)
+    assert np.max(np.abs(plain.evaluate(plain.to_v(u)).states - a.states)) > 1e-4
+    np.testing.assert_array_equal(plain.disturbance, np.zeros(4))
     ctl = NNMPC(model, MPCConfig(solver="sqp", max_solve_ms=1000.0))
     ctl.problem.set_state(X0, R1, disturbance=[5.0, 5.0, 5.0, 0.5])
     res = make_solver(ctl.config).solve(ctl.problem, np.zeros(ctl.problem.n_vars))
@@ -135,16 +133,29 @@ def test_bad_disturbance_and_delay_fraction_are_clear_errors() -> None:
         MPCConfig(delay_fraction=0.4, delay_steps=1)
 
 
-def test_delay_fraction_blends_the_previous_command_into_each_step() -> None:
-    """With α the first step sees (1 − α)·u_0 + α·u_prev; α = 0 is the plain plan."""
+def test_delay_fraction_plans_from_the_state_a_fraction_of_a_period_ahead() -> None:
+    """Same-cycle mode (delay_steps 0, delay_fraction α): the command in force now acts for α of a period before the
+    plan's u_0: the plan starts at x + α·(f(x, u_now) + bias − x), the integral advances by α·dt·e there, and the
+    one-step prediction the model correction compares with the next state is α of the way back along the first
+    step; α = 0 plans from the measured state."""
     model = make_model(2)
-    problem = MPCProblem(model, MPCConfig(blocks=None, delay_fraction=0.4, delay_steps=0))
-    u = np.random.default_rng(3).uniform(-0.9, 0.9, (7, 4)) * problem.u_half  # inside the box
-    u_prev = np.array([1.0, -1.0, 0.5, 0.2])
-    problem.set_state(X0, R1, u_prev=u_prev)
-    states = problem.evaluate(problem.to_v(u)).states
-    np.testing.assert_allclose(states[1], model.step(X0, 0.6 * u[0] + 0.4 * u_prev), rtol=1e-12)
-    np.testing.assert_allclose(states[2], model.step(states[1], 0.6 * u[1] + 0.4 * u[0]), rtol=1e-12)
+    ctl = NNMPC(model, MPCConfig(solver="slsqp", delay_steps=0, delay_fraction=0.4, model_correction=0.0,
+                                 max_solve_ms=1000.0))
+    ctl.set_last_command([0.5, -0.5, 0.2, 0.1])
+    integral_before = ctl.integral.copy()
+    res = ctl.solve(X0[:4], X0[4:], R1)
+    ahead = X0 + 0.4 * (model.step(X0, [0.5, -0.5, 0.2, 0.1]) - X0)
+    np.testing.assert_allclose(ctl.problem.x0, ahead, rtol=1e-12)
+    np.testing.assert_allclose(res.predicted[0], ahead, rtol=1e-12)
+    assert res.delay_states is not None and res.delay_states.shape == (2, 8)
+    np.testing.assert_allclose(res.delay_states[0], X0)
+    measured_integral = np.clip(integral_before + 0.05 * np.where(np.abs(R1 - X0[:4]) < ctl.config.integral_window,
+                                                                  R1 - X0[:4], 0.0), -0.5, 0.5)
+    np.testing.assert_allclose(ctl.problem.integral, measured_integral + 0.4 * 0.05 * (R1 - ahead[:4]), rtol=1e-12)
+    np.testing.assert_allclose(ctl._last_prediction, ahead + 0.6 * (res.predicted[1] - ahead), rtol=1e-12)
+    plain = NNMPC(model, MPCConfig(solver="slsqp", delay_steps=0, max_solve_ms=1000.0))
+    plain.solve(X0[:4], X0[4:], R1)
+    np.testing.assert_allclose(plain.problem.x0, X0)
 
 
 def test_every_fast_activation_compiles_and_other_models_are_refused() -> None:
@@ -225,7 +236,7 @@ def test_sqp_converges_to_the_reference_on_a_smooth_model(seed: int, blocks: tup
     converged SLSQP reference to 1e-5 (measured 1e-8..3e-7 on these seeds)."""
     cfg = MPCConfig(solver="sqp", max_solve_ms=2000.0, blocks=blocks, sqp_ftol=1e-10, sqp_xtol=1e-8,
                     **UNIT_WEIGHTS)
-    problem, _ = _problem("softplus", blocks, 0.0, False, seed=seed)
+    problem, _ = _problem("softplus", blocks, False, seed=seed)
     problem.set_state(X0, R1, u_prev=[0.5, 1.0, 0.0, 0.1], weights=Weights.from_config(cfg))
     res = SqpSolver(cfg, maxiter=60).solve(problem, np.zeros(problem.n_vars))
     ref = reference_solve(problem, [np.zeros(problem.n_vars), *([] if res.v is None else [res.v])])

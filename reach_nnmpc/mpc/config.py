@@ -138,11 +138,10 @@ class MPCConfig:
     ``command_sync: cycle``: the command computed from the state of cycle k is sent at the start of cycle k+1 and
     holds over [t_(k+1), t_(k+2)]; 0 = ``command_sync: immediate`` (applied on arrival, over roughly [t_k, t_(k+1)])."""
     delay_fraction: float = 0.0
-    """α ∈ [0, 1): the part of a period by which a command lags the state it was computed from, beyond
-    ``delay_steps`` (problem.py: over the first α of each predicted step the previous command still acts). 0 with
-    ``command_sync: cycle``; with ``command_sync: immediate`` (the command sent in the same cycle, as soon as the
-    solve is done) the measured lag from the state's sampling to the current on the wire over the period
-    (``bench/bench_latency.py``), with ``delay_steps`` = 0."""
+    """α ∈ [0, 1): with ``delay_steps`` = 0, the part of a period by which the command lags the state it was computed
+    from — the driver's ``command_sync: immediate`` sends it in the same cycle, once the solve is done. The
+    controller plans from the state α into the current command's one-step prediction (controller.py).
+    ``SAME_CYCLE_DELAY_FRACTION`` is the value measured through ROS (``bench/bench_latency.py``)."""
     warm_start_candidates: bool = True
     """Start the solver from the best of a few cheap candidates besides the shifted plan (controller.py)."""
     solver: str = "cobyla"

@@ -30,6 +30,13 @@ Per ``solve(q, dq, r_q, r_dq=None, now=None)``:
    the model correction and the adaptation law compare with the next measurement is x̂_(k+1) (the committed
    command's), not the plan's first step. d = 0 plans from the measured state (the command applied at once).
    ``MPCResult.predicted`` is the plan's rollout from x̂_(k+d) (``delay_states`` holds x_k … x̂_(k+d)).
+   A fractional lag α = ``delay_fraction`` (with d = 0: the command sent in the same cycle, as soon as the solve is
+   done, reaches the arm α of a period after the state was sampled) is compensated the same way for that fraction:
+   the plan starts from x̂ = x_k + α·(f(x_k, u_now) + bias − x_k), u_now the command in force, the integral
+   continues by α·dt·(r_q − q̂), and the one-step prediction compared with the next measurement is x̂ + (1 − α)·
+   (x̂_1 − x̂) (``delay_states`` gets the row x̂). The model keeps seeing commands held over whole periods, as it
+   was trained; a blend of the two commands over the first step was tried and settled worse in the tier-2 loop
+   (``docs/benchmarks.md`` §Solvers).
 4. Weights: the config's (or those set with ``set_weights``), passed through the adaptation law if one is given
    (``adaptation.py``); the law sees the one-step prediction made in the previous period.
 5. Warm start: the previous plan shifted by one step, its last command repeated (the first solve: the last
@@ -199,15 +206,20 @@ class NNMPC:
             self.bias = np.clip(self.bias + cfg.model_correction * (x_meas - self._last_prediction), -lim, lim)
         # delay compensation: roll through the committed commands to where the arm will be when u_0 acts
         committed = self.committed()
-        delay_states = np.empty((cfg.delay_steps + 1, 2 * n))
+        fraction = cfg.delay_fraction
+        delay_states = np.empty((cfg.delay_steps + 1 + (fraction > 0), 2 * n))
         delay_states[0] = x = x_meas
         integral = self.integral.copy()
-        for i, c in enumerate(committed):
-            x = np.asarray(self.model.step(x, c), dtype=np.float64) + self.bias
+        # the whole periods of delay through the committed commands, then the fractional lag (same-cycle mode):
+        # the command in force now still acts for that fraction of the period, so the plan starts from the state
+        # that far into its one-step prediction
+        lags = [(c, 1.0) for c in committed] + ([(self.last_u, fraction)] if fraction > 0 else [])
+        for i, (c, share) in enumerate(lags):
+            x = x + share * (np.asarray(self.model.step(x, c), dtype=np.float64) + self.bias - x)
             if not np.all(np.isfinite(x)):
                 x = delay_states[i].copy()  # a broken model must not poison the problem; the solver falls back
             delay_states[i + 1] = x
-            integral = integral + cfg.dt * (r_arr - x[:n])
+            integral = integral + share * cfg.dt * (r_arr - x[:n])
         u_prev = committed[-1] if cfg.delay_steps else self.last_u
         problem = self.problem
         problem.set_state(delay_states[-1], r_arr, rdq_arr, u_prev, integral, weights, self.bias)
@@ -245,6 +257,9 @@ class NNMPC:
         if cfg.delay_steps:
             self._sent = [*self._sent[-(cfg.delay_steps - 1):], u.copy()] if cfg.delay_steps > 1 else [u.copy()]
             self._last_prediction = delay_states[1].copy()
+        elif fraction > 0:  # the next state is measured (1 − α) of a period into the plan's first step
+            self._last_prediction = evaluation.states[0] + (1.0 - fraction) * (evaluation.states[1]
+                                                                               - evaluation.states[0])
         else:
             self._last_prediction = evaluation.states[1].copy()
         self.solves += 1

@@ -10,9 +10,7 @@ small array operations for ~5,000 floating-point operations — nearly all inter
 What it computes (``problem.py`` documents the cost; ``test/cost_oracle.py`` is the numpy oracle the tests hold
 this to):
 
-- the command the model sees over step k: ũ_k = (1 − α)·u_k + α·u_(k−1) + d (u_(−1) = the command in force
-  now, α ∈ [0, 1) the fraction of a period by which a new command lags the measured state, d the input
-  disturbance);
+- the command the model sees over step k: ũ_k = u_k + d (d the input disturbance, constant over the horizon);
 - x_(k+1) = x_k + offset + scale·tanh(W_L a_(L−1) + b_L) + bias, a_l = act(W_l a_(l−1) + b_l), a_0 = [x_k, ũ_k]
   (``FastMLP.folded``: normalisation folded into W_1; act = ReLU, tanh or softplus);
 - J = Σ_k ‖I_k‖²_P + ‖r_q − q_k‖²_Q1 + ‖r_q̇ − q̇_k‖²_Q2 + ‖u_k − u_(k−1)‖²_R, I_k = I_past + dt·Σ_(i≤k)(r_q − q_i);
@@ -26,7 +24,7 @@ residuals (√P I, √Q1 e, √Q2 e_q̇, √R Δu) is accumulated from the same 
 0 (like torch's), so with ReLU networks this is the derivative almost everywhere.
 
 Layout: the network is packed once into one float64 vector (per layer W row-major then b; then the output scale
-and offset), its layer sizes into an int64 vector; the per-period data (dt, α, x_0, bias, d, then
+and offset), its layer sizes into an int64 vector; the per-period data (dt, x_0, bias, d, then
 ``PROBLEM_FIELDS``) into one vector by ``pack_problem`` (numba's call overhead grows with the number of array
 arguments). numba caches the machine code on disk (``cache=True``): only the first run on a machine pays the
 compilation (a few s); ``PlanKernel`` triggers it at construction, not in the first control period.
@@ -43,9 +41,9 @@ from reach_nnmpc.model.fast import FAST_ACTIVATIONS, SOFTPLUS_THRESHOLD, FastMLP
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int64]
 
-# order of the per-joint blocks in the packed problem vector (after dt, α, x0 and bias (2n each), d (n))
+# order of the per-joint blocks in the packed problem vector (after dt, x0 and bias (2n each), d (n))
 PROBLEM_FIELDS: tuple[str, ...] = ("r_q", "r_dq", "u_prev", "integral", "p", "q1", "q2", "r", "q_lo", "q_hi")
-_HEADER = 2  # dt, α
+_HEADER = 1  # dt
 
 
 @njit(cache=True, nogil=True, inline="always")
@@ -74,7 +72,6 @@ def plan(net: FloatArray, sizes: IntArray, activation: int, problem: FloatArray,
     m = (block[horizon - 1] + 1) * n  # derivative columns: the block torques w
     # the packed problem
     dt = problem[0]
-    alpha = problem[1]
     o = _HEADER
     x0 = problem[o:o + ns]
     bias = problem[o + ns:o + 2 * ns]
@@ -123,8 +120,7 @@ def plan(net: FloatArray, sizes: IntArray, activation: int, problem: FloatArray,
         for i in range(ns):
             act[0, i] = states[k, i]
         for j in range(n):
-            before = u_prev[j] if k == 0 else u[k - 1, j]
-            act[0, ns + j] = (1.0 - alpha) * u[k, j] + alpha * before + dist[j]
+            act[0, ns + j] = u[k, j] + dist[j]
         for layer in range(n_layers):
             fan_in = sizes[layer]
             fan_out = sizes[layer + 1]
@@ -170,7 +166,7 @@ def plan(net: FloatArray, sizes: IntArray, activation: int, problem: FloatArray,
             for i in range(ns):
                 for c in range(sizes[0]):
                     g_in[i, c] = chain[i, c]
-            # S_(k+1) = (I + G_x) S_k + G_u ∂ũ_k/∂w
+            # S_(k+1) = (I + G_x) S_k + G_u ∂ũ_k/∂w, ∂ũ_k/∂w selecting u_k's block
             for i in range(ns):
                 for c in range(m):
                     s = sens[i, c]
@@ -180,9 +176,7 @@ def plan(net: FloatArray, sizes: IntArray, activation: int, problem: FloatArray,
             bk = block[k] * n
             for i in range(ns):
                 for j in range(n):
-                    new_sens[i, bk + j] += (1.0 - alpha) * g_in[i, ns + j]
-                    if k > 0:
-                        new_sens[i, block[k - 1] * n + j] += alpha * g_in[i, ns + j]
+                    new_sens[i, bk + j] += g_in[i, ns + j]
             for i in range(ns):
                 for c in range(m):
                     sens[i, c] = new_sens[i, c]
@@ -342,8 +336,8 @@ class PlanKernel:
         self.problem_size = size
 
 
-def pack_problem(dt: float, alpha: float, x0: FloatArray, bias: FloatArray, disturbance: FloatArray,
+def pack_problem(dt: float, x0: FloatArray, bias: FloatArray, disturbance: FloatArray,
                  per_joint: dict[str, FloatArray]) -> FloatArray:
-    """The vector the kernel reads: dt, α, x0, bias, d, then ``per_joint[name]`` for name in PROBLEM_FIELDS."""
-    return np.concatenate([[dt, alpha], x0, bias, disturbance,
+    """The vector the kernel reads: dt, x0, bias, d, then ``per_joint[name]`` for name in PROBLEM_FIELDS."""
+    return np.concatenate([[dt], x0, bias, disturbance,
                            *(np.asarray(per_joint[name], dtype=np.float64) for name in PROBLEM_FIELDS)])

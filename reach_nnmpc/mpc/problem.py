@@ -22,12 +22,10 @@ summed over the horizon like them. The effect is integral action: a persistent e
 I_past, and the optimum then asks the model for an overshoot of the other sign, i.e. more torque, until the
 measured error vanishes.
 
-The model is evaluated at the command in force over each step plus the input disturbance d (n,) [N·m]
-(``set_state(..., disturbance=d)``, constant over the horizon, zero by default): ũ_k = (1 − α)·u_k + α·u_(k−1) + d,
-u_(−1) = u_prev. α = ``MPCConfig.delay_fraction`` is the part of a period by which a new command lags the state
-it was computed from (0 with the driver's ``command_sync: cycle``, where ``delay_steps`` = 1 covers the whole
-period; about 0.4 when the command goes out in the same cycle, ``command_sync: immediate``), so over the first α
-of each step the previous command still acts. The bounds stay on u (the command), not on ũ.
+The model is evaluated at the command plus the input disturbance d (n,) [N·m] (``set_state(..., disturbance=d)``,
+constant over the horizon, zero by default): x_{k+1} = model.step(x_k, u_k + d) + bias. The bounds stay on u (the
+command), not on u + d. (A command that lags the measured state — ``delay_steps``, ``delay_fraction`` — is the
+controller's business: it moves x_0 to where the arm is when u_0 takes effect, controller.py.)
 
 Constraints: q_min + margin ≤ q_k ≤ q_max − margin for k = 1..N, all 2·N·n of them returned by one vectorised
 function as margins g(v) ≥ 0: ``[q_k − q_lo (N·n, k-major), q_hi − q_k (N·n)]``. One rollout per v is cached, so the
@@ -140,7 +138,6 @@ class MPCProblem:
         self.integral: FloatArray = np.zeros(n)
         self.bias: FloatArray = np.zeros(2 * n)
         self.disturbance: FloatArray = np.zeros(n)
-        self.delay_fraction = config.delay_fraction
         self.weights = Weights.from_config(config)
         if not compilable(model):
             raise ValueError(f"the MPC problem needs a FastMLP model (compiled by mpc/kernel.py), got {model!r}")
@@ -159,9 +156,9 @@ class MPCProblem:
                   u_prev: npt.ArrayLike | None = None, integral: npt.ArrayLike | None = None,
                   weights: Weights | None = None, bias: npt.ArrayLike | None = None,
                   disturbance: npt.ArrayLike | None = None) -> None:
-        """``bias`` (2n,): an additive correction of every predicted step, x_{k+1} = step(x_k, ũ_k) + bias
+        """``bias`` (2n,): an additive correction of every predicted step, x_{k+1} = step(x_k, u_k + d) + bias
         (the controller's optional model-error correction; zero by default). ``disturbance`` d (n,) [N·m]: an
-        input-disturbance torque, constant over the horizon, that the model sees added to the command (ũ_k + d);
+        input-disturbance torque, constant over the horizon, that the model sees added to the command (u_k + d);
         zero by default. The torque bounds stay on the command."""
         n = self.n_joints
         self.x0 = finite_vector(x0, 2 * n, "x0")
@@ -174,7 +171,7 @@ class MPCProblem:
         if weights is not None:
             self.weights = weights
         w = self.weights
-        self._packed = pack_problem(self.dt, self.delay_fraction, self.x0, self.bias, self.disturbance, {
+        self._packed = pack_problem(self.dt, self.x0, self.bias, self.disturbance, {
             "r_q": self.r_q, "r_dq": self.r_dq, "u_prev": self.u_prev, "integral": self.integral,
             "p": w.p, "q1": w.q1, "q2": w.q2, "r": w.r, "q_lo": self.q_lo, "q_hi": self.q_hi})
         self.nfev = 0
