@@ -19,10 +19,12 @@ config_file.py), the file nnmpc_node loads too; ``docs/tuning.md`` says how they
   predicted step) and the torque-offset integrator (``torque_integral_*``, controller.py).
 - ``delay_steps``: the command delay in periods that the controller compensates (1: the driver's default
   ``command_sync: cycle``; 0: ``immediate``); ``delay_fraction``: a further part of a period.
-- Solver: ``"cobyla"`` (NLopt LN_COBYLA, derivative-free, the paper's algorithm) or ``"slsqp"`` (scipy SLSQP with
-  exact gradients); budgets ``max_evals`` / ``slsqp_maxiter`` and ``max_solve_ms`` of wall time per solve (the
-  solver stops there and the best feasible point seen is used); COBYLA's ``rhobeg`` (initial trust radius) and
-  ``xtol`` in the scaled variables v = u/u_max ∈ [−1, 1]. Move blocking ``blocks`` (lengths of runs of equal
+- Solver: ``"cobyla"`` (NLopt LN_COBYLA, derivative-free, the paper's algorithm), ``"slsqp"`` (scipy SLSQP with the
+  exact gradients of the compiled kernel) or ``"sqp"`` (Gauss-Newton SQP, sqp.py); budgets ``max_evals`` /
+  ``slsqp_maxiter`` / ``sqp_maxiter`` and ``max_solve_ms`` of wall time per solve (a guard: the solver stops there
+  and the best feasible point seen is used). COBYLA searches in variables scaled by the Gauss-Newton curvature at the
+  warm start (``cobyla_scaling`` = "hessian") or in v = u/u_max (``"box"``); ``rhobeg`` (initial trust radius) and
+  ``xtol`` are in those units (docs/benchmarks.md §Solvers). Move blocking ``blocks`` (lengths of runs of equal
   commands, sum = N; None: every step free).
 """
 
@@ -48,7 +50,13 @@ from reach_nnmpc.mpc.config_file import (
 )
 from reach_nnmpc.mpc.disturbance import DisturbanceSettings
 
-SOLVERS: tuple[str, ...] = ("cobyla", "slsqp")
+SOLVERS: tuple[str, ...] = ("cobyla", "slsqp", "sqp")
+COBYLA_SCALINGS: tuple[str, ...] = ("box", "hessian")
+SAME_CYCLE_DELAY_FRACTION = 0.5
+"""``delay_fraction`` for a command sent in the same cycle (driver ``command_sync: immediate``, ``delay_steps`` 0):
+the median dead time from the state request to the current on the wire over the period, measured through ROS on
+the simulated arm by ``bench/bench_latency.py`` (``docs/benchmarks.md`` §Solvers); the wire time of the replies
+(~14 ms of 50 at 115200 baud) is most of it, so it carries over to the real arm's link."""
 DISTURBANCE_FIELDS: tuple[str, ...] = ("disturbance_process_std", "disturbance_noise_q", "disturbance_noise_dq",
                                        "disturbance_initial_std", "disturbance_limit", "disturbance_integral_gain")
 
@@ -92,6 +100,8 @@ TUNED_FIELDS: tuple[str, ...] = (
     "max_solve_ms",
     "rhobeg",
     "xtol",
+    "cobyla_scaling",
+    "delay_fraction",
 )
 """The fields whose defaults are the tuned values of ``config/nnmpc.yaml`` (config_file.py): no second copy here."""
 _TUNED = packaged_values(set(TUNED_FIELDS))
@@ -167,13 +177,15 @@ class MPCConfig:
     """K_I [N·m/(rad·s)]: each period d̂ −= K_I·(r − q)·Δt before the filter's update, so a joint that rests off
     its reference where the data say nothing (static friction, the current dead-band) is believed to meet more
     resistance, and the MPC pushes harder until it moves; where the data are informative the filter corrects it."""
-    delay_fraction: float = 0.0
-    """The part of a period by which a new command lags the state it was computed from, beyond ``delay_steps``
-    (0 with the driver's ``command_sync: cycle``)."""
     delay_steps: int = _tuned("delay_steps")
     """Command delay in control periods that the controller compensates (controller.py). 1 = the driver's default
     ``command_sync: cycle``: the command computed from the state of cycle k is sent at the start of cycle k+1 and
     holds over [t_(k+1), t_(k+2)]; 0 = ``command_sync: immediate`` (applied on arrival, over roughly [t_k, t_(k+1)])."""
+    delay_fraction: float = _tuned("delay_fraction")
+    """α ∈ [0, 1): with ``delay_steps`` = 0, the part of a period by which the command lags the state it was computed
+    from — the driver's ``command_sync: immediate`` sends it in the same cycle, once the solve is done. The
+    controller plans from the state α into the current command's one-step prediction (controller.py).
+    ``SAME_CYCLE_DELAY_FRACTION`` is the value measured through ROS (``bench/bench_latency.py``)."""
     warm_start_candidates: bool = True
     """Start the solver from the best of a few cheap candidates besides the shifted plan (controller.py)."""
     solver: str = _tuned("solver")
@@ -181,8 +193,17 @@ class MPCConfig:
     max_solve_ms: float = _tuned("max_solve_ms")
     rhobeg: float = _tuned("rhobeg")
     xtol: float = _tuned("xtol")
+    cobyla_scaling: str = _tuned("cobyla_scaling")
+    """COBYLA's variables: ``"box"`` v = u/u_max, ``"hessian"`` v scaled by the Gauss-Newton curvature at the warm
+    start (solvers.py); ``rhobeg`` and ``xtol`` are in those units."""
     slsqp_ftol: float = 1e-6
     slsqp_maxiter: int = 40
+    sqp_maxiter: int = 6
+    """Gauss-Newton SQP iterations at most (sqp.py)."""
+    sqp_xtol: float = 1e-5
+    """SQP: converged when the step's largest component (scaled units) is below this."""
+    sqp_ftol: float = 1e-7
+    """SQP: converged when a full step's predicted decrease is below this fraction of the cost."""
     constraint_tol: float = 1e-6
     """A point is feasible when every joint-limit margin is ≥ −constraint_tol [rad]."""
 
@@ -221,8 +242,6 @@ class MPCConfig:
                 raise MPCConfigError(f"{name} must be > 0: {getattr(self, name)}")
         if not isinstance(self.disturbance_estimate, bool):
             raise MPCConfigError(f"disturbance_estimate must be true or false, got {self.disturbance_estimate!r}")
-        if not (isinstance(self.delay_fraction, int | float) and 0.0 <= self.delay_fraction < 1.0):
-            raise MPCConfigError(f"delay_fraction must be in [0, 1), got {self.delay_fraction!r}")
         _nonnegative("torque_integral_deadband", self.torque_integral_deadband)
         _positive("torque_integral_speed", self.torque_integral_speed)
         if not (isinstance(self.model_correction, int | float) and 0.0 <= self.model_correction <= 1.0):
@@ -232,6 +251,12 @@ class MPCConfig:
         if isinstance(self.delay_steps, bool) or not isinstance(self.delay_steps, int) or \
                 not 0 <= self.delay_steps <= 10:
             raise MPCConfigError(f"delay_steps must be an integer in 0..10, got {self.delay_steps!r}")
+        if isinstance(self.delay_fraction, bool) or not isinstance(self.delay_fraction, int | float) or \
+                not 0.0 <= self.delay_fraction < 1.0:
+            raise MPCConfigError(f"delay_fraction must be a number in [0, 1), got {self.delay_fraction!r}")
+        if self.delay_fraction > 0 and self.delay_steps > 0:
+            raise MPCConfigError("delay_fraction > 0 needs delay_steps = 0 (a fractional lag is modelled for a "
+                                 f"command sent in the same cycle), got delay_steps = {self.delay_steps}")
         if self.blocks is not None:
             blocks = self.blocks
             if isinstance(blocks, str | bytes) or not isinstance(blocks, Sequence) or not blocks or any(
@@ -246,9 +271,15 @@ class MPCConfig:
             raise MPCConfigError(f"max_evals must be a positive integer, got {self.max_evals!r}")
         if not isinstance(self.slsqp_maxiter, int) or self.slsqp_maxiter < 1:
             raise MPCConfigError(f"slsqp_maxiter must be a positive integer, got {self.slsqp_maxiter!r}")
+        if not isinstance(self.sqp_maxiter, int) or isinstance(self.sqp_maxiter, bool) or self.sqp_maxiter < 1:
+            raise MPCConfigError(f"sqp_maxiter must be a positive integer, got {self.sqp_maxiter!r}")
+        _positive("sqp_xtol", self.sqp_xtol)
+        _positive("sqp_ftol", self.sqp_ftol)
         _positive("max_solve_ms", self.max_solve_ms)
         _positive("rhobeg", self.rhobeg)
-        if self.rhobeg > 2.0:
+        if self.cobyla_scaling not in COBYLA_SCALINGS:
+            raise MPCConfigError(f"cobyla_scaling must be one of {COBYLA_SCALINGS}, got {self.cobyla_scaling!r}")
+        if self.cobyla_scaling == "box" and self.rhobeg > 2.0:
             raise MPCConfigError(f"rhobeg is in scaled units (v ∈ [-1, 1]); {self.rhobeg} > 2 makes no sense")
         _positive("xtol", self.xtol)
         _positive("slsqp_ftol", self.slsqp_ftol)

@@ -22,6 +22,10 @@ Per ``solve(q, dq, r_q, r_dq=None, now=None)``:
    x̂_(k+d), where the arm is when u_0 takes effect; Δu_0 is taken against c_d, and the integral continues with the
    predicted errors of the delay steps. The problem predicts with ũ_k + d̂ over the horizon (``MPCProblem.
    set_state(..., disturbance=d̂)``): the plan is the command that holds the arm against the estimated load.
+   A fractional lag α = ``delay_fraction`` (with d = 0: the command sent in the same cycle reaches the arm α of a
+   period after the state was sampled) is compensated the same way for that fraction: the plan starts from
+   x̂ = x_k + α·(f(x_k, u_now + d̂) + bias − x_k), u_now the command in force, the integral continues by
+   α·dt·(r_q − q̂), and the one-step prediction compared with the next measurement is x̂ + (1 − α)·(x̂_1 − x̂).
 7. Warm start: the previous plan shifted by one step (first solve: the last command held); with
    ``warm_start_candidates`` the best (feasible, then cheapest) of that, the last command held, zero torque and
    the mirrored shift.
@@ -250,15 +254,20 @@ class NNMPC:
             sent_shift, plan_shift = -mem.torque_offset, None
         # delay compensation: roll through the committed commands to where the arm will be when u_0 acts
         committed = self.committed()
-        delay_states = np.empty((cfg.delay_steps + 1, 2 * n))
+        fraction = cfg.delay_fraction
+        delay_states = np.empty((cfg.delay_steps + 1 + (fraction > 0), 2 * n))
         delay_states[0] = x = x_meas
         integral = mem.integral.copy()
-        for i, c in enumerate(committed):
-            x = np.asarray(self.model.step(x, c + sent_shift), dtype=np.float64) + mem.bias
+        # the whole periods of delay through the committed commands, then the fractional lag (same-cycle mode):
+        # the command in force now still acts for that fraction of the period, so the plan starts from the state
+        # that far into its one-step prediction
+        lags = [(c, 1.0) for c in committed] + ([(self._in_force(), fraction)] if fraction > 0 else [])
+        for i, (c, share) in enumerate(lags):
+            x = x + share * (np.asarray(self.model.step(x, c + sent_shift), dtype=np.float64) + mem.bias - x)
             if not np.all(np.isfinite(x)):
                 x = delay_states[i].copy()  # a broken model must not poison the problem; the solver falls back
             delay_states[i + 1] = x
-            integral = integral + cfg.dt * (r_arr - x[:n])
+            integral = integral + share * cfg.dt * (r_arr - x[:n])
         u_prev = (committed[-1] - mem.torque_offset) if cfg.delay_steps else mem.last_u
         problem = self.problem
         problem.set_state(delay_states[-1], r_arr, rdq_arr, u_prev, integral, weights, mem.bias,
@@ -297,7 +306,13 @@ class NNMPC:
         u_out = np.clip(u_plan + mem.torque_offset, cfg.array("u_min"), cfg.array("u_max"))
         keep = cfg.delay_steps + 2  # the committed ones and the two that acted over the last periods
         mem.sent = np.vstack([mem.sent, u_out[None, :]])[-keep:]
-        mem.last_prediction = (delay_states[1] if cfg.delay_steps else evaluation.states[1]).copy()
+        if cfg.delay_steps:
+            mem.last_prediction = delay_states[1].copy()
+        elif fraction > 0:  # the next state is measured (1 − α) of a period into the plan's first step
+            mem.last_prediction = evaluation.states[0] + (1.0 - fraction) * (evaluation.states[1]
+                                                                              - evaluation.states[0])
+        else:
+            mem.last_prediction = evaluation.states[1].copy()
         self.solves += 1
         out = MPCResult(
             u=u_out, plan=plan, predicted=evaluation.states, cost=evaluation.cost, nfev=problem.nfev,
@@ -308,6 +323,11 @@ class NNMPC:
             delay_states=delay_states, committed=committed, disturbance=mem.disturbance.copy())
         self.last_result = out
         return out
+
+    def _in_force(self) -> FloatArray:
+        """The command the arm has now (the last one sent; before the first solve ``last_u``)."""
+        mem = self.memory
+        return np.asarray(mem.sent[-1] if len(mem.sent) else mem.last_u + mem.torque_offset, dtype=np.float64)
 
     def acting_command(self) -> FloatArray | None:
         """The model input (without d) the arm had over the period that ended now: the command sent delay_steps
