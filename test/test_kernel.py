@@ -149,8 +149,7 @@ def test_delay_fraction_plans_from_the_state_a_fraction_of_a_period_ahead() -> N
     np.testing.assert_allclose(res.predicted[0], ahead, rtol=1e-12)
     assert res.delay_states is not None and res.delay_states.shape == (2, 8)
     np.testing.assert_allclose(res.delay_states[0], X0)
-    measured_integral = np.clip(integral_before + 0.05 * np.where(np.abs(R1 - X0[:4]) < ctl.config.integral_window,
-                                                                  R1 - X0[:4], 0.0), -0.5, 0.5)
+    measured_integral = np.clip(integral_before + 0.05 * (R1 - X0[:4]), -0.5, 0.5)
     np.testing.assert_allclose(ctl.problem.integral, measured_integral + 0.4 * 0.05 * (R1 - ahead[:4]), rtol=1e-12)
     np.testing.assert_allclose(ctl.snapshot().last_prediction, ahead + 0.6 * (res.predicted[1] - ahead), rtol=1e-12)
     plain = NNMPC(model, MPCConfig(solver="slsqp", delay_steps=0, max_solve_ms=1000.0))
