@@ -25,6 +25,8 @@
     disturbance_process_std: [2.0, 2.0, 2.0, 0.2]     # N·m/√s, random-walk rate of d (bandwidth)
     disturbance_noise_q: [0.002, 0.002, 0.002, 0.002]  # rad, one-step residual σ (position)
     disturbance_noise_dq: [0.05, 0.05, 0.05, 0.05]     # rad/s, one-step residual σ (velocity)
+    disturbance_noise_per_speed: [0.0, 0.0, 0.0, 0.0]  # (rad/s)/(rad/s), σ_dq growth with the joint's speed
+    disturbance_noise_per_torque: [0.0, 0.0, 0.0, 0.0] # (rad/s)/(N·m), σ_dq growth with a command step
     disturbance_initial_std: [3.0, 3.0, 3.0, 0.5]      # N·m, prior σ of d (and the cap of its variance)
     disturbance_limit: [6.0, 6.0, 6.0, 1.0]            # N·m, |d̂| clamp
     disturbance_integral_gain: [0.0, 0.0, 0.0, 0.0]    # N·m/(rad·s), integral push of d̂ by the position error

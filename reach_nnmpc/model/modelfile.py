@@ -224,7 +224,7 @@ def save_model(
 # --- load -----------------------------------------------------------------------------------------------------
 def packaged_model_path() -> Path:
     """The default model shipped in the package (reach_nnmpc/data/default_model.*, .npz preferred); the one lookup
-    behind nnmpc_node's empty ``model_path``, ``bench mpc``, the controller replay and ``bench/tune_mpc.py``.
+    behind nnmpc_node's empty ``model_path``, ``bench mpc``, the controller replay and ``bench/tune_control.py``.
     Raises ``ModelFileError`` when the package has none."""
     data = Path(__file__).resolve().parent.parent / "data"
     found = sorted(data.glob("default_model.*"), key=lambda f: (f.suffix != SUFFIX, f.name))

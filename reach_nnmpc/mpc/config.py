@@ -58,6 +58,7 @@ the median dead time from the state request to the current on the wire over the 
 the simulated arm by ``bench/bench_latency.py`` (``docs/benchmarks.md`` §Solvers); the wire time of the replies
 (~14 ms of 50 at 115200 baud) is most of it, so it carries over to the real arm's link."""
 DISTURBANCE_FIELDS: tuple[str, ...] = ("disturbance_process_std", "disturbance_noise_q", "disturbance_noise_dq",
+                                       "disturbance_noise_per_speed", "disturbance_noise_per_torque",
                                        "disturbance_initial_std", "disturbance_limit", "disturbance_integral_gain")
 
 FloatArray = npt.NDArray[np.float64]
@@ -91,6 +92,8 @@ TUNED_FIELDS: tuple[str, ...] = (
     "disturbance_process_std",
     "disturbance_noise_q",
     "disturbance_noise_dq",
+    "disturbance_noise_per_speed",
+    "disturbance_noise_per_torque",
     "disturbance_initial_std",
     "disturbance_limit",
     "disturbance_integral_gain",
@@ -169,6 +172,10 @@ class MPCConfig:
     """σ of the model's one-step residual in position [rad]."""
     disturbance_noise_dq: tuple[float, ...] = _tuned("disturbance_noise_dq")
     """σ of the model's one-step residual in velocity [rad/s]."""
+    disturbance_noise_per_speed: tuple[float, ...] = _tuned("disturbance_noise_per_speed")
+    """c_v [(rad/s)/(rad/s)]: the residual's σ grows by this per rad/s of the joint's speed."""
+    disturbance_noise_per_torque: tuple[float, ...] = _tuned("disturbance_noise_per_torque")
+    """c_u [(rad/s)/(N·m)]: ... and by this per N·m of change of the acting command."""
     disturbance_initial_std: tuple[float, ...] = _tuned("disturbance_initial_std")
     """σ of d before the first update [N·m] (also the cap of its variance)."""
     disturbance_limit: tuple[float, ...] = _tuned("disturbance_limit")
@@ -302,7 +309,8 @@ class MPCConfig:
     def disturbance_settings(self) -> DisturbanceSettings:
         """The estimator's noise model (mpc/disturbance.py)."""
         return DisturbanceSettings(self.disturbance_process_std, self.disturbance_noise_q, self.disturbance_noise_dq,
-                                   self.disturbance_initial_std, self.disturbance_limit, self.dt)
+                                   self.disturbance_initial_std, self.disturbance_limit, self.dt,
+                                   self.disturbance_noise_per_speed, self.disturbance_noise_per_torque)
 
     def array(self, name: str) -> FloatArray:
         """A per-joint field as a float64 array."""

@@ -27,8 +27,9 @@ Per ``solve(q, dq, r_q, r_dq=None, now=None)``:
    x̂ = x_k + α·(f(x_k, u_now + d̂) + bias − x_k), u_now the command in force, the integral continues by
    α·dt·(r_q − q̂), and the one-step prediction compared with the next measurement is x̂ + (1 − α)·(x̂_1 − x̂).
 7. Warm start: the previous plan shifted by one step (first solve: the last command held); with
-   ``warm_start_candidates`` the best (feasible, then cheapest) of that, the last command held, zero torque and
-   the mirrored shift.
+   ``warm_start_candidates`` the best (feasible, then cheapest) of that and the candidates of ``warm_start.py``
+   (the last command held, zero torque, the mirrored shift, and saturated-PD feedback plans rolled out through the
+   model, which find the brake where the learned model's cost is flat).
 8. The solver runs within its budgets and returns the best feasible point it saw; the command is
    ``clip(plan[0] + τ_d, u_min, u_max)``. No feasible point (or a solver/model exception, or a non-finite plan):
    the previous plan shifted by one step if it is still within the horizon and feasible (``shifted_plan``), else
@@ -56,6 +57,7 @@ from reach_nnmpc.mpc.disturbance import DisturbanceEstimator
 from reach_nnmpc.mpc.memory import AdaptationState, ControllerMemory
 from reach_nnmpc.mpc.problem import MPCProblem, StepModel, Weights, finite_vector
 from reach_nnmpc.mpc.solvers import Solver, SolverResult, make_solver
+from reach_nnmpc.mpc.warm_start import best_start
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -350,7 +352,11 @@ class NNMPC:
         acting = self.acting_command()
         if mem.last_state is None or acting is None:
             return
-        step = self.estimator.update(mem.disturbance, mem.disturbance_cov, mem.last_state, acting, x_meas, drift)
+        d = self.config.delay_steps
+        # the command the period before (none of ours: zero, so the first command counts as a step)
+        before = mem.sent[-(d + 2)] if len(mem.sent) >= d + 2 else np.zeros_like(acting)
+        step = self.estimator.update(mem.disturbance, mem.disturbance_cov, mem.last_state, acting, x_meas, drift,
+                                     command_change=acting - before)
         mem.disturbance, mem.disturbance_cov = step.d, step.cov
         mem.disturbance_updates += 1
 
@@ -368,17 +374,8 @@ class NNMPC:
         mem.torque_offset = np.clip(offset + step, -limit, limit)
 
     def best_start(self, problem: MPCProblem, v_shifted: FloatArray) -> FloatArray:
-        """The best of a few cheap starts (one rollout each): the shifted plan, the last command held, zero torque,
-        and the shifted plan mirrored (a braking plan). Feasible before infeasible, then lowest cost."""
-        candidates = [v_shifted, problem.to_v(np.tile(self.memory.last_u, (self.config.horizon, 1))),
-                      problem.to_v(np.zeros((self.config.horizon, self.config.n_joints))), -v_shifted]
-        tol = self.config.constraint_tol
-
-        def key(v: FloatArray) -> tuple[bool, float]:
-            evaluation = problem.evaluate(v)
-            return evaluation.max_violation > tol, evaluation.cost
-
-        return min(candidates, key=key)
+        """The best of the cheap candidate starts of ``warm_start.py`` (feasible first, then cheapest)."""
+        return best_start(problem, v_shifted, self.memory.last_u, self.config.constraint_tol)
 
     def _fallback_plan(self, problem: MPCProblem, shifted: FloatArray) -> tuple[FloatArray, str]:
         cfg = self.config

@@ -20,18 +20,19 @@ measurement x_(k+1),
     gain        S = H P⁻ Hᵀ + V,  K = P⁻ Hᵀ S⁻¹
     update      d̂ = d⁻ + K e,  P = (I − K H) P⁻ (I − K H)ᵀ + K V Kᵀ   (Joseph form: stays symmetric PSD)
 
-V lumps the measurement noise of x_k and x_(k+1) and the model's own one-step error; W sets how fast the estimate may
-move (the filter's bandwidth). Zero offset: at any steady state the residual is zero, so the model with d̂ explains
-what the arm does, and the MPC's optimum at rest is the reference (docs/design.md). There is no window that switches
-the update off: any constant load is estimated whatever the size of the tracking error. The estimate is clamped to
-±``limit`` (anti-windup against a hard stop), and P's diagonal to its initial value (a direction the data do not
-excite — B ≈ 0 where the ReLUs are dead — cannot grow P without bound).
+V lumps the measurement noise of x_k and x_(k+1) and the model's own one-step error, which grows with the joint's
+speed and with a step of the command (``noise``: per joint σ² + (c_v·q̇)² + (c_u·Δu)², so the filter listens less
+during a fast transient, where the model's error is largest and least like a constant load); W sets how fast the
+estimate may move (the filter's bandwidth). A known ``drift`` can be added to the prior (the controller's integral
+push for static friction, docs/design.md). There is no window that switches the update off: any constant load is
+estimated whatever the size of the tracking error. The estimate is clamped to ±``limit`` (anti-windup against a
+hard stop), and P's diagonal to its initial value (a direction the data do not excite — B ≈ 0 where the ReLUs are
+dead — cannot grow P without bound).
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Protocol
 
@@ -62,11 +63,18 @@ class DisturbanceSettings:
     limit: tuple[float, ...]
     """|d̂_j| ≤ limit_j [N·m]."""
     dt: float
+    noise_per_speed: tuple[float, ...] = ()
+    """c_v [(rad/s)/(rad/s)]: the residual's σ grows with the joint's speed (() = 0; see ``noise``)."""
+    noise_per_torque: tuple[float, ...] = ()
+    """c_u [(rad/s)/(N·m)]: ... and with the change of the acting command between periods (() = 0)."""
 
     def __post_init__(self) -> None:
         n = len(self.process_std)
-        for name in ("process_std", "noise_q", "noise_dq", "initial_std", "limit"):
+        for name in ("process_std", "noise_q", "noise_dq", "initial_std", "limit", "noise_per_speed",
+                     "noise_per_torque"):
             values = getattr(self, name)
+            if name.startswith("noise_per") and not values:
+                continue
             if len(values) != n:
                 raise ValueError(f"disturbance {name} has {len(values)} values, expected {n}")
             if any(not (math.isfinite(v) and v >= 0) for v in values):
@@ -100,8 +108,12 @@ class DisturbanceEstimator:
         self.model = model
         self.settings = settings
         self._w = np.diag(np.square(np.asarray(settings.process_std, dtype=np.float64)) * settings.dt)
-        self._v = np.diag(np.square(np.concatenate([np.asarray(settings.noise_q, dtype=np.float64),
-                                                    np.asarray(settings.noise_dq, dtype=np.float64)])))
+        n = settings.n_joints
+        self._sigma_q = np.asarray(settings.noise_q, dtype=np.float64)
+        self._sigma_dq = np.asarray(settings.noise_dq, dtype=np.float64)
+        self._per_speed = np.asarray(settings.noise_per_speed or (0.0,) * n, dtype=np.float64)
+        self._per_torque = np.asarray(settings.noise_per_torque or (0.0,) * n, dtype=np.float64)
+        self._v = np.diag(np.square(np.concatenate([self._sigma_q, self._sigma_dq])))
         self._p0 = np.square(np.asarray(settings.initial_std, dtype=np.float64))
         self._limit = np.asarray(settings.limit, dtype=np.float64)
         self._eye = np.eye(settings.n_joints)
@@ -110,11 +122,25 @@ class DisturbanceEstimator:
         """P before the first update: diag(initial_std²)."""
         return np.diag(self._p0)
 
+    def noise(self, x_prev: FloatArray, x_meas: FloatArray, command_change: FloatArray | None) -> FloatArray:
+        """V (2n × 2n, diagonal): per joint σ_dq² + (c_v·q̇)² + (c_u·Δu)² on the velocity row, q̇ the larger speed
+        at the period's two ends, and the position row's σ_q² scaled by the same factor (the model's one-step error
+        grows with speed and with a torque step, ``bench/disturbance_noise.py``)."""
+        n = self._sigma_q.size
+        dq = np.maximum(np.abs(x_prev[n:2 * n]), np.abs(x_meas[n:2 * n]))
+        du = np.zeros(n) if command_change is None else np.abs(command_change)
+        var_dq = np.square(self._sigma_dq) + np.square(self._per_speed * dq) + np.square(self._per_torque * du)
+        var_q = np.square(self._sigma_q) * var_dq / np.square(self._sigma_dq)
+        v: FloatArray = np.diag(np.concatenate([var_q, var_dq]))
+        return v
+
     def update(self, d: npt.ArrayLike, cov: npt.ArrayLike, x_prev: npt.ArrayLike, u_acting: npt.ArrayLike,
-               x_meas: npt.ArrayLike, drift: npt.ArrayLike | None = None) -> DisturbanceUpdate:
+               x_meas: npt.ArrayLike, drift: npt.ArrayLike | None = None,
+               command_change: npt.ArrayLike | None = None) -> DisturbanceUpdate:
         """One period from (d, cov): ``x_prev`` the measured state at t_k, ``u_acting`` the model input the arm had
         over [t_k, t_(k+1)] without d (the committed command), ``x_meas`` the measured state at t_(k+1); ``drift``
-        (n,) a known change of d over the period added to the prior (the controller's integral push)."""
+        (n,) a known change of d over the period added to the prior (the controller's integral push);
+        ``command_change`` (n,) how much the acting command changed from the period before (for V)."""
         d0 = np.asarray(d, dtype=np.float64)
         if drift is not None:
             d0 = np.clip(d0 + np.asarray(drift, dtype=np.float64), -self._limit, self._limit)
@@ -128,11 +154,12 @@ class DisturbanceEstimator:
             # a broken prediction must not poison the estimate: keep it, let the prior widen (capped)
             return DisturbanceUpdate(d0.copy(), self._capped(prior), np.full(x1.shape, np.nan),
                                      np.zeros((d0.size, x1.size)))
-        s = h @ prior @ h.T + self._v
+        v = self.noise(x0, x1, None if command_change is None else np.asarray(command_change, dtype=np.float64))
+        s = h @ prior @ h.T + v
         gain: FloatArray = np.asarray(np.linalg.solve(s, h @ prior).T, dtype=np.float64)  # P⁻Hᵀ S⁻¹ (S, P⁻ symmetric)
         d1 = np.clip(d0 + gain @ residual, -self._limit, self._limit)
         i_kh = self._eye - gain @ h
-        cov1 = i_kh @ prior @ i_kh.T + gain @ self._v @ gain.T
+        cov1 = i_kh @ prior @ i_kh.T + gain @ v @ gain.T
         return DisturbanceUpdate(d1, self._capped(0.5 * (cov1 + cov1.T)), residual, gain)
 
     def _capped(self, cov: FloatArray) -> FloatArray:
@@ -143,9 +170,3 @@ class DisturbanceEstimator:
         return capped
 
 
-def settings_from_lists(process_std: Sequence[float], noise_q: Sequence[float], noise_dq: Sequence[float],
-                        initial_std: Sequence[float], limit: Sequence[float], dt: float) -> DisturbanceSettings:
-    """``DisturbanceSettings`` from plain sequences (as ``MPCConfig`` holds them)."""
-    return DisturbanceSettings(tuple(float(v) for v in process_std), tuple(float(v) for v in noise_q),
-                               tuple(float(v) for v in noise_dq), tuple(float(v) for v in initial_std),
-                               tuple(float(v) for v in limit), float(dt))
