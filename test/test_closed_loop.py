@@ -32,20 +32,20 @@ import pytest
 pytest.importorskip("mujoco")
 pytest.importorskip("nlopt")
 
-from reach_nnmpc.arm import CONTROLLED_JOINTS, joint_by_name  # noqa: E402
-from reach_nnmpc.driver.protocol import Mode  # noqa: E402
-from reach_nnmpc.loop.closed_loop import (  # noqa: E402
+from reach_nnmpc.arm import CONTROLLED_JOINTS, joint_by_name
+from reach_nnmpc.driver.protocol import Mode
+from reach_nnmpc.loop.closed_loop import (
     ClosedLoopResult,
     MPCPolicy,
     PIDPolicy,
     mujoco_plant,
     run_closed_loop,
 )
-from reach_nnmpc.mpc.adaptation import WeightAdaptation  # noqa: E402
-from reach_nnmpc.mpc.config import MPCConfig  # noqa: E402
-from reach_nnmpc.mpc.controller import NNMPC  # noqa: E402
-from reach_nnmpc.mpc.pid import JointPID  # noqa: E402
-from reach_nnmpc.sim.plant import DeviceReading  # noqa: E402
+from reach_nnmpc.mpc.adaptation import WeightAdaptation
+from reach_nnmpc.mpc.config import MPCConfig
+from reach_nnmpc.mpc.controller import NNMPC
+from reach_nnmpc.mpc.pid import JointPID
+from reach_nnmpc.sim.plant import DeviceReading
 
 DATA = Path(__file__).resolve().parent.parent / "reach_nnmpc" / "data"
 WRENCH = ("wrench", [1.2, 1.3, 1.1, 1.1], [1.7, 1.8, 1.6, 1.6])
@@ -205,7 +205,7 @@ def test_coulomb_friction_and_dead_band_leave_no_steady_state_error(model: Any) 
     nominal = ArmParams.nominal()
     params = dataclasses.replace(nominal, coulomb_friction=tuple(3.0 * f for f in nominal.coulomb_friction),
                                  current_deadband_ma=(43.0, 43.0, 43.0, 20.0))
-    payload, start, target = UNLOADED
+    _, start, target = UNLOADED
     plant = MujocoArm(params, None)
     plant.set_joint_positions(np.asarray(start, dtype=float))
     config = untimed()
