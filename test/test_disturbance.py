@@ -182,3 +182,23 @@ def test_estimator_off_predicts_without_disturbance(model: FastMLP) -> None:
     ctl = NNMPC(model, MPCConfig(disturbance_estimate=False, max_solve_ms=1000.0))
     _delayed_loop(model, ctl, 20)
     assert np.all(ctl.disturbance == 0.0) and np.all(ctl.problem.disturbance == 0.0)
+
+
+def test_the_residual_noise_grows_with_speed_and_command_steps(model: FastMLP) -> None:
+    """V's velocity variance is σ² + (c_v·q̇)² + (c_u·Δu)² per joint (the larger speed of the period's ends), the
+    position variance scaled alike: the filter listens less during a fast transient."""
+    s = DisturbanceSettings((1.0,) * 4, (0.002,) * 4, (0.05,) * 4, (3.0,) * 4, (6.0,) * 4, 0.05,
+                            noise_per_speed=(0.1,) * 4, noise_per_torque=(0.04,) * 4)
+    est = DisturbanceEstimator(model, s)
+    x0 = np.array([2.0, 1.6, 1.4, 1.6, 0.0, 0.5, 0.0, 0.0])
+    x1 = np.array([2.0, 1.6, 1.4, 1.6, 0.0, 0.0, -1.0, 0.0])
+    v = np.diag(est.noise(x0, x1, np.array([0.0, 0.0, 0.0, 2.0])))
+    expected_dq = 0.05**2 + np.array([0.0, 0.05**2, 0.1**2, 0.08**2])
+    np.testing.assert_allclose(v[4:], expected_dq)
+    np.testing.assert_allclose(v[:4], 0.002**2 * expected_dq / 0.05**2)
+    # a slower update for the same residual while moving
+    cov = est.initial_cov()
+    rest = np.r_[x0[:4], np.zeros(4)]
+    at_rest = est.update(np.zeros(4), cov, rest, np.zeros(4), rest + 0.01)
+    moving = est.update(np.zeros(4), cov, x0, np.zeros(4), x0 + 0.01, command_change=np.full(4, 3.0))
+    assert np.all(np.abs(moving.gain).sum(axis=1) < np.abs(at_rest.gain).sum(axis=1))
