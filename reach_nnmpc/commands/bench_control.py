@@ -28,7 +28,8 @@ def register_control(sub: Any) -> None:
     p.add_argument("--workers", type=int, default=min(2, os.cpu_count() or 1), metavar="K",
                    help="worker processes (default: 2 or the number of cores); results do not depend on it")
     p.add_argument("--duration", type=float, default=5.0, help="seconds per run (default 5)")
-    p.add_argument("--model", default="", help="NNMPC model file (default: the packaged default model)")
+    p.add_argument("--model", default="", help="NNMPC model file for every case (default: the packaged default "
+                   "model of each case's mount)")
     p.add_argument("--json", action="store_true", help="print one JSON object (every case, its draw and figures)")
     p.add_argument("--plot", default="", metavar="PNG", help="write success by class and the settling distribution")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -55,7 +56,7 @@ def run_control(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
     from reach_nnmpc.loop.bench_cases import draw_cases, split_of
-    from reach_nnmpc.loop.bench_report import format_table, plot, summarize
+    from reach_nnmpc.loop.bench_report import format_table, plot, report_json, summarize
     from reach_nnmpc.loop.benchmark import run_tasks
 
     if args.cases < 1:
@@ -87,17 +88,8 @@ def run_control(args: argparse.Namespace) -> int:
              f"{'moving base' if args.base_motion else 'fixed base'}")
     if args.plot:
         plot(summary, cases, results, args.plot, args.duration, title)
-    report = {
-        "benchmark": "control", "seed": args.seed, "split": split, "cases_requested": args.cases,
-        "duration_s": args.duration, "base_motion": args.base_motion,
-        "controllers": {s.name: {"kind": s.kind, "u_min": list(s.config.u_min), "u_max": list(s.config.u_max),
-                                 "model": s.model_path or "packaged default" if s.kind == "nnmpc" else None,
-                                 "gravity_feedforward": s.gravity_feedforward} for s in specs},
-        "draws": {"accepted": len(cases), "rejected": stats.rejected, "rejected_by_class": stats.rejected_by_class},
-        "summary": summary,
-        "cases": [{**case.as_dict(), "results": {name: results[(case.index, name)] for name in names}}
-                  for case in cases],
-    }
+    report = report_json(cases, stats, results, summary, specs, seed=args.seed, cases_requested=args.cases,
+                         duration=args.duration, base_motion=args.base_motion)
     if args.json:
         print(json.dumps(report, indent=1))
         return 0

@@ -1,6 +1,7 @@
 """``reach-nnmpc collect``: record random, safe excitation of the arm into a bag for training the model.
 
-``reach-nnmpc collect --duration S --out DIR [--payload NAME] [--seed N] [--port P] [--rate 20]``
+``reach-nnmpc collect --duration S --out DIR [--payload NAME|random|random-body] [--seed N] [--port P] [--rate 20]
+[--mount upright|inverted|random] [--base-motion SPEC]``
 
 Without ``--port`` a randomised MuJoCo arm is stepped in lockstep (deterministic for a seed); with it, a real or
 emulated arm is driven in real time. What is recorded and how: :mod:`reach_nnmpc.loop.collect`. Exit 1 when the
@@ -21,12 +22,15 @@ def register(subparsers: Any, name: str) -> None:
                               description=__doc__.splitlines()[0] if __doc__ else None)
     p.add_argument("--duration", type=float, required=True, metavar="S", help="seconds to record")
     p.add_argument("--out", required=True, metavar="DIR", help="bag directory to create (must not exist or be empty)")
-    p.add_argument("--payload", default="none", help="none, wrench, weights or a payload YAML (simulation only)")
+    p.add_argument("--payload", default="none", help="none, wrench, weights, a payload YAML, random (a class drawn "
+                   "from --seed) or random-body (simulation only)")
     p.add_argument("--seed", type=int, default=0, help="seed of the excitation and of the randomised physics")
     p.add_argument("--port", default=None, help="drive this serial port (real or emulated arm) in real time")
     p.add_argument("--rate", type=float, default=20.0, help="control rate [Hz] (default 20: dt = 0.05 s)")
     p.add_argument("--nominal", action="store_true", help="simulate the nominal parameters, not randomised ones")
-    p.add_argument("--mount", choices=("upright", "inverted"), default="upright", help="simulated mount")
+    p.add_argument("--mount", choices=("upright", "inverted", "random"), default="upright", help="simulated mount")
+    p.add_argument("--base-motion", default="none", metavar="SPEC",
+                   help="simulated vehicle motion: none, random, random:N, roll=DEG@HZ,pitch=DEG@HZ,heave=M@HZ")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--no-plot", action="store_true", help="skip the PNG plot")
     p.set_defaults(func=run)
@@ -46,7 +50,8 @@ def print_summary(summary: dict[str, Any]) -> None:
 def run(args: argparse.Namespace) -> int:
     summary = collect(CollectOptions(
         duration=args.duration, out=Path(args.out), payload=args.payload, seed=args.seed, port=args.port,
-        rate=args.rate, nominal=args.nominal, mount=args.mount, progress=not args.no_progress,
+        rate=args.rate, nominal=args.nominal, mount=args.mount, base_motion=args.base_motion,
+        progress=not args.no_progress,
         plot=not args.no_plot))
     print_summary(summary)
     return 0 if summary["limit_violations"] == 0 else 1

@@ -42,7 +42,7 @@ def register(subparsers: Any, name: str) -> None:
     parser.add_argument("--solver", default="cobyla", help="NNMPC solver (cobyla, slsqp)")
     parser.add_argument("--adaptation", choices=("on", "off"), default="off",
                         help="online MPC weight adaptation (off by default: no consistent benefit measured yet)")
-    parser.add_argument("--model", help="model file (default: the packaged default model)")
+    parser.add_argument("--model", help="model file (default: the packaged default model of the --mount)")
     parser.add_argument("--seed", type=int, default=0, help="simulator randomisation seed (0 = nominal physics)")
     parser.add_argument("--mount", choices=("upright", "inverted"), default="upright",
                         help="how the simulated arm is mounted (inverted = base roll π; docs/physics.md §6.1)")
@@ -164,6 +164,10 @@ def run(args: argparse.Namespace) -> int:
                            "-p", f"solver:={args.solver}", "-p", f"adaptation:={args.adaptation == 'on'}"]
         if args.model:
             controller_args += ["-p", f"model_path:={Path(args.model).resolve()}"]
+        elif args.mount == "inverted":  # the packaged model trained on the inverted mount (the node's "" is upright)
+            from reach_nnmpc.model.modelfile import packaged_model_path
+
+            controller_args += ["-p", f"model_path:={packaged_model_path('inverted')}"]
         for extra in args.controller_param:
             if ":=" not in extra:
                 raise ValueError(f"--controller-param takes NAME:=VALUE, got {extra!r}")

@@ -1,10 +1,16 @@
-"""``reach-nnmpc eval --model MODEL --data BAG``: one-step and 7-step rollout RMSE per joint, beside baselines."""
+"""``reach-nnmpc eval --model MODEL --data BAG...``: one-step and 7-step rollout RMSE per joint, beside baselines.
+
+Bags written by ``reach-nnmpc collect`` carry the payload class they were recorded with (``collect_summary.json``
+next to the bag); the report then also holds ``per_class``: the same figures for the bags of each class, and the
+table adds one block per class (7-step RMSE of the model beside constant velocity).
+"""
 
 from __future__ import annotations
 
 import argparse
 import json
 import sys
+from pathlib import Path
 from typing import Any
 
 
@@ -21,7 +27,7 @@ def register(subparsers: Any, name: str) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from reach_nnmpc.model.dataset import DatasetOptions, TransitionDataset
-    from reach_nnmpc.model.evaluate import evaluate, format_table, plot_report
+    from reach_nnmpc.model.evaluate import evaluate, format_class_table, format_table, plot_report
     from reach_nnmpc.model.modelfile import load_model
 
     model = load_model(args.model).fast
@@ -30,6 +36,15 @@ def run(args: argparse.Namespace) -> int:
     report = evaluate(model, data, horizon=args.horizon)
     report["model"] = args.model
     report["data"] = list(args.data)
+    classes: dict[str, list[str]] = {}
+    for bag in args.data:
+        classes.setdefault(bag_payload_class(bag), []).append(bag)
+    if set(classes) != {"unknown"}:
+        report["per_class"] = {
+            cls: {**evaluate(model, TransitionDataset.from_bags(bags, joint_names=model.joint_names,
+                                                                options=DatasetOptions(dt=model.dt)),
+                             horizon=args.horizon), "data": bags}
+            for cls, bags in sorted(classes.items())}
     if args.plot:
         plot_report(model, data, report, args.plot)
     if args.json:
@@ -37,6 +52,22 @@ def run(args: argparse.Namespace) -> int:
         print()
     else:
         print(format_table(report))
+        if "per_class" in report:
+            print(format_class_table(report["per_class"]))
         if args.plot:
             print(f"plot: {args.plot}")
     return 0
+
+
+def bag_payload_class(bag: str) -> str:
+    """The payload class ``collect`` recorded next to a bag (directory or .mcap inside it), else ``"unknown"``."""
+    path = Path(bag)
+    for candidate in (path / "collect_summary.json", path.parent / "collect_summary.json"):
+        if candidate.is_file():
+            try:
+                summary = json.loads(candidate.read_text("utf-8"))
+            except (OSError, ValueError):
+                return "unknown"
+            value = summary.get("payload_class") or summary.get("payload")
+            return str(value) if value else "unknown"
+    return "unknown"

@@ -8,7 +8,7 @@ from typing import Any
 
 import numpy as np
 
-from reach_nnmpc.loop.bench_cases import PAYLOAD_CLASSES, BenchCase
+from reach_nnmpc.loop.bench_cases import PAYLOAD_CLASSES, BenchCase, DrawStats, split_of
 
 
 def _pct(values: Sequence[float], q: float) -> float | None:
@@ -56,6 +56,24 @@ def summarize(cases: Sequence[BenchCase], results: Mapping[tuple[int, str], dict
             per_class[cls] = summarize_group(runs, solve)
         out[name] = per_class
     return out
+
+
+def report_json(cases: Sequence[BenchCase], stats: DrawStats, results: Mapping[tuple[int, str], dict[str, Any]],
+                summary: Mapping[str, Any], specs: Sequence[Any], seed: int, cases_requested: int, duration: float,
+                base_motion: bool) -> dict[str, Any]:
+    """The ``--json`` object: the run's settings, the draw counts, the summary and every case with its figures."""
+    names = [s.name for s in specs]
+    return {
+        "benchmark": "control", "seed": seed, "split": split_of(seed), "cases_requested": cases_requested,
+        "duration_s": duration, "base_motion": base_motion,
+        "controllers": {s.name: {"kind": s.kind, "u_min": list(s.config.u_min), "u_max": list(s.config.u_max),
+                                 "model": (s.model_path or "packaged default of the mount") if s.kind == "nnmpc"
+                                 else None, "gravity_feedforward": s.gravity_feedforward} for s in specs},
+        "draws": {"accepted": len(cases), "rejected": stats.rejected, "rejected_by_class": stats.rejected_by_class},
+        "summary": summary,
+        "cases": [{**case.as_dict(), "results": {name: results[(case.index, name)] for name in names}}
+                  for case in cases],
+    }
 
 
 def _fmt(value: Any, spec: str, none: str = "-") -> str:

@@ -47,7 +47,8 @@ class ControllerSpec:
     """A controller the benchmark builds afresh for every run (picklable: it crosses to the workers).
 
     ``kind`` ``"nnmpc"`` uses ``config`` (its ``max_solve_ms`` is lifted, see the module docstring) and the model at
-    ``model_path`` ("" = the packaged default); ``"pid"`` uses ``pid_gains`` (default: ``PIDGains.default(config)``)
+    ``model_path`` ("" = the packaged default model of the case's mount, as an installed arm would use the model
+    trained on its own mount); ``"pid"`` uses ``pid_gains`` (default: ``PIDGains.default(config)``)
     and, with ``gravity_feedforward``, the unloaded nominal arm's static torque on the case's mount. ``factory``
     (a module-level function ``(spec, model) -> Policy``) replaces both for other controllers."""
 
@@ -120,17 +121,19 @@ def _plant(case: BenchCase) -> Any:
 _MODELS: dict[str, Any] = {}
 
 
-def _model(path: str) -> Any:
-    if path not in _MODELS:
-        from reach_nnmpc.model.modelfile import load_model, packaged_model_path
+def _model(path: str, mount: str) -> Any:
+    """The model at ``path``, or ("") the packaged default of ``mount``; loaded once per process."""
+    from reach_nnmpc.model.modelfile import load_model, packaged_model_path
 
-        _MODELS[path] = load_model(path or packaged_model_path()).fast
-    return _MODELS[path]
+    resolved = str(path or packaged_model_path(mount))
+    if resolved not in _MODELS:
+        _MODELS[resolved] = load_model(resolved).fast
+    return _MODELS[resolved]
 
 
 def run_one(case: BenchCase, spec: ControllerSpec, duration: float = DURATION_S) -> tuple[dict[str, Any], list[float]]:
     """One run: (the per-run figures, every period's solve time [ms])."""
-    model = _model(spec.model_path) if spec.kind == "nnmpc" or spec.factory is not None else None
+    model = _model(spec.model_path, case.mount) if spec.kind == "nnmpc" or spec.factory is not None else None
     policy = spec.build(model, case)
     res = run_closed_loop(_plant(case), policy, case.target, duration, dt=spec.config.dt, latency="period")
     return case_metrics(res, spec.config.u_min, spec.config.u_max), [float(v) for v in res.solve_ms]

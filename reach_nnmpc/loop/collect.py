@@ -9,8 +9,13 @@
   compute the excitation from the measured state, convert N·m → mA with ``JointSpec.command_current_ma``
   (``reach_nnmpc.arm``: clamped, float32 as on the wire), send CURRENT setpoints, advance. Stamps are simulated
   time from a fixed epoch, so the bag is deterministic for a seed.
-* The excitation (:mod:`reach_nnmpc.sim.excitation`) rides on the nominal unloaded static torque g(q) − b(q)
-  (``mount``), the knowledge a controller has; the payload stays unknown to it.
+* Payload, mount and vehicle motion (:mod:`reach_nnmpc.sim.scenario`): ``payload="random"`` draws one of the
+  benchmark's classes (none, wrench, weights, a random rigid body) from ``seed``, ``"random-body"`` a random rigid
+  body; ``mount="random"`` draws the mount; ``base_motion`` moves the vehicle. What was drawn goes into
+  ``collect_summary.json`` (``payload_class``, ``payload_spec``, ``mount``, ``base_motion``), which ``eval`` reads
+  to report per payload class.
+* The excitation (:mod:`reach_nnmpc.sim.excitation`) rides on the nominal unloaded static torque g(q) − b(q) of the
+  (drawn) mount, the knowledge a controller has; the payload stays unknown to it.
 * ``port``: the same excitation drives a real or emulated arm through
   :class:`~reach_nnmpc.driver.client.ArmClient` in real time (stamps = wall clock); the arm is put back into the
   driver's safe hold (VELOCITY 0) at the end or on Ctrl-C.
@@ -52,12 +57,13 @@ class CollectOptions:
 
     duration: float  # seconds to record
     out: Path  # bag directory to create (must not exist or be empty)
-    payload: str = "none"  # none, wrench, weights or a payload YAML (simulation only)
+    payload: str = "none"  # none, wrench, weights, a payload YAML, random or random-body (simulation only)
     seed: int = 0  # seed of the excitation and of the randomised physics
     port: str | None = None  # drive this serial port (real or emulated arm) in real time; None: lockstep simulation
     rate: float = 20.0  # control rate [Hz]
     nominal: bool = False  # simulate the nominal parameters, not randomised ones
-    mount: Literal["upright", "inverted"] = "upright"  # the simulated mount
+    mount: Literal["upright", "inverted", "random"] = "upright"  # the simulated mount
+    base_motion: str = "none"  # simulated vehicle motion (sim/base_motion.parse_base_motion)
     progress: bool = True  # a progress bar on stderr
     plot: bool = True  # write collect_plot.png
 
@@ -140,11 +146,14 @@ def collect_lockstep(options: CollectOptions, recorder: _Recorder, trace: _Trace
     from reach_nnmpc.sim.excitation import RandomExcitation
     from reach_nnmpc.sim.mujoco_arm import CONTROLLED_DEVICE_IDS, MujocoArm
     from reach_nnmpc.sim.params import ArmParams
+    from reach_nnmpc.sim.scenario import resolve_scenario
 
+    scenario = resolve_scenario(options.payload, options.mount, options.base_motion, options.seed)
     params = ArmParams.nominal() if options.nominal else ArmParams.randomised(options.seed)
-    arm = MujocoArm(params=params, payload=options.payload, seed=options.seed, mount=options.mount)
+    arm = MujocoArm(params=params, payload=scenario.payload, seed=options.seed, mount=scenario.mount,
+                    base_motion=scenario.base_motion)
     dt = 1.0 / options.rate
-    excitation = RandomExcitation(options.seed, dt=dt, gravity=_nominal_gravity(options.mount))
+    excitation = RandomExcitation(options.seed, dt=dt, gravity=_nominal_gravity(scenario.mount))
     specs = _specs()
     all_specs = list(ALPHA5_JOINTS)
     names = [j.name for j in all_specs]
@@ -180,7 +189,7 @@ def collect_lockstep(options: CollectOptions, recorder: _Recorder, trace: _Trace
         "mode": "lockstep",
         "params": "nominal" if options.nominal else f"randomised(seed={options.seed})",
         "payload": options.payload,
-        "mount": options.mount,
+        **scenario.as_dict(),
         "physics_timestep_s": arm.timestep,
     }
 
@@ -324,9 +333,11 @@ def collect(options: CollectOptions) -> dict[str, Any]:
     if not (options.rate > 0 and math.isfinite(options.rate)):
         raise ValueError("--rate must be positive")
     if options.port is None:
-        from reach_nnmpc.sim.payloads import load_payload
+        from reach_nnmpc.sim.scenario import resolve_scenario
 
-        load_payload(options.payload)  # fail on a bad name before creating the bag
+        resolve_scenario(options.payload, options.mount, options.base_motion, options.seed)  # fail before the bag
+    elif options.mount == "random" or options.base_motion.strip().lower() not in ("", "none"):
+        raise ValueError("--mount random and --base-motion are for the simulated arm, not --port")
     out = Path(options.out)
     recorder = _Recorder(out)
     trace = _Trace()

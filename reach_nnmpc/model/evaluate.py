@@ -105,6 +105,23 @@ def format_table(report: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
+def format_class_table(per_class: dict[str, dict[str, Any]]) -> str:
+    """Per payload class: the model's h-step RMSE per joint beside constant velocity's, and which joints it beats."""
+    lines = []
+    for cls, report in per_class.items():
+        h = report["horizon"]
+        names = report["joint_names"]
+        base = report["baselines"]["constant_velocity"]
+        lines.append(f"class {cls}: {report['samples']} samples, {report['rollout_windows']} {h}-step windows")
+        lines.append(f"  {h}-step RMSE         " + "".join(f"{j:>18}" for j in names))
+        for key, unit in ((f"rollout{h}_rmse_q", "q [rad]"), (f"rollout{h}_rmse_dq", "dq [rad/s]")):
+            cells = "".join(f"{m:>9.4f} /{b:>7.4f}" + ("" if m < b else "!") for m, b in
+                            zip(report[key], base[key], strict=True))
+            lines.append(f"  {unit:<12} MLP / cv{cells}")
+    lines.append("  (MLP / constant velocity; '!' marks a joint where the MLP does not beat constant velocity)")
+    return "\n".join(lines)
+
+
 def plot_report(model: FastMLP, data: TransitionDataset, report: dict[str, Any], path: str,
                 seconds: float = 10.0) -> None:
     """PNG: rollout RMSE bars per joint (MLP vs baselines) and a stretch of q with the h-step-ahead predictions."""

@@ -222,14 +222,19 @@ def save_model(
 
 
 # --- load -----------------------------------------------------------------------------------------------------
-def packaged_model_path() -> Path:
-    """The default model shipped in the package (reach_nnmpc/data/default_model.*, .npz preferred); the one lookup
-    behind nnmpc_node's empty ``model_path``, ``bench mpc``, the controller replay and ``bench/tune_mpc.py``.
-    Raises ``ModelFileError`` when the package has none."""
+def packaged_model_path(mount: str = "upright") -> Path:
+    """The default model shipped in the package for the arm's ``mount`` (reach_nnmpc/data/default_model.* for
+    ``"upright"``, default_model_inverted.* for ``"inverted"``; .npz preferred); the one lookup behind nnmpc_node's
+    empty ``model_path``, ``bench mpc``, ``bench control``, the controller replay and ``bench/tune_mpc.py``. The mount
+    is known where the arm is installed, and each model was trained on data of its mount
+    (tools/make_default_model.sh). Raises ``ModelFileError`` when the package has none."""
+    if mount not in ("upright", "inverted"):
+        raise ModelFileError(f"mount must be 'upright' or 'inverted', got {mount!r}")
     data = Path(__file__).resolve().parent.parent / "data"
-    found = sorted(data.glob("default_model.*"), key=lambda f: (f.suffix != SUFFIX, f.name))
+    stem = "default_model" if mount == "upright" else "default_model_inverted"
+    found = sorted(data.glob(f"{stem}.*"), key=lambda f: (f.suffix != SUFFIX, f.name))
     if not found:
-        raise ModelFileError(f"no packaged default model in {data}")
+        raise ModelFileError(f"no packaged default model for the {mount} mount in {data}")
     return found[0]
 
 
