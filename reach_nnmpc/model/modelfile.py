@@ -225,8 +225,8 @@ def save_model(
 def packaged_model_path(mount: str = "upright") -> Path:
     """The default model shipped in the package for the arm's ``mount`` (reach_nnmpc/data/default_model.* for
     ``"upright"``, default_model_inverted.* for ``"inverted"``; .npz preferred); the one lookup behind nnmpc_node's
-    empty ``model_path``, ``bench mpc``, ``bench control``, the controller replay and ``bench/tune_control.py``. The mount
-    is known where the arm is installed, and each model was trained on data of its mount
+    empty ``model_path``, ``bench mpc``, ``bench control``, the controller replay and ``bench/tune_control.py``. The
+    mount is known where the arm is installed, and each model was trained on data of its mount
     (tools/make_default_model.sh). Raises ``ModelFileError`` when the package has none."""
     if mount not in ("upright", "inverted"):
         raise ModelFileError(f"mount must be 'upright' or 'inverted', got {mount!r}")
