@@ -30,6 +30,7 @@
     disturbance_initial_std: [3.0, 3.0, 3.0, 0.5]      # N·m, prior σ of d (and the cap of its variance)
     disturbance_limit: [6.0, 6.0, 6.0, 1.0]            # N·m, |d̂| clamp
     disturbance_integral_gain: [0.0, 0.0, 0.0, 0.0]    # N·m/(rad·s), integral push of d̂ by the position error
+    disturbance_integral_speed: 0.05                   # rad/s, v0 of the push's stillness weight 1/(1+(q̇/v0)²)
     model_correction: 0.0           # optional velocity-bias correction, 0 = off (not in the paper)
     torque_integral_gain: [0.0, 0.0, 0.0, 0.0]  # N·m/(rad·s): optional torque-offset integrator (0 = off)
     torque_integral_limit: [2.0, 2.0, 2.0, 0.4]   # N·m

@@ -97,6 +97,7 @@ TUNED_FIELDS: tuple[str, ...] = (
     "disturbance_initial_std",
     "disturbance_limit",
     "disturbance_integral_gain",
+    "disturbance_integral_speed",
     "delay_steps",
     "solver",
     "max_evals",
@@ -181,9 +182,12 @@ class MPCConfig:
     disturbance_limit: tuple[float, ...] = _tuned("disturbance_limit")
     """|d̂| ≤ this [N·m] per joint."""
     disturbance_integral_gain: tuple[float, ...] = _tuned("disturbance_integral_gain")
-    """K_I [N·m/(rad·s)]: each period d̂ −= K_I·(r − q)·Δt before the filter's update, so a joint that rests off
-    its reference where the data say nothing (static friction, the current dead-band) is believed to meet more
-    resistance, and the MPC pushes harder until it moves; where the data are informative the filter corrects it."""
+    """K_I [N·m/(rad·s)]: each period d̂ −= K_I·φ(q̇)·(r − q)·Δt before the filter's update, φ = 1/(1 + (q̇/v₀)²):
+    a joint that rests off its reference where the data say nothing (static friction, the current dead-band) is
+    believed to meet more resistance, and the MPC pushes harder until it moves; a moving joint is left to the
+    filter, which sees what it does. At rest φ = 1 whatever the size of the error (no window)."""
+    disturbance_integral_speed: float = _tuned("disturbance_integral_speed")
+    """v₀ [rad/s] of the push's stillness weight φ (about the velocity measurement's resolution)."""
     delay_steps: int = _tuned("delay_steps")
     """Command delay in control periods that the controller compensates (controller.py). 1 = the driver's default
     ``command_sync: cycle``: the command computed from the state of cycle k is sent at the start of cycle k+1 and
@@ -244,6 +248,7 @@ class MPCConfig:
         _nonnegative("limit_margin", self.limit_margin)
         _positive("integral_limit", self.integral_limit)
         _positive("torque_integral_window", self.torque_integral_window)
+        _positive("disturbance_integral_speed", self.disturbance_integral_speed)
         for name in ("disturbance_noise_q", "disturbance_noise_dq", "disturbance_initial_std", "disturbance_limit"):
             if any(v <= 0 for v in getattr(self, name)):
                 raise MPCConfigError(f"{name} must be > 0: {getattr(self, name)}")

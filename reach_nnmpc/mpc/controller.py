@@ -13,6 +13,10 @@ Per ``solve(q, dq, r_q, r_dq=None, now=None)``:
    controller keeps the commands it sent, ``ControllerMemory.sent``); with ``delay_fraction`` α > 0 the first α
    of the period still ran on the one before. No update before a command of ours has acted for a whole period,
    nor across a gap in the clock (|Δt − dt| > dt/2: the one-step model does not describe it).
+   Before the update the estimate takes the integral push d̂ −= K_I·φ(q̇)·(r − q)·Δt, φ = 1/(1 + (q̇/v₀)²)
+   (``disturbance_integral_gain``, ``disturbance_integral_speed``): a joint resting off its target — static
+   friction, which a residual cannot see — is believed to meet more resistance until the MPC pushes it loose; at
+   rest φ = 1 whatever the size of the error.
 4. The paper's integral I_past += Δt·(r_q − q), clamped to ±``integral_limit`` (anti-windup by the clamp only),
    and, optional, the torque-offset integrator (``torque_integral_gain``, 0 = off; see ``_advance_torque_offset``).
 5. Weights: the config's (or ``set_weights``'), through the adaptation law when one is given (``adaptation.py``).
@@ -233,7 +237,11 @@ class NNMPC:
         # disturbance estimate from the last period's residual, with the integral push
         reachable = np.clip(r_arr, self.problem.q_lo, self.problem.q_hi)
         if cfg.disturbance_estimate and not gap:
-            self._update_disturbance(x_meas, -cfg.array("disturbance_integral_gain") * (reachable - q_arr) * dt_eff)
+            # the push acts in proportion to how still the joint is (1 at rest, whatever the error): a stuck joint
+            # is pushed, a moving one is left to the filter, which sees what it does
+            stillness = 1.0 / (1.0 + np.square(dq_arr / cfg.disturbance_integral_speed))
+            push = -cfg.array("disturbance_integral_gain") * stillness * (reachable - q_arr) * dt_eff
+            self._update_disturbance(x_meas, push)
         mem.last_state = x_meas.copy()
         # the paper's integral and the optional torque offset
         mem.integral = np.clip(mem.integral + dt_eff * (r_arr - q_arr), -cfg.integral_limit, cfg.integral_limit)
