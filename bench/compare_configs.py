@@ -33,13 +33,17 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--duration", type=float, default=5.0)
     ap.add_argument("--bound-from", default="", help="variant whose torque bounds draw the cases (default: first)")
     ap.add_argument("--out", type=Path, default=None)
+    ap.add_argument("--plot", type=Path, default=None, help="bar charts per variant and payload class")
+    ap.add_argument("--markdown", action="store_true", help="print a markdown table at the end")
     args = ap.parse_args(argv)
-    variants: dict[str, dict[str, Any]] = json.loads(args.variants)
+    text = Path(args.variants).read_text(encoding="utf-8") if args.variants.endswith(".json") else args.variants
+    variants: dict[str, dict[str, Any]] = json.loads(text)
     specs = []
     for name, changes in variants.items():
         changes = dict(changes)
         adaptation = bool(changes.pop("adaptation", False))
-        config = MPCConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in changes.items()})
+        typed: dict[str, Any] = {k: tuple(v) if isinstance(v, list) else v for k, v in changes.items()}
+        config = MPCConfig(**typed)
         specs.append(ControllerSpec(name, "nnmpc", config, adaptation=adaptation))
     bound = next(s for s in specs if s.name == args.bound_from) if args.bound_from else specs[0]
     cases, stats = draw_cases(args.seed, args.cases, bound.config.u_min, bound.config.u_max, args.base_motion)
@@ -54,7 +58,9 @@ def main(argv: list[str] | None = None) -> int:
             solve.extend(solve_ms)
         ordered = [runs[c.index] for c in cases]
         s = summarize_group(ordered, solve)
-        out["results"][spec.name] = {"summary": s, "runs": ordered,
+        per_class = {cls: summarize_group([r for r, c in zip(ordered, cases, strict=True) if c.payload_class == cls],
+                                          []) for cls in sorted({c.payload_class for c in cases})}
+        out["results"][spec.name] = {"summary": s, "per_class": per_class, "runs": ordered,
                                      "classes": [c.payload_class for c in cases]}
         print(f"{spec.name:28s} success {s['success']:3d}/{s['cases']} stalls {s['stalls']:3d} "
               f"overshoot p50/p90 {s['overshoot_pct_p50']:.1f}/{s['overshoot_pct_p90']:.1f} % "
@@ -63,7 +69,52 @@ def main(argv: list[str] | None = None) -> int:
               f"({time.perf_counter() - start:.0f} s)", flush=True)
         if args.out is not None:
             args.out.write_text(json.dumps(out, indent=1) + "\n", encoding="utf-8")
+    if args.markdown:
+        print(markdown(out["results"]))
+    if args.plot is not None:
+        plot(out["results"], args.plot, f"seed {args.seed}, {len(cases)} cases"
+             f"{', moving base' if args.base_motion else ''}")
     return 0
+
+
+def markdown(results: dict[str, Any]) -> str:
+    lines = ["| variant | success | stalls | overshoot p50 / p90 | settle p50 / p90 [s] | IAE [rad·s] "
+             "| solve p50 / p99 [ms] | fallbacks |", "|---|---|---|---|---|---|---|---|"]
+    for name, r in results.items():
+        s = r["summary"]
+
+        def f(v: float | None, spec: str = ".2f") -> str:
+            return ">5" if v is None else format(v, spec)
+
+        lines.append(f"| {name} | {s['success']}/{s['cases']} ({100 * s['success_rate']:.0f} %) | {s['stalls']} | "
+                     f"{s['overshoot_pct_p50']:.1f} / {s['overshoot_pct_p90']:.1f} % | {f(s['settle_s_p50'])} / "
+                     f"{f(s['settle_s_p90'])} | {s['iae_mean']:.3f} | {s['solve_ms_p50']:.1f} / "
+                     f"{s['solve_ms_p99']:.1f} | {s['fallbacks']} |")
+    return "\n".join(lines)
+
+
+def plot(results: dict[str, Any], png: Path, title: str) -> None:
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    names = list(results)
+    classes = list(next(iter(results.values()))["per_class"])
+    fig, axes = plt.subplots(1, 4, figsize=(16, 4.2))
+    width = 0.8 / max(1, len(names))
+    x = np.arange(len(classes) + 1)
+    for i, name in enumerate(names):
+        groups = [results[name]["per_class"][c] for c in classes] + [results[name]["summary"]]
+        for ax, key, scale in zip(axes, ("success_rate", "stalls", "overshoot_pct_p90", "iae_mean"),
+                                  (100.0, 1.0, 1.0, 1.0), strict=True):
+            ax.bar(x + i * width, [(g[key] or 0.0) * scale for g in groups], width, label=name)
+    for ax, label in zip(axes, ("success [%]", "stalls", "overshoot p90 [%]", "IAE mean [rad·s]"), strict=True):
+        ax.set_xticks(x + width * (len(names) - 1) / 2, [*classes, "all"])
+        ax.set_ylabel(label)
+        ax.grid(axis="y", alpha=0.3)
+    axes[0].legend(fontsize=7)
+    fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(png, dpi=110)
 
 
 if __name__ == "__main__":

@@ -39,7 +39,7 @@ SEARCH: dict[str, float] = {
     "disturbance_process_std": 4.0, "disturbance_integral_gain": 4.0,
 }
 """Field → the largest factor (×/÷) a candidate may apply."""
-PER_JOINT = ("q1", "q2", "r")
+PER_JOINT = ("q1", "q2", "r", "disturbance_integral_gain")
 """Fields searched with one factor per joint; the others with one factor for all joints."""
 
 
@@ -98,7 +98,8 @@ def main(argv: list[str] | None = None) -> int:
     unknown = set(base_changes) - names
     if unknown:
         raise SystemExit(f"--base: unknown MPCConfig fields {sorted(unknown)}")
-    base = MPCConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in base_changes.items()})
+    typed: dict[str, Any] = {k: tuple(v) if isinstance(v, list) else v for k, v in base_changes.items()}
+    base = MPCConfig(**typed)
     search = json.loads(args.search) if args.search else SEARCH
     cases, _ = draw_cases(args.seed, args.cases, base.u_min, base.u_max)
     if args.motion_cases:
