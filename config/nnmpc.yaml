@@ -29,6 +29,8 @@
     disturbance_noise_per_torque: [0.0, 0.0, 0.0, 0.0] # (rad/s)/(N·m), σ_dq growth with a command step
     disturbance_initial_std: [3.0, 3.0, 3.0, 0.5]      # N·m, prior σ of d (and the cap of its variance)
     disturbance_limit: [6.0, 6.0, 6.0, 1.0]            # N·m, |d̂| clamp
+    disturbance_gain_process_std: [0.0, 0.0, 0.0, 0.0] # 1/√s, random walk of the input gain g (0 = not estimated)
+    disturbance_gain_initial_std: [0.0, 0.0, 0.0, 0.0] # prior σ of g
     disturbance_integral_gain: [0.0, 0.0, 0.0, 0.0]    # N·m/(rad·s), integral push of d̂ by the position error
     disturbance_integral_speed: 0.05                   # rad/s, v0 of the push's stillness weight 1/(1+(q̇/v0)²)
     model_correction: 0.0           # optional velocity-bias correction, 0 = off (not in the paper)

@@ -53,7 +53,7 @@ def reference(k: int) -> np.ndarray:
 def test_converges_to_a_constant_input_disturbance(model: FastMLP) -> None:
     rng = np.random.default_rng(0)
     est = DisturbanceEstimator(model, settings(process_std=0.3))
-    d, cov = np.zeros(4), est.initial_cov()
+    d, g, cov = np.zeros(4), np.ones(4), est.initial_cov()
     x = np.array([2.0, 1.6, 1.4, 1.6, 0.0, 0.0, 0.0, 0.0])
     measured = x.copy()
     errors = []
@@ -61,8 +61,9 @@ def test_converges_to_a_constant_input_disturbance(model: FastMLP) -> None:
         u = pd_command(measured, reference(k))
         x = model.step(x, u + D_TRUE)
         previous, measured = measured, x + np.r_[rng.normal(0, NOISE_Q, 4), rng.normal(0, NOISE_DQ, 4)]
-        step = est.update(d, cov, previous, u, measured)
+        step = est.update(d, g, cov, previous, u, measured)
         d, cov = step.d, step.cov
+        assert np.all(step.g == 1.0)  # the gain is not estimated here
         errors.append(np.abs(d - D_TRUE))
     late = np.array(errors[-100:])
     # over the last 5 s: within 5 % of each joint's disturbance on average (B: 0.01 N·m, 2 % of its ±0.55 N·m
@@ -76,17 +77,17 @@ def test_covariance_stays_symmetric_positive_and_bounded(model: FastMLP) -> None
     s = settings(process_std=5.0)
     est = DisturbanceEstimator(model, s)
     d, cov = np.zeros(4), est.initial_cov()
-    cap = np.square(s.initial_std)
+    cap = np.diag(est.initial_cov())
     for _ in range(500):
         x = np.r_[rng.uniform(0.5, 2.5, 4), rng.normal(0, 0.3, 4)]
         u = rng.uniform(-3.0, 3.0, 4) * np.array([1, 1, 1, 0.1])
-        step = est.update(d, cov, x, u, model.step(x, u) + rng.normal(0, 0.05, 8))
+        step = est.update(d, np.ones(4), cov, x, u, model.step(x, u) + rng.normal(0, 0.05, 8))
         d, cov = step.d, step.cov
         np.testing.assert_allclose(cov, cov.T, atol=1e-15)
         assert np.linalg.eigvalsh(cov).min() > -1e-12
         assert np.all(np.diag(cov) <= cap + 1e-12)
         assert np.all(np.abs(d) <= np.array(s.limit) + 1e-12)
-    assert np.all(np.diag(cov) < 0.5 * cap)  # informative data shrink it
+    assert np.all(np.diag(cov)[:4] < 0.5 * cap[:4])  # informative data shrink it
 
 
 def test_a_command_that_moves_nothing_leaves_the_estimate_and_caps_the_covariance() -> None:
@@ -102,10 +103,10 @@ def test_a_command_that_moves_nothing_leaves_the_estimate_and_caps_the_covarianc
     d0 = np.array([0.3, -0.2, 0.1, 0.0])
     d, cov = d0.copy(), 0.01 * est.initial_cov()
     for _ in range(10_000):
-        step = est.update(d, cov, np.zeros(8), np.ones(4), np.full(8, 0.5))
+        step = est.update(d, np.ones(4), cov, np.zeros(8), np.ones(4), np.full(8, 0.5))
         d, cov = step.d, step.cov
     np.testing.assert_array_equal(d, d0)
-    np.testing.assert_allclose(np.diag(cov), np.square(s.initial_std), rtol=1e-12)
+    np.testing.assert_allclose(np.diag(cov)[:4], np.square(s.initial_std), rtol=1e-12)
 
 
 def test_a_broken_prediction_keeps_the_estimate() -> None:
@@ -114,7 +115,7 @@ def test_a_broken_prediction_keeps_the_estimate() -> None:
             return np.full(8, np.nan), np.eye(8), np.ones((8, 4))
 
     est = DisturbanceEstimator(Broken(), settings())
-    step = est.update(np.ones(4), est.initial_cov(), np.zeros(8), np.zeros(4), np.zeros(8))
+    step = est.update(np.ones(4), np.ones(4), est.initial_cov(), np.zeros(8), np.zeros(4), np.zeros(8))
     np.testing.assert_array_equal(step.d, np.ones(4))
     assert np.all(np.isfinite(step.cov))
 
@@ -150,8 +151,10 @@ def test_the_controller_estimates_the_disturbance_through_the_command_delay(mode
     ctl = NNMPC(model, cfg)
     estimates = np.array(_delayed_loop(model, ctl, 120, delay))
     assert np.all(estimates[: delay + 1] == 0.0)  # no update before a command of ours acted for a whole period
-    late = np.abs(estimates[-40:] - D_TRUE).max(axis=0)
-    assert np.all(late < np.maximum(0.15 * np.abs(D_TRUE), 0.03)), late
+    late = np.abs(estimates[-40:] - D_TRUE)
+    # over the last 2 s: within 10 % of each joint's disturbance on average (B: 0.02 N·m), never beyond 25 %
+    assert np.all(late.mean(axis=0) < np.maximum(0.10 * np.abs(D_TRUE), 0.02)), late.mean(axis=0)
+    assert np.all(late.max(axis=0) < np.maximum(0.25 * np.abs(D_TRUE), 0.04)), late.max(axis=0)
     np.testing.assert_allclose(ctl.problem.disturbance, ctl.disturbance)
 
 
@@ -199,6 +202,33 @@ def test_the_residual_noise_grows_with_speed_and_command_steps(model: FastMLP) -
     # a slower update for the same residual while moving
     cov = est.initial_cov()
     rest = np.r_[x0[:4], np.zeros(4)]
-    at_rest = est.update(np.zeros(4), cov, rest, np.zeros(4), rest + 0.01)
-    moving = est.update(np.zeros(4), cov, x0, np.zeros(4), x0 + 0.01, command_change=np.full(4, 3.0))
-    assert np.all(np.abs(moving.gain).sum(axis=1) < np.abs(at_rest.gain).sum(axis=1))
+    # the same state and residual, with and without a torque step: the step makes the update smaller
+    steady = est.update(np.zeros(4), np.ones(4), cov, rest, np.zeros(4), rest + 0.01)
+    stepped = est.update(np.zeros(4), np.ones(4), cov, rest, np.zeros(4), rest + 0.01,
+                         command_change=np.full(4, 3.0))
+    assert np.linalg.norm(stepped.d) < np.linalg.norm(steady.d)
+
+
+def test_the_input_gain_is_estimated_where_the_command_varies(model: FastMLP) -> None:
+    """A plant whose torque per amp differs from the model's by a factor (0.6 on E, 1.5 on C) and a constant torque:
+    with the gain estimated, the filter finds both while the commands vary (the PD law on a moving reference)."""
+    true_gain = np.array([0.6, 1.0, 1.5, 1.0])
+    s = DisturbanceSettings((0.3,) * 3 + (0.03,), (0.002,) * 4, (0.05,) * 4, (3.0, 3.0, 3.0, 0.5),
+                            (6.0, 6.0, 6.0, 1.0), 0.05, gain_process_std=(0.05,) * 4, gain_initial_std=(0.5,) * 4)
+    est = DisturbanceEstimator(model, s)
+    assert est.estimates_gain
+    rng = np.random.default_rng(3)
+    d, g, cov = np.zeros(4), np.ones(4), est.initial_cov()
+    x = np.array([2.0, 1.6, 1.4, 1.6, 0.0, 0.0, 0.0, 0.0])
+    measured = x.copy()
+    gains = []
+    for k in range(400):
+        u = pd_command(measured, reference(k))
+        x = model.step(x, true_gain * u + D_TRUE)
+        previous, measured = measured, x + np.r_[rng.normal(0, NOISE_Q, 4), rng.normal(0, NOISE_DQ, 4)]
+        step = est.update(d, g, cov, previous, u, measured)
+        d, g, cov = step.d, step.g, step.cov
+        gains.append(g.copy())
+    late = np.array(gains[-100:])
+    assert np.all(np.abs(late.mean(axis=0) - true_gain)[:3] < 0.15), late.mean(axis=0)
+    assert np.all(late >= s.gain_range[0]) and np.all(late <= s.gain_range[1])

@@ -49,6 +49,9 @@ class Recorded:
     weights: Any
     plan: np.ndarray
     bias: np.ndarray
+    disturbance: np.ndarray
+    u_center: np.ndarray
+    u_half: np.ndarray
 
 
 def record_states(model: Any, steps: int) -> list[Recorded]:
@@ -69,7 +72,8 @@ def record_states(model: Any, steps: int) -> list[Recorded]:
                 problem = self.controller.problem  # the problem as solved: after the delay steps
                 assert res is not None and res.weights is not None
                 out.append(Recorded(problem.x0.copy(), r.copy(), problem.u_prev.copy(), problem.integral.copy(),
-                                    res.weights, res.plan.copy(), problem.bias.copy()))
+                                    problem.weights, res.plan.copy(), problem.bias.copy(),
+                                    problem.disturbance.copy(), problem.u_center.copy(), problem.u_half.copy()))
                 return result
 
         run_closed_loop(mujoco_plant(payload, start), _Recorder(ctl), target, (per_case - 1) * 0.05)
@@ -95,6 +99,7 @@ def solve_along(model: Any, name: str, recorded: list[Recorded]) -> SolverRun:
     from reach_nnmpc.mpc.config import MPCConfig
     from reach_nnmpc.mpc.controller import NNMPC
     from reach_nnmpc.mpc.solvers import make_solver
+    from reach_nnmpc.mpc.warm_start import best_start
 
     cfg = MPCConfig(solver=name)
     ctl = NNMPC(model, cfg)  # for its problem and warm-start logic
@@ -107,14 +112,15 @@ def solve_along(model: Any, name: str, recorded: list[Recorded]) -> SolverRun:
         if prev_case_ref is not None and np.any(np.abs(rec.r_q - prev_case_ref) > 1e-9):
             prev_plan = None  # a new case: no warm start across it
         prev_case_ref = rec.r_q
-        problem.set_state(rec.x0, rec.r_q, None, rec.u_prev, rec.integral, rec.weights, rec.bias)
-        ctl.memory.last_u = np.asarray(rec.u_prev, dtype=np.float64)
+        problem.u_center, problem.u_half = rec.u_center, rec.u_half
+        problem.set_state(rec.x0, rec.r_q, None, rec.u_prev, rec.integral, rec.weights, rec.bias,
+                          disturbance=rec.disturbance)
         start = time.perf_counter()
         shifted = (np.vstack([prev_plan[1:], prev_plan[-1:]]) if prev_plan is not None
                    else np.tile(rec.u_prev, (cfg.horizon, 1)))
         v0 = problem.to_v(shifted)
         if cfg.warm_start_candidates:
-            v0 = ctl.best_start(problem, v0)
+            v0 = best_start(problem, v0, rec.u_prev, cfg.constraint_tol)
         result = solver.solve(problem, v0)
         run.ms.append((time.perf_counter() - start) * 1000.0)
         run.starts.append(v0)
@@ -137,7 +143,9 @@ def reference_along(model: Any, recorded: list[Recorded], runs: list[SolverRun])
     reference = SolverRun("reference", [], [], [], [], cfg)
     best: list[float] = []
     for i, rec in enumerate(recorded):
-        problem.set_state(rec.x0, rec.r_q, None, rec.u_prev, rec.integral, rec.weights, rec.bias)
+        problem.u_center, problem.u_half = rec.u_center, rec.u_half
+        problem.set_state(rec.x0, rec.r_q, None, rec.u_prev, rec.integral, rec.weights, rec.bias,
+                          disturbance=rec.disturbance)
         zero, plan = problem.to_v(np.zeros((cfg.horizon, cfg.n_joints))), problem.to_v(rec.plan)
         problem.nfev = 0
         start = time.perf_counter()

@@ -59,7 +59,8 @@ the simulated arm by ``bench/bench_latency.py`` (``docs/benchmarks.md`` §Solver
 (~14 ms of 50 at 115200 baud) is most of it, so it carries over to the real arm's link."""
 DISTURBANCE_FIELDS: tuple[str, ...] = ("disturbance_process_std", "disturbance_noise_q", "disturbance_noise_dq",
                                        "disturbance_noise_per_speed", "disturbance_noise_per_torque",
-                                       "disturbance_initial_std", "disturbance_limit", "disturbance_integral_gain")
+                                       "disturbance_initial_std", "disturbance_limit", "disturbance_integral_gain",
+                                       "disturbance_gain_process_std", "disturbance_gain_initial_std")
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -97,6 +98,8 @@ TUNED_FIELDS: tuple[str, ...] = (
     "disturbance_initial_std",
     "disturbance_limit",
     "disturbance_integral_gain",
+    "disturbance_gain_process_std",
+    "disturbance_gain_initial_std",
     "disturbance_integral_speed",
     "delay_steps",
     "solver",
@@ -181,6 +184,11 @@ class MPCConfig:
     """σ of d before the first update [N·m] (also the cap of its variance)."""
     disturbance_limit: tuple[float, ...] = _tuned("disturbance_limit")
     """|d̂| ≤ this [N·m] per joint."""
+    disturbance_gain_process_std: tuple[float, ...] = _tuned("disturbance_gain_process_std")
+    """σ [1/√s] of the random walk of each joint's input gain g (x⁺ = f(x, g⊙u + d)); 0 with a zero
+    ``disturbance_gain_initial_std``: g is not estimated and stays 1."""
+    disturbance_gain_initial_std: tuple[float, ...] = _tuned("disturbance_gain_initial_std")
+    """σ of g before the first update (how far from the driver's torque map the arm may be)."""
     disturbance_integral_gain: tuple[float, ...] = _tuned("disturbance_integral_gain")
     """K_I [N·m/(rad·s)]: each period d̂ −= K_I·φ(q̇)·(r − q)·Δt before the filter's update, φ = 1/(1 + (q̇/v₀)²):
     a joint that rests off its reference where the data say nothing (static friction, the current dead-band) is
@@ -315,7 +323,8 @@ class MPCConfig:
         """The estimator's noise model (mpc/disturbance.py)."""
         return DisturbanceSettings(self.disturbance_process_std, self.disturbance_noise_q, self.disturbance_noise_dq,
                                    self.disturbance_initial_std, self.disturbance_limit, self.dt,
-                                   self.disturbance_noise_per_speed, self.disturbance_noise_per_torque)
+                                   self.disturbance_noise_per_speed, self.disturbance_noise_per_torque,
+                                   self.disturbance_gain_process_std, self.disturbance_gain_initial_std)
 
     def array(self, name: str) -> FloatArray:
         """A per-joint field as a float64 array."""

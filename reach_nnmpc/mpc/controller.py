@@ -98,6 +98,8 @@ class MPCResult:
     """The committed commands rolled through before the plan (d × n), oldest first."""
     disturbance: FloatArray | None = None
     """d̂ [N·m] the solve predicted with (after this period's update)."""
+    disturbance_gain: FloatArray | None = None
+    """ĝ, the input gain the solve predicted with (the model input was ĝ⊙u + d̂)."""
 
 
 class NNMPC:
@@ -114,6 +116,7 @@ class NNMPC:
             raise ValueError(f"model dt {model_dt} s != controller dt {self.config.dt} s")
         self.model = model
         self.problem = MPCProblem(model, self.config)
+        self._u_center, self._u_half = self.problem.u_center.copy(), self.problem.u_half.copy()
         self.solver: Solver = solver if solver is not None else make_solver(self.config)
         self.estimator = DisturbanceEstimator(model, self.config.disturbance_settings())
         self.adaptation = adaptation
@@ -143,7 +146,8 @@ class NNMPC:
         n = self.config.n_joints
         loaded = memory.copy()
         loaded.sent = np.asarray(loaded.sent, dtype=np.float64).reshape(-1, n)
-        for name, shape in (("integral", (n,)), ("disturbance", (n,)), ("disturbance_cov", (n, n)),
+        for name, shape in (("integral", (n,)), ("disturbance", (n,)), ("disturbance_gain", (n,)),
+                            ("disturbance_cov", (2 * n, 2 * n)),
                             ("torque_offset", (n,)), ("bias", (2 * n,)), ("last_u", (n,))):
             if np.shape(getattr(loaded, name)) != shape:
                 raise ValueError(f"controller memory {name}: expected shape {shape}, got "
@@ -272,24 +276,30 @@ class NNMPC:
         # the command in force now still acts for that fraction of the period, so the plan starts from the state
         # that far into its one-step prediction
         lags = [(c, 1.0) for c in committed] + ([(self._in_force(), fraction)] if fraction > 0 else [])
+        # the plan is solved in the model's own input units w = ĝ⊙u (the estimated input gain; ones unless it is
+        # estimated): bounds ĝ⊙u_min … ĝ⊙u_max, Δw weighted R/ĝ², then u = w/ĝ
+        g = mem.disturbance_gain if cfg.disturbance_estimate else np.ones(n)
         for i, (c, share) in enumerate(lags):
-            x = x + share * (np.asarray(self.model.step(x, c + sent_shift), dtype=np.float64) + mem.bias - x)
+            x = x + share * (np.asarray(self.model.step(x, g * c + sent_shift), dtype=np.float64) + mem.bias - x)
             if not np.all(np.isfinite(x)):
                 x = delay_states[i].copy()  # a broken model must not poison the problem; the solver falls back
             delay_states[i + 1] = x
             integral = integral + share * cfg.dt * (r_arr - x[:n])
         u_prev = (committed[-1] - mem.torque_offset) if cfg.delay_steps else mem.last_u
         problem = self.problem
-        problem.set_state(delay_states[-1], r_arr, rdq_arr, u_prev, integral, weights, mem.bias,
-                          disturbance=plan_shift)
+        problem.u_center, problem.u_half = g * self._u_center, g * self._u_half
+        if plan_shift is not None:
+            plan_shift = mem.disturbance + g * mem.torque_offset
+        problem.set_state(delay_states[-1], r_arr, rdq_arr, g * u_prev, integral, weights.scaled(r=1.0 / (g * g)),
+                          mem.bias, disturbance=plan_shift)
         # warm start
         if mem.plan is not None:
-            shifted = np.vstack([mem.plan[1:], mem.plan[-1:]])
+            shifted = g * np.vstack([mem.plan[1:], mem.plan[-1:]])
         else:
-            shifted = np.tile(mem.last_u, (horizon, 1))
+            shifted = np.tile(g * mem.last_u, (horizon, 1))
         v0 = problem.to_v(shifted)
         if cfg.warm_start_candidates:
-            v0 = self.best_start(problem, v0)
+            v0 = best_start(problem, v0, g * mem.last_u, cfg.constraint_tol)
         try:
             result = self.solver.solve(problem, v0)
         except Exception as exc:  # a solver or model bug must not stop the arm: fall back
@@ -307,9 +317,10 @@ class NNMPC:
         else:
             reason = "infeasible" if result.status == "converged" else result.status
             self.fallbacks[reason] += 1
-            plan, fallback = self._fallback_plan(problem, shifted)
+            plan, fallback = self._fallback_plan(problem, shifted, g * mem.last_u)
             mem.torque_offset = offset_before  # a fallback repeats what was applied: the offset is frozen
         evaluation = problem.evaluate(problem.to_v(plan))
+        plan = plan / g
         mem.plan = plan
         u_plan = plan[0].copy()
         mem.last_u = u_plan
@@ -330,7 +341,8 @@ class NNMPC:
             status=result.status, fallback=fallback, solver_evals=result.evaluations,
             fallback_reason=reason if reason is None else (f"{reason}: {result.message}" if result.message else reason),
             weights=weights, integral=mem.integral.copy(), torque_offset=mem.torque_offset.copy(),
-            delay_states=delay_states, committed=committed, disturbance=mem.disturbance.copy())
+            delay_states=delay_states, committed=committed, disturbance=mem.disturbance.copy(),
+            disturbance_gain=g.copy())
         self.last_result = out
         return out
 
@@ -363,9 +375,9 @@ class NNMPC:
         d = self.config.delay_steps
         # the command the period before (none of ours: zero, so the first command counts as a step)
         before = mem.sent[-(d + 2)] if len(mem.sent) >= d + 2 else np.zeros_like(acting)
-        step = self.estimator.update(mem.disturbance, mem.disturbance_cov, mem.last_state, acting, x_meas, drift,
-                                     command_change=acting - before)
-        mem.disturbance, mem.disturbance_cov = step.d, step.cov
+        step = self.estimator.update(mem.disturbance, mem.disturbance_gain, mem.disturbance_cov, mem.last_state,
+                                     acting, x_meas, drift, command_change=acting - before)
+        mem.disturbance, mem.disturbance_gain, mem.disturbance_cov = step.d, step.g, step.cov
         mem.disturbance_updates += 1
 
     def _advance_torque_offset(self, err: FloatArray, dq: FloatArray, dt: float) -> None:
@@ -381,18 +393,17 @@ class NNMPC:
         offset = np.where(np.abs(dq) >= cfg.torque_integral_speed, 0.0, mem.torque_offset)
         mem.torque_offset = np.clip(offset + step, -limit, limit)
 
-    def best_start(self, problem: MPCProblem, v_shifted: FloatArray) -> FloatArray:
-        """The best of the cheap candidate starts of ``warm_start.py`` (feasible first, then cheapest)."""
-        return best_start(problem, v_shifted, self.memory.last_u, self.config.constraint_tol)
-
-    def _fallback_plan(self, problem: MPCProblem, shifted: FloatArray) -> tuple[FloatArray, str]:
+    def _fallback_plan(self, problem: MPCProblem, shifted: FloatArray, hold_command: FloatArray,
+                       ) -> tuple[FloatArray, str]:
+        """The previous plan shifted (if young enough and feasible) or the last command held, in the problem's
+        units (both clipped to its bounds)."""
         cfg = self.config
         mem = self.memory
+        lo, hi = problem.u_center - problem.u_half, problem.u_center + problem.u_half
         if mem.plan is not None and mem.plan_age + 1 < cfg.horizon:
-            candidate = np.clip(shifted, cfg.array("u_min"), cfg.array("u_max"))
+            candidate = np.clip(shifted, lo, hi)
             if problem.evaluate(problem.to_v(candidate)).max_violation <= cfg.constraint_tol:
                 mem.plan_age += 1
                 return candidate, "shifted_plan"
         mem.plan_age = cfg.horizon
-        hold = np.clip(mem.last_u, cfg.array("u_min"), cfg.array("u_max"))
-        return np.tile(hold, (cfg.horizon, 1)), "hold"
+        return np.tile(np.clip(hold_command, lo, hi), (cfg.horizon, 1)), "hold"

@@ -67,13 +67,19 @@ class DisturbanceSettings:
     """c_v [(rad/s)/(rad/s)]: the residual's σ grows with the joint's speed (() = 0; see ``noise``)."""
     noise_per_torque: tuple[float, ...] = ()
     """c_u [(rad/s)/(N·m)]: ... and with the change of the acting command between periods (() = 0)."""
+    gain_process_std: tuple[float, ...] = ()
+    """σ [1/√s] of the random walk of the input gain g (() or 0: g is not estimated and stays 1)."""
+    gain_initial_std: tuple[float, ...] = ()
+    """σ of g before the first update (() or 0: not estimated)."""
+    gain_range: tuple[float, float] = (0.3, 3.0)
+    """g is clamped to this range."""
 
     def __post_init__(self) -> None:
         n = len(self.process_std)
         for name in ("process_std", "noise_q", "noise_dq", "initial_std", "limit", "noise_per_speed",
-                     "noise_per_torque"):
+                     "noise_per_torque", "gain_process_std", "gain_initial_std"):
             values = getattr(self, name)
-            if name.startswith("noise_per") and not values:
+            if name.startswith(("noise_per", "gain_")) and not values:
                 continue
             if len(values) != n:
                 raise ValueError(f"disturbance {name} has {len(values)} values, expected {n}")
@@ -84,6 +90,9 @@ class DisturbanceSettings:
                 raise ValueError(f"disturbance {name} must be > 0, got {getattr(self, name)!r}")
         if not (math.isfinite(self.dt) and self.dt > 0):
             raise ValueError(f"disturbance dt must be > 0, got {self.dt!r}")
+        lo, hi = self.gain_range
+        if not (math.isfinite(lo) and math.isfinite(hi) and 0 < lo <= 1.0 <= hi):
+            raise ValueError(f"disturbance gain_range must hold 1 inside (0, inf), got {self.gain_range!r}")
 
     @property
     def n_joints(self) -> int:
@@ -92,9 +101,11 @@ class DisturbanceSettings:
 
 @dataclass(frozen=True)
 class DisturbanceUpdate:
-    """One filter step: the new estimate and covariance, the residual before the update (2n) and the gain."""
+    """One filter step: the new estimate (d, input gain g) and covariance (2n × 2n over [d, g]), the residual
+    before the update (2n) and the Kalman gain."""
 
     d: FloatArray
+    g: FloatArray
     cov: FloatArray
     residual: FloatArray
     gain: FloatArray
@@ -107,19 +118,24 @@ class DisturbanceEstimator:
     def __init__(self, model: JacobianModel, settings: DisturbanceSettings) -> None:
         self.model = model
         self.settings = settings
-        self._w = np.diag(np.square(np.asarray(settings.process_std, dtype=np.float64)) * settings.dt)
         n = settings.n_joints
+        gain_w = np.asarray(settings.gain_process_std or (0.0,) * n, dtype=np.float64)
+        gain_p0 = np.asarray(settings.gain_initial_std or (0.0,) * n, dtype=np.float64)
+        self.estimates_gain = bool(np.any(gain_p0 > 0) or np.any(gain_w > 0))
+        self._w = np.diag(np.square(np.concatenate([np.asarray(settings.process_std, dtype=np.float64), gain_w]))
+                          * settings.dt)
         self._sigma_q = np.asarray(settings.noise_q, dtype=np.float64)
         self._sigma_dq = np.asarray(settings.noise_dq, dtype=np.float64)
         self._per_speed = np.asarray(settings.noise_per_speed or (0.0,) * n, dtype=np.float64)
         self._per_torque = np.asarray(settings.noise_per_torque or (0.0,) * n, dtype=np.float64)
         self._v = np.diag(np.square(np.concatenate([self._sigma_q, self._sigma_dq])))
-        self._p0 = np.square(np.asarray(settings.initial_std, dtype=np.float64))
+        self._p0 = np.square(np.concatenate([np.asarray(settings.initial_std, dtype=np.float64), gain_p0]))
         self._limit = np.asarray(settings.limit, dtype=np.float64)
-        self._eye = np.eye(settings.n_joints)
+        self._gain_lo, self._gain_hi = settings.gain_range
+        self._eye = np.eye(2 * n)
 
     def initial_cov(self) -> FloatArray:
-        """P before the first update: diag(initial_std²)."""
+        """P (2n × 2n over [d, g]) before the first update: diag(initial_std², gain_initial_std²)."""
         return np.diag(self._p0)
 
     def noise(self, x_prev: FloatArray, x_meas: FloatArray, command_change: FloatArray | None) -> FloatArray:
@@ -134,33 +150,38 @@ class DisturbanceEstimator:
         v: FloatArray = np.diag(np.concatenate([var_q, var_dq]))
         return v
 
-    def update(self, d: npt.ArrayLike, cov: npt.ArrayLike, x_prev: npt.ArrayLike, u_acting: npt.ArrayLike,
-               x_meas: npt.ArrayLike, drift: npt.ArrayLike | None = None,
+    def update(self, d: npt.ArrayLike, g: npt.ArrayLike, cov: npt.ArrayLike, x_prev: npt.ArrayLike,
+               u_acting: npt.ArrayLike, x_meas: npt.ArrayLike, drift: npt.ArrayLike | None = None,
                command_change: npt.ArrayLike | None = None) -> DisturbanceUpdate:
-        """One period from (d, cov): ``x_prev`` the measured state at t_k, ``u_acting`` the model input the arm had
-        over [t_k, t_(k+1)] without d (the committed command), ``x_meas`` the measured state at t_(k+1); ``drift``
-        (n,) a known change of d over the period added to the prior (the controller's integral push);
-        ``command_change`` (n,) how much the acting command changed from the period before (for V)."""
+        """One period from (d, g, cov): ``x_prev`` the measured state at t_k, ``u_acting`` the command the arm had
+        over [t_k, t_(k+1)] (the committed one), ``x_meas`` the measured state at t_(k+1); the model input was
+        g⊙u + d. ``drift`` (n,) a known change of d over the period added to the prior (the controller's integral
+        push); ``command_change`` (n,) how much the acting command changed from the period before (for V)."""
+        n = self.settings.n_joints
         d0 = np.asarray(d, dtype=np.float64)
+        g0 = np.asarray(g, dtype=np.float64)
         if drift is not None:
             d0 = np.clip(d0 + np.asarray(drift, dtype=np.float64), -self._limit, self._limit)
         x0 = np.asarray(x_prev, dtype=np.float64)
         u = np.asarray(u_acting, dtype=np.float64)
         x1 = np.asarray(x_meas, dtype=np.float64)
         prior = np.asarray(cov, dtype=np.float64) + self._w
-        x_pred, _, h = self.model.step_jacobian(x0, u + d0)
+        x_pred, _, b = self.model.step_jacobian(x0, g0 * u + d0)
         residual = x1 - np.asarray(x_pred, dtype=np.float64)
-        if not (np.all(np.isfinite(residual)) and np.all(np.isfinite(h))):
+        if not (np.all(np.isfinite(residual)) and np.all(np.isfinite(b))):
             # a broken prediction must not poison the estimate: keep it, let the prior widen (capped)
-            return DisturbanceUpdate(d0.copy(), self._capped(prior), np.full(x1.shape, np.nan),
-                                     np.zeros((d0.size, x1.size)))
+            return DisturbanceUpdate(d0.copy(), g0.copy(), self._capped(prior), np.full(x1.shape, np.nan),
+                                     np.zeros((2 * n, x1.size)))
+        h = np.hstack([b, b * u[None, :]])  # ∂x⁺/∂d = B, ∂x⁺/∂g = B·diag(u)
         v = self.noise(x0, x1, None if command_change is None else np.asarray(command_change, dtype=np.float64))
         s = h @ prior @ h.T + v
         gain: FloatArray = np.asarray(np.linalg.solve(s, h @ prior).T, dtype=np.float64)  # P⁻Hᵀ S⁻¹ (S, P⁻ symmetric)
-        d1 = np.clip(d0 + gain @ residual, -self._limit, self._limit)
+        step = gain @ residual
+        d1 = np.clip(d0 + step[:n], -self._limit, self._limit)
+        g1 = np.clip(g0 + step[n:], self._gain_lo, self._gain_hi)
         i_kh = self._eye - gain @ h
         cov1 = i_kh @ prior @ i_kh.T + gain @ v @ gain.T
-        return DisturbanceUpdate(d1, self._capped(0.5 * (cov1 + cov1.T)), residual, gain)
+        return DisturbanceUpdate(d1, g1, self._capped(0.5 * (cov1 + cov1.T)), residual, gain)
 
     def _capped(self, cov: FloatArray) -> FloatArray:
         """Scale rows and columns so that no variance exceeds its initial value (keeps P symmetric PSD)."""

@@ -39,8 +39,10 @@ class ControllerMemory:
     """(n,) the running integral of the position error I_past [rad·s] (the paper's P term)."""
     disturbance: FloatArray
     """(n,) the input-disturbance estimate d̂ [N·m] (mpc/disturbance.py)."""
+    disturbance_gain: FloatArray
+    """(n,) the input gain estimate ĝ (the model input is ĝ⊙u + d̂; ones when not estimated)."""
     disturbance_cov: FloatArray
-    """(n, n) its covariance P [N²·m²]."""
+    """(2n, 2n) the covariance P of [d̂, ĝ]."""
     disturbance_updates: int
     """How many filter updates d̂ has had (0: still the prior)."""
     torque_offset: FloatArray
@@ -71,7 +73,8 @@ class ControllerMemory:
     def initial(cls, n_joints: int, disturbance_cov: FloatArray) -> ControllerMemory:
         """The memory of a controller that has not solved yet."""
         n = n_joints
-        return cls(integral=np.zeros(n), disturbance=np.zeros(n), disturbance_cov=np.array(disturbance_cov),
+        return cls(integral=np.zeros(n), disturbance=np.zeros(n), disturbance_gain=np.ones(n),
+                   disturbance_cov=np.array(disturbance_cov),
                    disturbance_updates=0, torque_offset=np.zeros(n), bias=np.zeros(2 * n), last_u=np.zeros(n),
                    sent=np.zeros((0, n)))
 
