@@ -1,31 +1,47 @@
-# nnmpc_node parameters (reach_nnmpc/nodes/nnmpc_node.py). Empty lists keep MPCConfig's tuned defaults
-# (reach_nnmpc/mpc/config.py), which are repeated here for reference (test/test_interfaces.py checks they agree).
+# nnmpc_node parameters (reach_nnmpc/nodes/nnmpc_node.py) and THE source of the NNMPC's tuned defaults: MPCConfig()
+# reads the controller's keys from this file (reach_nnmpc/mpc/config_file.py; the package ships it as
+# reach_nnmpc/data/nnmpc.yaml). How the values were chosen (training seeds of the control benchmark):
+# docs/tuning.md. An empty list = the built-in value.
 /**/nnmpc_node:
   ros__parameters:
     model_path: ""                  # "" = the packaged model of `mount` (reach_nnmpc/data/default_model[_inverted].npz)
     mount: upright                  # upright | inverted (base roll π): the packaged model and the PID's feed-forward
     joints: [axis_e, axis_d, axis_c, axis_b]
-    horizon: 7
+    horizon: 16                     # periods of 0.05 s (0.8 s)
     dt: 0.05                        # s; must equal the model's dt
-    q1: [929.5, 370.2, 304.6, 303.4]  # position error weight
-    q2: [14.12, 21.76, 7.822, 12.0] # velocity error weight
-    r: [0.6, 1.0, 1.563, 23.03]     # command change weight (D raised 3x: it hunted in the ROS loop)
-    p: [307.9, 263.0, 1333.8, 60.0] # integral-of-error weight (B lowered 4x with the torque offset on)
-    u_min: [-6.0, -6.0, -6.0, -0.55]  # N·m, inside the driver's current clamp (±9.07 / ±1.42 N·m)
-    u_max: [6.0, 6.0, 6.0, 0.55]
+    blocks: [1, 3, 4, 8]            # move blocking (sum = horizon): u_0 free, then blocks of equal commands
+    q1: [1940.0, 311.0, 896.0, 578.0]  # position error weight [1/rad²]
+    q2: [14.6, 9.62, 9.42, 18.3]    # velocity error weight [s²/rad²]
+    r: [1.82, 0.209, 0.783, 1.35]   # command change weight [1/(N·m)²]
+    p: [0.0, 0.0, 0.0, 0.0]         # the paper's integral-of-error weight [1/(rad·s)²] (0: offsets go to the estimator)
+    integral_limit: 0.5             # rad·s, |∫e dt| clamp (the paper's integral's only anti-windup)
+    u_min: [-8.5, -8.5, -8.5, -1.3] # N·m, 94 % / 92 % of the driver's current clamp (±9.07 / ±1.42 N·m)
+    u_max: [8.5, 8.5, 8.5, 1.3]
     solver: sqp                     # sqp (Gauss-Newton SQP) | cobyla (NLopt LN_COBYLA) | slsqp (exact gradients)
-    max_evals: 110
+    sqp_maxiter: 6                  # Gauss-Newton SQP iterations per solve (warm-started)
+    sqp_restart_iters: 3            # SQP iterations of a second run from zero torque (0 = none)
+    max_evals: 110                  # COBYLA's evaluation budget
     max_solve_ms: 18.0              # wall-time cut-off per solve
     rhobeg: 1.5                     # COBYLA initial step, in the cobyla_scaling variables
     cobyla_scaling: hessian         # COBYLA variables: hessian (Gauss-Newton curvature) | box (v = u/u_max)
     xtol: 0.001
-    blocks: [1, 2, 4]               # move blocking (sum = horizon); [] = MPCConfig default
-    model_correction: 0.5           # offset-free velocity correction, 0 = off (not in the paper)
-    torque_integral_gain: [0.0, 0.0, 60.0, 20.0]  # N·m/(rad·s): pushes a joint resting off target through its
-                                    # static friction (not in the paper; 0 = off), unknown to the model
+    disturbance_estimate: true      # offset-free: input-disturbance Kalman filter (mpc/disturbance.py)
+    disturbance_process_std: [0.589, 0.589, 0.589, 0.0589]   # N·m/√s, random walk of d (the filter's bandwidth)
+    disturbance_noise_q: [0.003, 0.003, 0.004, 0.008]         # rad, one-step residual σ at rest (position)
+    disturbance_noise_dq: [0.0319, 0.0319, 0.0446, 0.0955]    # rad/s, one-step residual σ at rest (velocity)
+    disturbance_noise_per_speed: [0.0628, 0.0628, 0.0628, 0.251]  # (rad/s)/(rad/s): σ grows with the speed
+    disturbance_noise_per_torque: [0.0574, 0.0574, 0.0717, 0.359] # (rad/s)/(N·m): σ grows with a command step
+    disturbance_initial_std: [1.0, 1.0, 1.0, 0.2]             # N·m, prior σ of d (and the cap of its variance)
+    disturbance_limit: [6.0, 6.0, 6.0, 1.0]                   # N·m, |d̂| clamp
+    disturbance_gain_process_std: [0.388, 0.388, 0.388, 0.388] # 1/√s, random walk of the input gain g
+    disturbance_gain_initial_std: [0.5, 0.5, 0.5, 0.5]        # prior σ of g (0 and 0 above: g not estimated)
+    disturbance_integral_gain: [62.8, 91.0, 39.9, 35.8]       # N·m/(rad·s), integral push of d̂ at rest
+    disturbance_integral_speed: 0.05                          # rad/s, v0 of the push's stillness 1/(1+(q̇/v0)²)
+    model_correction: 0.0           # optional velocity-bias correction, 0 = off (not in the paper)
+    torque_integral_gain: [0.0, 0.0, 0.0, 0.0]  # N·m/(rad·s): optional torque-offset integrator (0 = off)
     torque_integral_limit: [2.0, 2.0, 2.0, 0.4]   # N·m
-    torque_integral_deadband: 0.005 # rad: no push closer than this to the target (stick-slip hunting)
-    torque_integral_speed: 0.05     # rad/s: only a joint at rest is pushed
+    torque_integral_deadband: 0.005 # rad
+    torque_integral_speed: 0.05     # rad/s
     delay_steps: 1                  # command delay compensated [periods]: 1 = driver command_sync: cycle (default),
                                     # 0 = command_sync: immediate
     delay_fraction: 0.0             # with delay_steps 0: lag of the same-cycle command [periods] (bench_latency.py)

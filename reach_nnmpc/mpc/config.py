@@ -1,71 +1,54 @@
-"""``MPCConfig``: the NNMPC's horizon, weights, bounds and solver budget, validated once at construction.
+"""``MPCConfig``: the NNMPC's horizon, weights, bounds, estimator and solver budget, validated once at construction.
 
-Defaults (tuned in the tier-2 closed loop, MuJoCo arm + the shipped model; see ``test/test_closed_loop.py``):
+The tuned defaults are not written here: they are read from ``config/nnmpc.yaml`` (``TUNED_FIELDS``,
+config_file.py), the file nnmpc_node loads too; ``docs/tuning.md`` says how they were chosen and on what.
 
-- ``horizon`` N = 7, ``dt`` = 0.05 s: the seed paper's values.
-- Weights are diagonal, one value per joint, constant unless an adaptation law changes them on line: ``q1`` position
-  error [1/rad²], ``q2`` velocity error [s²/rad²], ``r`` command change [1/(N·m)²], ``p`` the integral-of-error term
-  [1/(rad·s)²] (see ``problem.py`` for the exact cost). Tuned defaults Q1 = [929.5, 370.2, 304.6, 303.4], Q2 = [14.12,
-  21.76, 7.822, 12.0], R = [0.6, 1.0, 1.563, 23.03], P = [307.9, 263.0, 1333.8, 60.0], ``model_correction`` 0.5, with
-  the one-period delay compensated (``delay_steps`` = 1) and the default model retrained on the excitation with fast
-  torque steps. Found by random searches (log-uniform perturbations, ~150 candidates in all) in the tier-2 loop with
-  the ROS loop's timing (``loop.closed_loop.run_closed_loop`` default: the command from the state at t_k holds over
-  [t_(k+1), t_(k+2)]), MuJoCo arm (nominal physics, sensor-noise seeds 0–3) + the shipped model, COBYLA at 110
-  evaluations, scored on the slowest joint's 2 % settling time and the overshoot over the paper's two payload cases
-  and the unloaded step. R for E (×1.5) and D (×3) was raised afterwards: in the ROS demo the shoulder hunted at ~2.5
-  Hz around the target with the searched values (6 demo runs each way, see the issue-5 note). The loop is sensitive:
-  the 2 % band of a 0.5 rad step is 0.01 rad, about what Coulomb friction and the current dead-band let a joint stick
-  at, so a joint that overshoots by 2–4 % may stay there for a second or more (B and E most often); rounding the
-  weights to two digits moved single settling times by ±1 s. Re-tune when the model changes
-  (``bench/tune_mpc.py``). The torque-offset integrator (``torque_integral_gain`` = (0, 0, 60, 20) for E, D, C, B,
-  dead band 5 mrad, rest speed 0.05 rad/s, limits (2, 2, 2, 0.4) N·m; hand-tuned in the tier-2 loop, 6 seeds × the
-  3 cases, then confirmed by ``bench/tune_mpc.py``: none of 23 random perturbations of it and of Q1, R did better)
-  is what removed the stuck joints: without it 9 of 12 tier-2 runs reached 2 % in 3 s, with it 12 of 12 (18 of 18
-  with the unloaded step; with 12 seeds × the 3 cases and the final weights: 25 of 36 without, 36 of 36 with);
-  the same gain of 20 or 60 on E and D too gave 9 of 12. With the offset on, B's integral
-  weight P was lowered from 235.5 to 60: the paper's integral, wound up during the approach, held the wrist 1–2 %
-  past its target against the offset (ROS demo: 10 of 12 runs within 3 s at 235.5 — one miss ran beside another
-  demo —, 12 of 12 at 60; tier 2 with 12 seeds: 0 of 36 runs over 3 s either way). C's must stay high (400
-  instead of 1333.8: 23 of 36 over 3 s): the elbow C gets the largest integral weight (least damped joint). B's
-  small torque range (±0.55 N·m) makes its Δu weight 20–40× E/D's.
-- Torque bounds ``u_min`` / ``u_max`` [N·m]: ±6 N·m for E, D, C and ±0.55 N·m for B. The driver clamps at the
-  current limit (``arm.py``: 450 mA → 9.07 N·m for E/D/C, 200 mA → 1.42 N·m for B). The MPC keeps inside
-  that clamp so that what the model is told is applied is what the arm gets (a clamped command is a model error),
-  with headroom for rounding in the mA conversion. ±6 N·m is 1.5× the largest static load in the reference table
-  (the 1 kg block at full shoulder extension needs 3.95 N·m; physics ref §5.3), so holding plus acceleration fits;
-  on B the wrench's off-axis torque (0.2–0.4 N·m) fits inside ±0.55 N·m.
-- Joint position limits ``q_min`` / ``q_max`` [rad]: ``arm.py`` (RDML joint_limits.yaml), tightened by
-  ``limit_margin`` inside the optimisation (the predicted q_k must stay ``limit_margin`` inside the hard limit).
-- Solver: ``"sqp"`` (the default: Gauss-Newton SQP, sqp.py — on the randomised control benchmark as good as COBYLA
-  or better in both command modes, converged where COBYLA is within ~2 %, and ~5× faster), ``"cobyla"`` (NLopt
-  LN_COBYLA, derivative-free, the seed paper's algorithm) or ``"slsqp"`` (scipy SLSQP with the exact gradients of
-  the compiled kernel). Budget: ``max_evals`` COBYLA
-  evaluations, ``slsqp_maxiter`` / ``sqp_maxiter`` iterations, and ``max_solve_ms`` of wall time per solve (a
-  guard: the solver stops there and the best feasible point seen is used). COBYLA searches in variables scaled by
-  the Gauss-Newton curvature at the warm start (``cobyla_scaling`` = "hessian"), ``rhobeg`` = 1.5 and ``xtol`` in
-  those units; 110 evaluations then reach a cost gap p95 of 1.4–1.8 % on ``reach-nnmpc bench mpc`` (in v = u/u_max,
-  the previous scaling, ~15 %); figures and the choice in ``docs/benchmarks.md`` §Solvers.
-- Move blocking ``blocks`` = (1, 2, 4) by default: u_0 free, u_1 = u_2, u_3 = … = u_6 — 12 variables instead of 28
-  (COBYLA spends n+1 evaluations on its first linear model and its step cost grows with n). ``blocks=None``
-  restores the full N·n problem.
-- ``delay_steps`` = 1: the one-period command delay of the driver's default ``command_sync: cycle`` (the command
-  computed at t_k holds over [t_(k+1), t_(k+2)]); the controller rolls the measured state forward through the
-  command already committed before it plans (controller.py). 0 for ``command_sync: immediate``.
-- ``model_correction`` = 0.5: the offset-free velocity correction (controller.py); without it an unknown payload
-  leaves a sag that the integral term, acting through the (wrong) model, removes only slowly.
+- ``horizon`` N and ``dt``: the prediction horizon in control periods and the period [s] (the model's dt).
+- Weights are diagonal, one value per joint (``problem.py`` has the exact cost): ``q1`` position error [1/rad²],
+  ``q2`` velocity error [s²/rad²], ``r`` command change [1/(N·m)²], ``p`` the paper's integral-of-error term
+  [1/(rad·s)²], whose running integral is clamped to ±``integral_limit`` [rad·s] and restarts with each reference.
+- Torque bounds ``u_min`` / ``u_max`` [N·m, the driver's nominal map]: the command, not command + disturbance;
+  keep them inside the driver's current clamp (``arm.py``) so that what the model is told is applied is what the
+  arm gets (docs/tuning.md §Torque bound).
+- Joint position limits ``q_min`` / ``q_max`` [rad]: ``arm.py``, tightened by ``limit_margin`` in the problem.
+- Offset-free estimation (``disturbance_*``, mpc/disturbance.py): an input-disturbance torque per joint estimated
+  by a Kalman filter on the model's one-step residual; its noise model (``disturbance_process_std``,
+  ``disturbance_noise_q`` / ``_dq``, ``disturbance_initial_std``), its clamp (``disturbance_limit``) and the
+  integral push (``disturbance_integral_gain``).
+- Optional parts, off unless configured: ``model_correction`` (a filtered one-step velocity bias added to every
+  predicted step) and the torque-offset integrator (``torque_integral_*``, controller.py).
+- ``delay_steps``: the command delay in periods that the controller compensates (1: the driver's default
+  ``command_sync: cycle``; 0: ``immediate``); ``delay_fraction``: a further part of a period.
+- Solver: ``"sqp"`` (Gauss-Newton SQP, sqp.py), ``"cobyla"`` (NLopt LN_COBYLA, derivative-free, the paper's
+  algorithm) or ``"slsqp"`` (scipy SLSQP with the exact gradients of the compiled kernel); budgets ``max_evals`` /
+  ``slsqp_maxiter`` / ``sqp_maxiter`` (and ``sqp_restart_iters`` from zero torque) and ``max_solve_ms`` of wall
+  time per solve (a guard: the solver stops there and the best feasible point seen is used). COBYLA searches in
+  variables scaled by the Gauss-Newton curvature at the warm start (``cobyla_scaling`` = "hessian") or in
+  v = u/u_max (``"box"``); ``rhobeg`` (initial trust radius) and ``xtol`` are in those units (docs/benchmarks.md
+  §Solvers). Move blocking ``blocks`` (lengths of runs of equal commands, sum = N; None: every step free).
 """
+
 
 from __future__ import annotations
 
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field, fields, replace
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 import numpy.typing as npt
 
 from reach_nnmpc.arm import CONTROLLED_JOINTS, joint_by_name
+from reach_nnmpc.mpc.config_file import (
+    PACKAGED_CONFIG,
+    ConfigFileError,
+    controller_values,
+    node_parameters,
+    packaged_values,
+)
+from reach_nnmpc.mpc.disturbance import DisturbanceSettings
 
 SOLVERS: tuple[str, ...] = ("cobyla", "slsqp", "sqp")
 COBYLA_SCALINGS: tuple[str, ...] = ("box", "hessian")
@@ -74,6 +57,10 @@ SAME_CYCLE_DELAY_FRACTION = 0.5
 the median dead time from the state request to the current on the wire over the period, measured through ROS on
 the simulated arm by ``bench/bench_latency.py`` (``docs/benchmarks.md`` §Solvers); the wire time of the replies
 (~14 ms of 50 at 115200 baud) is most of it, so it carries over to the real arm's link."""
+DISTURBANCE_FIELDS: tuple[str, ...] = ("disturbance_process_std", "disturbance_noise_q", "disturbance_noise_dq",
+                                       "disturbance_noise_per_speed", "disturbance_noise_per_torque",
+                                       "disturbance_initial_std", "disturbance_limit", "disturbance_integral_gain",
+                                       "disturbance_gain_process_std", "disturbance_gain_initial_std")
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -86,32 +73,78 @@ class MPCConfigError(ValueError):
     """A malformed MPC configuration; the message names the field."""
 
 
+TUNED_FIELDS: tuple[str, ...] = (
+    "horizon",
+    "dt",
+    "q1",
+    "q2",
+    "r",
+    "p",
+    "u_min",
+    "u_max",
+    "integral_limit",
+    "blocks",
+    "model_correction",
+    "torque_integral_gain",
+    "torque_integral_deadband",
+    "torque_integral_speed",
+    "torque_integral_limit",
+    "disturbance_estimate",
+    "disturbance_process_std",
+    "disturbance_noise_q",
+    "disturbance_noise_dq",
+    "disturbance_noise_per_speed",
+    "disturbance_noise_per_torque",
+    "disturbance_initial_std",
+    "disturbance_limit",
+    "disturbance_integral_gain",
+    "disturbance_gain_process_std",
+    "disturbance_gain_initial_std",
+    "disturbance_integral_speed",
+    "delay_steps",
+    "solver",
+    "max_evals",
+    "max_solve_ms",
+    "rhobeg",
+    "xtol",
+    "cobyla_scaling",
+    "delay_fraction",
+    "sqp_maxiter",
+    "sqp_restart_iters",
+)
+"""The fields whose defaults are the tuned values of ``config/nnmpc.yaml`` (config_file.py): no second copy here."""
+_TUNED = packaged_values(set(TUNED_FIELDS))
+
+
+def _tuned(name: str) -> Any:
+    if name not in _TUNED:
+        raise ConfigFileError(f"{PACKAGED_CONFIG}: no value for the tuned MPC field {name!r}")
+    return _TUNED[name]
+
+
 @dataclass(frozen=True)
 class MPCConfig:
     """Everything the NNMPC needs besides the model. Per-joint fields are tuples in ``joints`` order."""
 
     joints: tuple[str, ...] = CONTROLLED_JOINTS
-    horizon: int = 7
-    dt: float = 0.05
-    q1: tuple[float, ...] = (929.5, 370.2, 304.6, 303.4)
-    q2: tuple[float, ...] = (14.12, 21.76, 7.822, 12.0)
-    r: tuple[float, ...] = (0.6, 1.0, 1.563, 23.03)
-    p: tuple[float, ...] = (307.9, 263.0, 1333.8, 60.0)
-    u_min: tuple[float, ...] = (-6.0, -6.0, -6.0, -0.55)
-    u_max: tuple[float, ...] = (6.0, 6.0, 6.0, 0.55)
+    horizon: int = _tuned("horizon")
+    dt: float = _tuned("dt")
+    q1: tuple[float, ...] = _tuned("q1")
+    q2: tuple[float, ...] = _tuned("q2")
+    r: tuple[float, ...] = _tuned("r")
+    p: tuple[float, ...] = _tuned("p")
+    u_min: tuple[float, ...] = _tuned("u_min")
+    u_max: tuple[float, ...] = _tuned("u_max")
     q_min: tuple[float, ...] = field(default_factory=lambda: _limits("position_min"))
     q_max: tuple[float, ...] = field(default_factory=lambda: _limits("position_max"))
     limit_margin: float = 0.01
-    integral_limit: float = 0.5
+    integral_limit: float = _tuned("integral_limit")
     """|∫e dt| per joint is clamped here [rad·s] (anti-windup of the P term)."""
-    integral_window: float = 0.1
-    """The measured integral advances only for joints with |r − q| below this [rad] (conditional integration:
-    the error of a large move's transient would otherwise wind the integral up and force an overshoot)."""
     reset_integral_on_new_reference: bool = True
-    blocks: tuple[int, ...] | None = (1, 2, 4)
+    blocks: tuple[int, ...] | None = _tuned("blocks")
     """Move blocking: lengths of the horizon's blocks of equal commands (sum = horizon), e.g. (1, 2, 4): u_0 free,
     u_1 = u_2, u_3 = … = u_6, so 3·n variables instead of N·n. None = every step free (N blocks of 1)."""
-    model_correction: float = 0.5
+    model_correction: float = _tuned("model_correction")
     """Offset-free correction (not in the paper; 0 = off): each period the one-step prediction error of the last
     period, filtered with this coefficient in (0, 1], is added to every predicted step (clamped to
     ``correction_limit`` = (rad, rad/s) per step). It removes the steady bias of a model that does not know the
@@ -119,50 +152,80 @@ class MPCConfig:
     correction_limit: tuple[float, float] = (0.0, 0.1)
     """Per-step limits of the correction on (q, q̇) [rad, rad/s]; 0 switches that part off. By default only the
     velocity is corrected: the measured velocity lags, the position's one-step error is mostly that lag."""
-    torque_integral_gain: tuple[float, ...] = (0.0, 0.0, 60.0, 20.0)
+    torque_integral_gain: tuple[float, ...] = _tuned("torque_integral_gain")
     """K_i [N·m/(rad·s)] of the torque-offset integrator (not in the paper; 0 = off for that joint): a joint that
-    rests outside ``torque_integral_deadband`` of its reference but inside ``integral_window``, slower than
+    rests outside ``torque_integral_deadband`` of its reference but inside ``torque_integral_window``, slower than
     ``torque_integral_speed``, gets τ_d += K_i·(r − q)·Δt added to the command; τ_d = 0 at a new reference and
     while the joint moves; |τ_d| ≤ ``torque_integral_limit``. The model is not told about τ_d (controller.py): it
     is the estimate of an input disturbance — the static friction and current dead-band a resting joint must be
     pushed through, which the model, trained on the unloaded arm, sees as a dead zone where torque does nothing —
     so the MPC cannot cancel it."""
-    torque_integral_deadband: float = 0.005
+    torque_integral_deadband: float = _tuned("torque_integral_deadband")
     """[rad] no integration closer than this to the reference: a joint resting there is where it should be, and
     pushing it on would make it break away and stick on the other side (stick-slip hunting)."""
-    torque_integral_speed: float = 0.05
+    torque_integral_speed: float = _tuned("torque_integral_speed")
     """[rad/s] a joint moving faster than this has broken away: τ_d is reset to 0 (the offset is for a joint at
     rest, and kept it would carry the joint past its target)."""
-    torque_integral_limit: tuple[float, ...] = (2.0, 2.0, 2.0, 0.4)
+    torque_integral_limit: tuple[float, ...] = _tuned("torque_integral_limit")
     """[N·m] per joint, |τ_d| ≤ this."""
-    delay_steps: int = 1
+    torque_integral_window: float = 0.1
+    """[rad] the torque offset integrates only closer than this to the reference."""
+    disturbance_estimate: bool = _tuned("disturbance_estimate")
+    """Estimate an input-disturbance torque per joint and predict with it (mpc/disturbance.py): offset-free."""
+    disturbance_process_std: tuple[float, ...] = _tuned("disturbance_process_std")
+    """σ_w [N·m/√s] of the disturbance's random walk (the estimator's bandwidth)."""
+    disturbance_noise_q: tuple[float, ...] = _tuned("disturbance_noise_q")
+    """σ of the model's one-step residual in position [rad]."""
+    disturbance_noise_dq: tuple[float, ...] = _tuned("disturbance_noise_dq")
+    """σ of the model's one-step residual in velocity [rad/s]."""
+    disturbance_noise_per_speed: tuple[float, ...] = _tuned("disturbance_noise_per_speed")
+    """c_v [(rad/s)/(rad/s)]: the residual's σ grows by this per rad/s of the joint's speed."""
+    disturbance_noise_per_torque: tuple[float, ...] = _tuned("disturbance_noise_per_torque")
+    """c_u [(rad/s)/(N·m)]: ... and by this per N·m of change of the acting command."""
+    disturbance_initial_std: tuple[float, ...] = _tuned("disturbance_initial_std")
+    """σ of d before the first update [N·m] (also the cap of its variance)."""
+    disturbance_limit: tuple[float, ...] = _tuned("disturbance_limit")
+    """|d̂| ≤ this [N·m] per joint."""
+    disturbance_gain_process_std: tuple[float, ...] = _tuned("disturbance_gain_process_std")
+    """σ [1/√s] of the random walk of each joint's input gain g (x⁺ = f(x, g⊙u + d)); 0 with a zero
+    ``disturbance_gain_initial_std``: g is not estimated and stays 1."""
+    disturbance_gain_initial_std: tuple[float, ...] = _tuned("disturbance_gain_initial_std")
+    """σ of g before the first update (how far from the driver's torque map the arm may be)."""
+    disturbance_integral_gain: tuple[float, ...] = _tuned("disturbance_integral_gain")
+    """K_I [N·m/(rad·s)]: each period d̂ −= K_I·φ(q̇)·(r − q)·Δt before the filter's update, φ = 1/(1 + (q̇/v₀)²):
+    a joint that rests off its reference where the data say nothing (static friction, the current dead-band) is
+    believed to meet more resistance, and the MPC pushes harder until it moves; a moving joint is left to the
+    filter, which sees what it does. At rest φ = 1 whatever the size of the error (no window)."""
+    disturbance_integral_speed: float = _tuned("disturbance_integral_speed")
+    """v₀ [rad/s] of the push's stillness weight φ (about the velocity measurement's resolution)."""
+    delay_steps: int = _tuned("delay_steps")
     """Command delay in control periods that the controller compensates (controller.py). 1 = the driver's default
     ``command_sync: cycle``: the command computed from the state of cycle k is sent at the start of cycle k+1 and
     holds over [t_(k+1), t_(k+2)]; 0 = ``command_sync: immediate`` (applied on arrival, over roughly [t_k, t_(k+1)])."""
-    delay_fraction: float = 0.0
+    delay_fraction: float = _tuned("delay_fraction")
     """α ∈ [0, 1): with ``delay_steps`` = 0, the part of a period by which the command lags the state it was computed
     from — the driver's ``command_sync: immediate`` sends it in the same cycle, once the solve is done. The
     controller plans from the state α into the current command's one-step prediction (controller.py).
     ``SAME_CYCLE_DELAY_FRACTION`` is the value measured through ROS (``bench/bench_latency.py``)."""
     warm_start_candidates: bool = True
     """Start the solver from the best of a few cheap candidates besides the shifted plan (controller.py)."""
-    solver: str = "sqp"
-    max_evals: int = 110
-    max_solve_ms: float = 18.0
-    rhobeg: float = 1.5
-    xtol: float = 1e-3
-    cobyla_scaling: str = "hessian"
+    solver: str = _tuned("solver")
+    max_evals: int = _tuned("max_evals")
+    max_solve_ms: float = _tuned("max_solve_ms")
+    rhobeg: float = _tuned("rhobeg")
+    xtol: float = _tuned("xtol")
+    cobyla_scaling: str = _tuned("cobyla_scaling")
     """COBYLA's variables: ``"box"`` v = u/u_max, ``"hessian"`` v scaled by the Gauss-Newton curvature at the warm
     start (solvers.py); ``rhobeg`` and ``xtol`` are in those units."""
     slsqp_ftol: float = 1e-6
     slsqp_maxiter: int = 40
-    sqp_maxiter: int = 6
+    sqp_maxiter: int = _tuned("sqp_maxiter")
     """Gauss-Newton SQP iterations at most (sqp.py)."""
     sqp_xtol: float = 1e-5
     """SQP: converged when the step's largest component (scaled units) is below this."""
     sqp_ftol: float = 1e-7
     """SQP: converged when a full step's predicted decrease is below this fraction of the cost."""
-    sqp_restart_iters: int = 3
+    sqp_restart_iters: int = _tuned("sqp_restart_iters")
     """SQP: iterations of a second run from zero torque after the warm-started one, the better answer kept (0 =
     none): a cheap escape from the warm start's basin (sqp.py)."""
     constraint_tol: float = 1e-6
@@ -176,7 +239,7 @@ class MPCConfig:
             raise MPCConfigError(f"horizon must be an integer in 1..50, got {self.horizon!r}")
         _positive("dt", self.dt)
         for name in ("q1", "q2", "r", "p", "u_min", "u_max", "q_min", "q_max", "torque_integral_gain",
-                     "torque_integral_limit"):
+                     "torque_integral_limit", *DISTURBANCE_FIELDS):
             values = getattr(self, name)
             if isinstance(values, str | bytes) or not isinstance(values, Sequence):
                 raise MPCConfigError(f"{name} must be a list of {n} numbers, got {values!r}")
@@ -186,7 +249,7 @@ class MPCConfig:
                 if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
                     raise MPCConfigError(f"{name} must hold finite numbers, got {values!r}")
             object.__setattr__(self, name, tuple(float(v) for v in values))
-        for name in ("q1", "q2", "r", "p", "torque_integral_gain", "torque_integral_limit"):
+        for name in ("q1", "q2", "r", "p", "torque_integral_gain", "torque_integral_limit", *DISTURBANCE_FIELDS):
             if any(v < 0 for v in getattr(self, name)):
                 raise MPCConfigError(f"weights must be >= 0: {name} = {getattr(self, name)}")
         for j, (lo, hi) in enumerate(zip(self.u_min, self.u_max, strict=True)):
@@ -197,7 +260,13 @@ class MPCConfig:
                 raise MPCConfigError(f"q_min + 2·limit_margin < q_max needed for {self.joints[j]}: {lo} .. {hi}")
         _nonnegative("limit_margin", self.limit_margin)
         _positive("integral_limit", self.integral_limit)
-        _positive("integral_window", self.integral_window)
+        _positive("torque_integral_window", self.torque_integral_window)
+        _positive("disturbance_integral_speed", self.disturbance_integral_speed)
+        for name in ("disturbance_noise_q", "disturbance_noise_dq", "disturbance_initial_std", "disturbance_limit"):
+            if any(v <= 0 for v in getattr(self, name)):
+                raise MPCConfigError(f"{name} must be > 0: {getattr(self, name)}")
+        if not isinstance(self.disturbance_estimate, bool):
+            raise MPCConfigError(f"disturbance_estimate must be true or false, got {self.disturbance_estimate!r}")
         _nonnegative("torque_integral_deadband", self.torque_integral_deadband)
         _positive("torque_integral_speed", self.torque_integral_speed)
         if not (isinstance(self.model_correction, int | float) and 0.0 <= self.model_correction <= 1.0):
@@ -258,6 +327,13 @@ class MPCConfig:
         """Decision variables: one torque vector per block (N·n without move blocking)."""
         return len(self.block_lengths) * self.n_joints
 
+    def disturbance_settings(self) -> DisturbanceSettings:
+        """The estimator's noise model (mpc/disturbance.py)."""
+        return DisturbanceSettings(self.disturbance_process_std, self.disturbance_noise_q, self.disturbance_noise_dq,
+                                   self.disturbance_initial_std, self.disturbance_limit, self.dt,
+                                   self.disturbance_noise_per_speed, self.disturbance_noise_per_torque,
+                                   self.disturbance_gain_process_std, self.disturbance_gain_initial_std)
+
     def array(self, name: str) -> FloatArray:
         """A per-joint field as a float64 array."""
         return np.asarray(getattr(self, name), dtype=np.float64)
@@ -265,6 +341,17 @@ class MPCConfig:
     def replace(self, **changes: Any) -> MPCConfig:
         """A validated copy with some fields changed."""
         return replace(self, **changes)
+
+    @classmethod
+    def from_yaml(cls, path: str | Path, **changes: Any) -> MPCConfig:
+        """The configuration in an nnmpc_node parameter file (``config/nnmpc.yaml`` layout): its MPCConfig keys
+        over the built-in defaults, then ``changes``. A malformed file or value raises ``ConfigFileError`` /
+        ``MPCConfigError`` naming it."""
+        values = controller_values(node_parameters(path), {f.name for f in fields(cls)})
+        try:
+            return cls(**{**values, **changes})
+        except TypeError as exc:
+            raise MPCConfigError(f"{path}: {exc}") from None
 
     def as_dict(self) -> dict[str, Any]:
         return {f.name: getattr(self, f.name) for f in fields(self)}
