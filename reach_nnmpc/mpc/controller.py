@@ -102,6 +102,24 @@ class MPCResult:
     """ĝ, the input gain the solve predicted with (the model input was ĝ⊙u + d̂)."""
 
 
+@dataclass(frozen=True)
+class PreparedSolve:
+    """What ``NNMPC.prepare`` hands to the solver and to ``finish``; the problem itself is ``NNMPC.problem``."""
+
+    weights: Weights
+    """The weights of this solve (after the adaptation law)."""
+    gain: FloatArray
+    """ĝ (n,): the plan is solved in the model's input units w = ĝ⊙u."""
+    shifted: FloatArray
+    """The previous plan shifted by one step, in w units (N × n): the warm start and the first fallback."""
+    v0: FloatArray
+    """The warm start in the solver's variables."""
+    delay_states: FloatArray
+    committed: FloatArray
+    offset_before: FloatArray
+    """τ_d before this period's update (a fallback freezes it there)."""
+
+
 class NNMPC:
     """The paper's NNMPC over a ``FastMLP``-like model (see ``problem.StepModel``), made offset-free."""
 
@@ -215,7 +233,21 @@ class NNMPC:
     # --- the solve -----------------------------------------------------------------------------------------------
     def solve(self, q: npt.ArrayLike, dq: npt.ArrayLike, r_q: npt.ArrayLike, r_dq: npt.ArrayLike | None = None,
               now: float | None = None) -> MPCResult:
+        """One control period: ``prepare`` the problem, run the solver, ``finish`` (fallback, memory, command)."""
         t_start = time.perf_counter()
+        prepared = self.prepare(q, dq, r_q, r_dq, now)
+        try:
+            result = self.solver.solve(self.problem, prepared.v0)
+        except Exception as exc:  # a solver or model bug must not stop the arm: fall back
+            result = SolverResult(None, float("inf"), float("inf"), self.problem.nfev, "error",
+                                  f"{type(exc).__name__}: {exc}")
+        return self.finish(prepared, result, t_start)
+
+    def prepare(self, q: npt.ArrayLike, dq: npt.ArrayLike, r_q: npt.ArrayLike, r_dq: npt.ArrayLike | None = None,
+                now: float | None = None) -> PreparedSolve:
+        """Steps 1–7 of a solve: check the inputs, advance the memory by this measurement (clock, estimate,
+        integrals, weights) and pose ``self.problem`` with its warm start. Deterministic and continuous in its
+        inputs but for a few thresholds: what a replay recomputes to check a recorded plan (replay/controller.py)."""
         cfg = self.config
         mem = self.memory
         n, horizon = cfg.n_joints, cfg.horizon
@@ -300,11 +332,20 @@ class NNMPC:
         v0 = problem.to_v(shifted)
         if cfg.warm_start_candidates:
             v0 = best_start(problem, v0, g * mem.last_u, cfg.constraint_tol)
-        try:
-            result = self.solver.solve(problem, v0)
-        except Exception as exc:  # a solver or model bug must not stop the arm: fall back
-            result = SolverResult(None, float("inf"), float("inf"), problem.nfev, "error",
-                                  f"{type(exc).__name__}: {exc}")
+        return PreparedSolve(weights=weights, gain=g, shifted=shifted, v0=v0, delay_states=delay_states,
+                             committed=committed, offset_before=offset_before)
+
+    def finish(self, prepared: PreparedSolve, result: SolverResult, t_start: float | None = None) -> MPCResult:
+        """Step 8: the command from the solver's result (or the fallback), and the memory the next solve starts
+        from. ``result.v`` is in the problem's variables (``self.problem.to_v``)."""
+        if t_start is None:
+            t_start = time.perf_counter()
+        cfg = self.config
+        mem = self.memory
+        problem = self.problem
+        g, shifted, weights = prepared.gain, prepared.shifted, prepared.weights
+        delay_states, committed, offset_before = prepared.delay_states, prepared.committed, prepared.offset_before
+        fraction = cfg.delay_fraction
         fallback: str | None = None
         reason: str | None = None
         plan: FloatArray | None = None
