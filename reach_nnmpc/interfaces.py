@@ -45,6 +45,9 @@ REFERENCE = "~/reference"
 STATUS = "~/status"
 PREDICTED = "~/predicted"
 """nnmpc_node: the reference it tracks, one status per solve, the predicted horizon."""
+CONFIG = "~/config"
+"""nnmpc_node: ``std_msgs/String`` (JSON, latched: transient local, published once) — the effective controller
+configuration (every ``MPCConfig`` field) and the model file's sha256, what a replay of the bag must use."""
 
 
 def resolve(name: str, node: str, namespace: str = "/") -> str:
@@ -67,6 +70,7 @@ SERIAL_TX_TOPIC = resolve(SERIAL_TX, DRIVER_NODE)
 REFERENCE_TOPIC = resolve(REFERENCE, NNMPC_NODE)
 STATUS_TOPIC = resolve(STATUS, NNMPC_NODE)
 PREDICTED_TOPIC = resolve(PREDICTED, NNMPC_NODE)
+CONFIG_TOPIC = resolve(CONFIG, NNMPC_NODE)
 
 # --- /diagnostics status names ---------------------------------------------------------------------------------------
 DRIVER_STATUS_NAME = "reach_nnmpc/driver"

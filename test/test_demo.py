@@ -100,3 +100,17 @@ def test_demo_bag_counts_match_what_was_published(demo_run: tuple[dict, Path]) -
     for times, key in ((state_times, "states_published"), (applied_times, "commands_applied")):
         logged = sum(t_first < t <= t_last for t in times)
         assert abs(logged - (last[key] - first[key])) <= 1, (key, logged, last[key] - first[key])
+
+
+def test_the_demo_bag_replays_exactly_on_the_machine_that_recorded_it(demo_run: tuple[dict, Path]) -> None:
+    """Recorded and replayed in the same run (same machine, same software): the solver re-run on every recorded
+    problem gives the recorded command to 1e-6 N·m; the portable check passes too."""
+    from reach_nnmpc.replay.controller import replay_controller
+
+    summary, _ = demo_run
+    exact = replay_controller(summary["bag"], mode="exact")
+    assert exact.ok, exact.format()
+    # a solve the wall clock cut (SQP under load) cannot be re-run exactly: skipped, but never most of them
+    assert exact.solves_compared >= 0.8 * exact.solves_recorded >= 40, exact.format()
+    checked = replay_controller(summary["bag"])
+    assert checked.ok and checked.solves_compared == checked.solves_recorded, checked.format()

@@ -204,3 +204,32 @@ def test_main_exits_non_zero_on_a_bad_parameter(model_file: Path, capsys: pytest
     code = nnmpc_node.main(["--ros-args", "-p", f"model_path:={model_file}", "-p", "q1:=[1.0]"])
     assert code == 2
     assert "bad parameter" in capsys.readouterr().err
+
+
+def test_the_effective_configuration_is_latched_with_the_model_checksum(ros: RosHarness, model_file: Path) -> None:
+    """A subscriber that comes late (a logger) still gets ~/config: every MPCConfig field as the node runs it (its
+    parameters over the tuned defaults) and the model file's sha256 — what a replay of the bag must use."""
+    import dataclasses
+    import hashlib
+    import json
+
+    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+    from std_msgs.msg import String
+
+    from reach_nnmpc.mpc.config import MPCConfig
+
+    node = ros.add(make_node(ros.context, model_file, q2=[1.0, 2.0, 3.0, 4.0]))
+    got: list[str] = []
+    late = ros.add(rclpy.create_node("late_subscriber", context=ros.context))
+    try:
+        late.create_subscription(String, "/nnmpc_node/config", lambda m: got.append(m.data), QoSProfile(
+            depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL))
+        assert ros.spin_until(lambda: bool(got), 5.0), "no latched ~/config"
+        recorded = json.loads(got[0])
+        assert set(recorded["config"]) == {f.name for f in dataclasses.fields(MPCConfig)}
+        assert recorded["config"]["q2"] == [1.0, 2.0, 3.0, 4.0] and recorded["config"]["solver"] == "slsqp"
+        assert recorded["model_sha256"] == hashlib.sha256(model_file.read_bytes()).hexdigest()
+        assert recorded["controller"] == "nnmpc" and recorded["adaptation"] is None
+    finally:
+        ros.remove(late)
+        ros.remove(node)

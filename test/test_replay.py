@@ -2,15 +2,18 @@
 
 The driver runs (SerialLink + ArmClient + DriverLoop) against the bag's serial capture through the ``replay://``
 port in lockstep and must decode every reply as recorded and write exactly the recorded bytes; the NNMPC, fed the
-recorded states, must command as recorded within the stated tolerance. The mutation checks show that these tests
-can fail: a decoder that changes one value, a torque conversion that changes the bytes, a model that is slightly
-different, one edited joint state in a copy of a bag.
+recorded memory and inputs, must find every recorded plan at its recorded cost, within its bounds, no worse than its
+warm start, and give the recorded command and memory (checked the same way on any machine; the exact re-solve is
+test_demo.py's, on a bag recorded in the same run). The mutation checks show that these tests can fail: a decoder
+that changes one value, a torque conversion that changes the bytes, a changed cost weight, a slightly different
+model, an edited memory record, one edited joint state in a copy of a bag.
 
 Bags: ``tools/make_test_bags.sh`` (see test/data/README.md).
 """
 
 from __future__ import annotations
 
+import json
 import shutil
 import struct
 import subprocess
@@ -26,12 +29,14 @@ from rosbags.typesys import Stores, get_typestore
 import reach_nnmpc.driver.decoder as decoder_module
 from reach_nnmpc.arm import JointSpec
 from reach_nnmpc.driver.protocol import Packet, PacketID
+from reach_nnmpc.interfaces import CONFIG_TOPIC, STATUS_TOPIC
 from reach_nnmpc.model.fast import FastMLP
 from reach_nnmpc.model.modelfile import load_model, save_model
 from reach_nnmpc.recording.reader import BagReader
 from reach_nnmpc.recording.writer import BagWriter
-from reach_nnmpc.replay.controller import MEMORY_KEYS, RECONSTRUCTED_ATOL, replay_controller
+from reach_nnmpc.replay.controller import COMMAND_ATOL, COST_RTOL, NotReplayableError, replay_controller
 from reach_nnmpc.replay.driver import replay_driver
+from reach_nnmpc.replay.recorded_solves import read_run
 from reach_nnmpc.replay.report import DriverReplayReport
 
 DATA = Path(__file__).resolve().parent / "data"
@@ -62,7 +67,7 @@ def test_bag_is_small_and_complete(name: str) -> None:
     counts = BagReader(bag).message_counts
     for topic in ("/driver_node/serial/rx", "/driver_node/serial/tx", "/joint_states",
                   "/driver_node/applied_effort", "/effort_controller/commands", "/nnmpc_node/status",
-                  "/nnmpc_node/predicted"):
+                  "/nnmpc_node/predicted", "/nnmpc_node/config"):
         assert counts.get(topic, 0) > 0, topic
     assert counts["/joint_states"] >= 60  # a few seconds at 20 Hz
 
@@ -146,37 +151,45 @@ def test_mutation_changed_torque_conversion_is_reported(monkeypatch: pytest.Monk
 
 
 @pytest.mark.parametrize("name", BAGS)
-def test_controller_commands_as_recorded(name: str) -> None:
-    report = replay_controller(DATA / name, DATA / "model.npz")
+def test_every_recorded_solve_checks_out_on_any_machine(name: str) -> None:
+    """The portable check: each recorded plan's cost recomputed from the recorded memory and inputs, the solver's
+    part (bounds, constraints, no worse than its warm start), the command and the memory each solve leaves."""
+    report = replay_controller(DATA / name)
     assert report.ok, report.format()
-    assert report.solves_compared >= 30
-    # nnmpc_node records each solve's clock, evaluation count and memory: the replay is exact (1e-6 N·m, none
-    # allowed beyond), even when the recording starts after the first solves
-    assert report.mode == "exact" and report.allowed_outliers == 0.0, report.format()
-    diffs = np.array([s["max_diff"] for s in report.solves[1:]])
-    assert np.max(diffs) <= 1e-6, report.format()
+    assert report.mode == "checked" and report.solves_compared == report.solves_recorded >= 30
+    assert report.warm_starts_compared >= report.solves_compared // 2
+    assert report.max_cost_rel_diff <= COST_RTOL and report.max_command_diff <= COMMAND_ATOL
 
 
-def test_controller_replay_without_the_recorded_memory_is_reconstructed(tmp_path: Path) -> None:
-    """An older recording (no 'now' / 'evals' / memory keys in the status) is still replayed, within the measured
-    reconstruction tolerance."""
-    from diagnostic_msgs.msg import DiagnosticStatus
-    from rclpy.serialization import deserialize_message, serialize_message
-
+def test_the_replay_uses_the_recorded_configuration(tmp_path: Path) -> None:
+    """Change one recorded weight in ~/config (as if the bag had been recorded with another tuning): the recorded
+    plans no longer cost what the recording says, so the replay reads the bag's configuration, not today's."""
     def edit(topic: str, index: int, data: bytes) -> bytes:
-        if topic != "/nnmpc_node/status":
+        if topic != CONFIG_TOPIC:
             return data
-        status = deserialize_message(data, DiagnosticStatus)
-        status.values = [kv for kv in status.values if kv.key not in ("now", "evals", *MEMORY_KEYS)]
-        return serialize_message(status)
+        msg: Any = TS.deserialize_cdr(data, "std_msgs/msg/String")
+        recorded = json.loads(msg.data)
+        recorded["config"]["q2"] = [1.01 * v for v in recorded["config"]["q2"]]
+        msg.data = json.dumps(recorded)
+        return bytes(TS.serialize_cdr(msg, "std_msgs/msg/String"))
 
-    _copy_bag(DATA / "wrench", tmp_path / "old", edit)
-    report = replay_controller(tmp_path / "old", DATA / "model.npz")
-    assert report.mode == "reconstructed" and report.tolerance == RECONSTRUCTED_ATOL, report.format()
-    assert report.solves_compared >= 30
+    _copy_bag(DATA / "wrench", tmp_path / "retuned", edit)
+    report = replay_controller(tmp_path / "retuned", DATA / "model.npz")
+    assert not report.ok and report.kinds().get("cost", 0) > 0.5 * report.solves_compared, report.format(3)
+    unchanged = replay_controller(DATA / "wrench")
+    assert unchanged.ok, unchanged.format()
 
 
-def test_mutation_changed_model_is_reported(tmp_path: Path) -> None:
+def test_mutation_changed_cost_weight_fails() -> None:
+    recorded = read_run(DATA / "wrench").config
+    q1 = list(recorded["q1"])
+    q1[1] *= 1.01  # one joint's position weight, 1 %
+    report = replay_controller(DATA / "wrench", config_overrides={"q1": tuple(q1)})
+    assert not report.ok and report.kinds().get("cost", 0) > 0.5 * report.solves_compared, report.format(3)
+    assert report.max_cost_rel_diff > 1000 * COST_RTOL  # far beyond the tolerance, not at its edge
+
+
+def test_mutation_changed_model_fails_on_its_numbers_too(tmp_path: Path) -> None:
     fast = load_model(DATA / "model.npz").fast
     weights = [np.array(w) for w in fast.weights]
     weights[-1] = weights[-1] * 1.01  # a 1 % different output layer
@@ -184,9 +197,50 @@ def test_mutation_changed_model_is_reported(tmp_path: Path) -> None:
                       fast.joint_names, fast.dt, fast.activation)
     model = save_model(tmp_path / "changed.npz", changed)
     report = replay_controller(DATA / "wrench", model)
-    print(report.format(5))
-    assert not report.ok
-    assert report.outlier_solves > 0.5 * report.solves_compared
+    kinds = report.kinds()
+    assert not report.ok and kinds.get("model") == 1, report.format(3)  # the recorded sha256 differs
+    assert kinds.get("cost", 0) > 0.5 * report.solves_compared, report.format(3)  # and so do the costs
+
+
+def test_mutation_changed_memory_record_fails(tmp_path: Path) -> None:
+    """Edit the integral in one solve's recorded memory: the previous solve no longer leaves that memory, and the
+    edited solve's plan no longer costs what was recorded."""
+    from diagnostic_msgs.msg import DiagnosticStatus
+    from rclpy.serialization import deserialize_message, serialize_message
+
+    def edit(topic: str, index: int, data: bytes) -> bytes:
+        if topic != STATUS_TOPIC or index != 20:
+            return data
+        status = deserialize_message(data, DiagnosticStatus)
+        for kv in status.values:
+            if kv.key == "memory":
+                memory = json.loads(kv.value)
+                memory["integral"][1] += 0.01
+                kv.value = json.dumps(memory)
+        return serialize_message(status)
+
+    _copy_bag(DATA / "wrench", tmp_path / "edited", edit)
+    report = replay_controller(tmp_path / "edited", DATA / "model.npz")
+    memory = [d for d in report.differences if d.kind == "memory"]
+    assert not report.ok and memory and memory[0].field == "integral", report.format(5)
+
+
+def test_a_bag_without_the_recorded_configuration_is_refused_clearly(tmp_path: Path) -> None:
+    reader = BagReader(DATA / "unloaded")
+    with BagWriter(tmp_path / "old") as writer:
+        for topic, msgtype in reader.topics.items():
+            if topic != CONFIG_TOPIC:
+                writer.add_topic(topic, msgtype, reader.qos_profiles.get(topic, ""))
+        for msg in reader.messages():
+            if msg.topic != CONFIG_TOPIC:
+                writer.write(msg.topic, msg.data, msg.log_time_ns, msg.publish_time_ns)
+    with pytest.raises(NotReplayableError, match="configuration is not recorded"):
+        replay_controller(tmp_path / "old", DATA / "model.npz")
+
+
+def test_a_missing_model_file_is_a_clear_error(tmp_path: Path) -> None:
+    with pytest.raises(FileNotFoundError, match="model file"):
+        replay_controller(DATA / "wrench", tmp_path / "nowhere.npz")
 
 
 # --- the command ---------------------------------------------------------------------------------------------------
@@ -211,9 +265,10 @@ def _replay_cli(*args: str) -> subprocess.CompletedProcess[str]:
 
 
 def test_replay_check_exits_0_on_a_good_bag_and_1_on_a_tampered_copy(tmp_path: Path) -> None:
-    good = _replay_cli(str(DATA / "unloaded"), "--check")
+    good = _replay_cli(str(DATA / "unloaded"), "--check", "--controller")
     assert good.returncode == 0, good.stdout + good.stderr
     assert "driver replay of" in good.stdout and ": OK" in good.stdout
+    assert "controller replay of" in good.stdout and "(checked" in good.stdout
 
     def edit(topic: str, index: int, data: bytes) -> bytes:
         if topic != "/joint_states" or index != 40:

@@ -2,8 +2,8 @@
 
 The driver replay feeds the bag's serial capture to SerialLink + ArmClient + DriverLoop through the ``replay://``
 port in lockstep and compares every write, state, applied torque and counter with the recording; the controller
-replay (``--controller``) feeds the recorded states and reference to the NNMPC and compares its commands
-(``reach_nnmpc.replay.driver`` and ``reach_nnmpc.replay.controller`` say how, and with what tolerance).
+replay (``--controller``) checks every recorded solve of the NNMPC against its recorded configuration, memory and
+inputs (``reach_nnmpc.replay.driver`` and ``reach_nnmpc.replay.controller`` say how, and with what tolerance).
 ``--check``: exit 1 when the driver replay shows any difference or the controller replay is not within its
 tolerance, or when the bag was cut short (a truncated file: only part of it could be compared) unless
 ``--allow-truncated``.
@@ -26,10 +26,11 @@ def register(subparsers: Any, name: str) -> None:
     parser.add_argument("--allow-truncated", action="store_true", help="with --check: a bag cut short passes if "
                         "what it holds replays without difference")
     parser.add_argument("--controller", action="store_true", help="also replay the NNMPC on the recorded states")
-    parser.add_argument("--model", type=Path, help="model file of the controller replay (default: run.json's, "
-                        "else the packaged default model)")
-    parser.add_argument("--reference", type=float, nargs="+", metavar="Q",
-                        help="reference [rad] when the bag does not record it (default: run.json beside the bag)")
+    parser.add_argument("--model", type=Path, help="model file of the controller replay (default: the recorded path, "
+                        "else a file of that name beside the bag)")
+    parser.add_argument("--exact", action="store_true", help="controller replay: re-run the solver on each recorded "
+                        "problem and compare the commands to 1e-6 N·m (only on the machine that recorded the bag; "
+                        "the default check holds on any machine)")
     parser.add_argument("--json", action="store_true", help="print the reports as JSON")
     parser.add_argument("--limit", type=int, default=20, help="differences listed per report (text output)")
     parser.set_defaults(func=run)
@@ -44,7 +45,7 @@ def run(args: argparse.Namespace) -> int:
     driver = replay_driver(args.bag)
     controller = None
     if args.controller:
-        controller = replay_controller(args.bag, args.model, reference=args.reference)
+        controller = replay_controller(args.bag, args.model, mode="exact" if args.exact else "checked")
     ok = driver.ok and (controller is None or controller.ok)
     if args.json:
         out: dict[str, Any] = {"ok": ok, "driver": driver.as_dict()}

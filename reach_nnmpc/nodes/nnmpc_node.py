@@ -30,6 +30,8 @@ Topics (names: reach_nnmpc.interfaces)
   pub  ~/status                    diagnostic_msgs/DiagnosticStatus (each solve: the memory it started from, its
                                    plan, cost and command at full precision, ``solve_record``)
   pub  ~/predicted                 trajectory_msgs/JointTrajectory
+  pub  ~/config                    std_msgs/String, latched (transient local): JSON of the effective configuration
+                                   (every MPCConfig field, the adaptation law's) and the model file's sha256
   pub  /diagnostics                diagnostic_msgs/DiagnosticArray
 
 Empty weight / bound lists keep ``MPCConfig``'s tuned defaults.
@@ -54,6 +56,8 @@ A malformed parameter or a missing / bad model file is a clear error and exit co
 
 from __future__ import annotations
 
+import dataclasses
+import hashlib
 import json
 import sys
 import time
@@ -65,12 +69,13 @@ import numpy as np
 from builtin_interfaces.msg import Duration
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.node import Node
-from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64MultiArray, MultiArrayDimension
+from std_msgs.msg import Float64MultiArray, MultiArrayDimension, String
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from reach_nnmpc.interfaces import (
+    CONFIG,
     DIAGNOSTICS,
     EFFORT_COMMANDS,
     JOINT_STATES,
@@ -208,6 +213,11 @@ class NNMPCNode(Node):
         self.status_pub = self.create_publisher(DiagnosticStatus, STATUS, 10)
         self.pred_pub = self.create_publisher(JointTrajectory, PREDICTED, 10)
         self.diag_pub = self.create_publisher(DiagnosticArray, DIAGNOSTICS, 10)
+        # latched: a logger that starts later still records what this run was configured with
+        self.config_pub = self.create_publisher(String, CONFIG, QoSProfile(
+            depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL))
+        self.config_pub.publish(String(data=json.dumps(effective_config(
+            self.config, self.kind, model_path, self.controller.adaptation))))
         self.create_subscription(JointState, JOINT_STATES, self._on_state, qos_profile_sensor_data)
         self.create_subscription(JointState, REFERENCE, self._on_reference, 10)
         self.create_timer(float(p["diagnostics_period"]), self._publish_diagnostics)
@@ -259,6 +269,8 @@ class NNMPCNode(Node):
         if self.reference is None:
             self.reference = q.copy()  # no reference yet: hold where the arm is
         memory = self.controller.snapshot() if self.pid is None else None
+        inputs = {"q": q.tolist(), "dq": dq.tolist(), "r_q": self.reference.tolist(),
+                  "r_dq": None if self.reference_velocity is None else self.reference_velocity.tolist()}
         try:
             result = self._solve(q, dq, rx)
         except ValueError as exc:
@@ -269,7 +281,7 @@ class NNMPCNode(Node):
             layout=_layout(len(self.joints)), data=[float(x) for x in result.u]))
         self.last_result = result
         self._window.append(result)
-        self._publish_status(result, rx, memory)
+        self._publish_status(result, rx, memory, inputs)
         if self.pid is None:
             self._publish_predicted(result, msg)
 
@@ -287,8 +299,10 @@ class NNMPCNode(Node):
                          solve_ms=(time.perf_counter() - start) * 1000.0, max_violation=0.0, status="pid")
 
     # --- outputs -------------------------------------------------------------------------------------------------
-    def _publish_status(self, res: MPCResult, now: float, memory: ControllerMemory | None = None) -> None:
-        """``now``: the clock the solve was given; ``memory``: the controller's memory the solve started from."""
+    def _publish_status(self, res: MPCResult, now: float, memory: ControllerMemory | None = None,
+                        inputs: dict[str, Any] | None = None) -> None:
+        """``now``: the clock the solve was given; ``memory``: the controller's memory the solve started from;
+        ``inputs``: the state and reference it was given (full precision)."""
         level = DiagnosticStatus.OK if res.fallback is None else DiagnosticStatus.WARN
         values = {
             "solve_ms": f"{res.solve_ms:.3f}", "nfev": str(res.nfev), "cost": f"{res.cost:.6g}",
@@ -310,6 +324,8 @@ class NNMPCNode(Node):
                 values[key] = ",".join(repr(float(x)) for x in vector)
         if memory is not None:
             values.update(solve_record(memory, res))
+        if inputs is not None:
+            values["inputs"] = json.dumps(inputs)
         if self.controller.adaptation is not None and self.controller.adaptation.gain.size:
             values["adaptation_gain"] = ",".join(f"{g:.3f}" for g in self.controller.adaptation.gain)
         self.status_pub.publish(DiagnosticStatus(
@@ -376,6 +392,15 @@ def solve_record(memory: ControllerMemory, res: MPCResult) -> dict[str, str]:
     return {"memory": json.dumps(memory.as_dict()), "plan": json.dumps(res.plan.tolist()),
             "cost_exact": repr(float(res.cost)), "command": json.dumps([float(v) for v in res.u]),
             "disturbance": json.dumps([] if res.disturbance is None else res.disturbance.tolist())}
+
+
+def effective_config(config: MPCConfig, controller: str, model_path: Path | str,
+                     adaptation: WeightAdaptation | None) -> dict[str, Any]:
+    """What ``~/config`` publishes: everything a replay needs to pose the same problems (replay/controller.py)."""
+    path = Path(model_path)
+    return {"controller": controller, "config": config.as_dict(), "model_path": str(model_path),
+            "model_sha256": hashlib.sha256(path.read_bytes()).hexdigest() if path.is_file() else None,
+            "adaptation": None if adaptation is None else dataclasses.asdict(adaptation.config)}
 
 
 def _no_model(joints: tuple[str, ...], dt: float) -> FastMLP:

@@ -1,425 +1,232 @@
-"""Replay the NNMPC on a bag's recorded states and compare its commands with the recorded ones (no ROS).
+"""Replay the NNMPC's recorded solves from a bag and check each one (no ROS).
 
-``replay_controller(bag, model=...)`` feeds the recorded states and reference to ``NNMPC`` — see its docstring for
-what is and is not recorded, and the tolerance (exact mode: ``report.COMMAND_ATOL``; reconstructed:
-``RECONSTRUCTED_ATOL``).
+nnmpc_node records its effective configuration and the model file's sha256 (``~/config``, latched) and, for every
+solve, the ``ControllerMemory`` it started from, its inputs, clock, plan, cost and command (``~/status``;
+``recorded_solves.py``). ``replay_controller`` rebuilds the controller from the recorded configuration (never
+today's defaults: a bag recorded before a retune still replays) and, per solve, restores the recorded memory, so one
+solve's difference never propagates to the next. Two modes:
+
+``checked`` (the default; the same answer on every machine). An optimiser stopped by a budget follows a path that
+ulp-level differences of CPU-dispatched floating point can flip, so re-solving is not a portable check. Instead:
+
+1. ``NNMPC.prepare`` poses the problem from the recorded memory and inputs (the estimator's update, the
+   integrals, the delay prediction through the model): continuous functions, so ulp-level differences stay
+   ulp-sized;
+2. the recorded plan's cost in that problem equals the recorded cost within ``COST_RTOL`` — this fails when a cost
+   weight, a bound, the model or the problem's construction changed;
+3. the solver's part: the plan is within the bounds, meets the joint-limit constraints, and (unless the solve fell
+   back) is no worse than the warm start the solver was given, when that was feasible;
+4. ``NNMPC.finish`` with the recorded plan gives the recorded command (``COMMAND_ATOL``), the same fallback, and
+   the memory the next record starts from (``MEMORY_RTOL``), and the published command is the recorded one.
+
+``exact``: the solver is run again on each recorded problem (the wall-clock budget off; COBYLA given the evaluation
+count it used) and its command must match within ``COMMAND_ATOL`` — only meaningful on the machine and software
+that recorded the bag (a test records a short closed loop and replays it this way). A solve the wall clock cut
+with a solver whose budget is not an evaluation count (SQP) cannot be re-run exactly: it is skipped and counted.
 """
 
 from __future__ import annotations
 
-import bisect
-import copy
-import json
-import math
-from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, replace
+import hashlib
+from collections.abc import Mapping
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from reach_nnmpc.interfaces import (
-    APPLIED_EFFORT_TOPIC,
-    EFFORT_COMMANDS_TOPIC,
-    JOINT_STATES_TOPIC,
-    NNMPC_NODE_PARAMETERS,
-    PREDICTED_TOPIC,
-    REFERENCE_TOPIC,
-    STATUS_TOPIC,
+from reach_nnmpc.replay.recorded_solves import (
+    NotReplayableError,
+    RecordedRun,
+    RecordedSolve,
+    config_fields,
+    mpc_config_fields,
+    read_run,
 )
-from reach_nnmpc.recording.reader import BagReader
-from reach_nnmpc.replay.recorded import RecordedMessage, floats, key_values, read_messages
 from reach_nnmpc.replay.report import COMMAND_ATOL, ControllerReplayReport, Difference
 
-__all__ = ["MEMORY_KEYS", "RECONSTRUCTED_ATOL", "RECONSTRUCTED_OUTLIERS", "replay_controller"]
+__all__ = ["COMMAND_ATOL", "COST_RTOL", "MEMORY_RTOL", "NotReplayableError", "replay_controller"]
+
+COST_RTOL = 1e-6
+"""Relative tolerance of a recorded plan's recomputed cost (and of the warm-start comparison). Cross-CPU
+differences are ulp-level (relative 1e-13 or so, amplified a little by the horizon's rollout); a 1 % change of one
+weight moves the cost by about 1e-3 (test_replay.py measures both)."""
+MEMORY_RTOL = 1e-6
+MEMORY_ATOL = 1e-9
+"""The memory a replayed solve leaves vs the memory the next record starts from: |a − b| ≤ ATOL + RTOL·|b|."""
 
 
-class _BudgetCobyla:
-    """``make_solver`` of a config whose evaluation budget can be set per solve, with no wall-time budget."""
-
-    def __init__(self, config: Any) -> None:
-        self.config = replace(config, max_solve_ms=1e9)
-        self.max_evals: int = config.max_evals
-        self.name = config.solver
-
-    def solve(self, problem: Any, v0: Any) -> Any:
-        from reach_nnmpc.mpc.solvers import make_solver
-
-        return make_solver(replace(self.config, max_evals=self.max_evals)).solve(problem, v0)
-
-
-class _RecordedGain:
-    """The adaptation of the replayed controller: the weights of each solve use the gain the node recorded for it
-    (status ``adaptation_gain``, 3 decimals: the law's filter state is not recorded, and one period's update moves
-    ln(gain) by up to dt·γ_up·z_cap = 0.15). The real law runs beside it on the same inputs (``law.gain`` is
-    compared with the recorded gain in the report)."""
-
-    def __init__(self, law: Any) -> None:
-        self.law = law
-        self.recorded: np.ndarray | None = None
-
-    @property
-    def gain(self) -> np.ndarray:
-        return self.recorded if self.recorded is not None else np.ones(0)
-
-    def reset(self) -> None:
-        self.law.reset()
-
-    def update(self, base: Any, obs: Any) -> Any:
-        law_weights = self.law.update(base, obs)
-        if self.recorded is None:
-            return law_weights
-        g = self.recorded
-        return base.scaled(q1=g ** self.law.config.q1_exponent, p=g)
-
-
-@dataclass
-class _Solve:
-    command: RecordedMessage
-    status: dict[str, str]
-    predicted: Any
-    state: Any
-    now: float
-
-
-def _nearest_after(msgs: Sequence[RecordedMessage], t: int, within_ns: int) -> RecordedMessage | None:
-    i = bisect.bisect_left([m.t for m in msgs], t)
-    return msgs[i] if i < len(msgs) and msgs[i].t - t <= within_ns else None
-
-
-def _stamp(msg: Any) -> tuple[int, int]:
-    return int(msg.header.stamp.sec), int(msg.header.stamp.nanosec)
-
-
-def _pick(msg: Any, values: Sequence[float], joints: Sequence[str]) -> np.ndarray:
-    index = {name: i for i, name in enumerate(msg.name)}
-    return np.asarray([float(values[index[j]]) for j in joints], dtype=float)
-
-
-def _run_json(bag: Path) -> dict[str, Any]:
-    for path in (bag / "run.json", bag.parent / "run.json"):
-        if path.is_file():
-            loaded = json.loads(path.read_text())
-            return loaded if isinstance(loaded, dict) else {}
-    return {}
-
-
-def replay_controller(
-    bag: str | Path,
-    model: str | Path | None = None,
-    *,
-    reference: Sequence[float] | None = None,
-    tolerance: float | None = None,
-    config_overrides: Mapping[str, Any] | None = None,
-    state_timeout: float = NNMPC_NODE_PARAMETERS["state_timeout"],
-) -> ControllerReplayReport:
-    """Feed the recorded states and reference to ``NNMPC`` and compare its commands with the recorded ones.
-
-    What a solve depends on, and where it comes from:
-
-    - the state [q, q̇]: the /joint_states message whose stamp the solve's /nnmpc_node/predicted carries (exact);
-    - the configuration: joints, horizon and dt from /nnmpc_node/predicted, the solver and whether adaptation is on
-      from /nnmpc_node/status; everything else (weights, bounds, max_evals, rhobeg, xtol) is NOT recorded by
-      nnmpc_node: MPCConfig defaults plus ``config_overrides``. The wall-time budget is disabled;
-    - the reference: ``reference``, else /nnmpc_node/reference if recorded, else ``run.json`` beside the bag (the
-      demo's step; nnmpc_node takes it as a parameter and does not record it);
-    - the evaluation budget actually used: a solve the recording shows stopped by the wall-time budget
-      (``max_time``) is re-run with the evaluation count that reproduces the recorded ``nfev`` (rollouts: the
-      objective evaluations plus 0–2 re-evaluations of the chosen point), tried in the order nfev−1, nfev−2, nfev;
-    - the solver's memory between periods (previous command, warm-start plan, last one-step prediction): restored
-      before every solve from the recorded previous command and /nnmpc_node/predicted (exact, float64) — so one
-      solve's difference does not propagate;
-    - the clock ``now`` of each solve (it sets the integral step Δt and the adaptation filter): not recorded;
-      estimated as the command's publish time minus the recorded ``solve_ms`` (the node reads the clock just before
-      solving and publishes just after). The integral and the adaptation state are carried by the replayed
-      controller from these estimates;
-    - solves before the capture began (the logger subscribes to the controller's topics only after they appear):
-      counted from the driver's /driver_node/applied_effort; their integral and adaptation state are rebuilt by
-      solving the states just before the first recorded solve.
-
-    Mode ``exact`` (tolerance ``COMMAND_ATOL`` = 1e-6 N·m) when the status carries ``now`` and ``evals`` and either
-    no solve is missing or the status also carries the controller's memory after each solve (``MEMORY_KEYS``:
-    the integral, the torque offset and the model correction, full precision; restored before every solve, so
-    from the second recorded solve on nothing is guessed for delay_steps ≤ 1, except the age of a fallback plan;
-    adaptation off) — same model, same configuration,
-    same inputs, the same compiled COBYLA on the same machine give the same floating point. The previous command
-    without the torque offset is taken from the recorded plan (``~/predicted``), not recomputed as command −
-    offset, which differs in the last bit. Otherwise ``reconstructed`` with a measured tolerance (see the report).
-    """
-    from reach_nnmpc.model.modelfile import load_model, packaged_model_path
-    from reach_nnmpc.mpc.adaptation import WeightAdaptation
-    from reach_nnmpc.mpc.config import MPCConfig
-    from reach_nnmpc.mpc.controller import NNMPC
-
+def replay_controller(bag: str | Path, model: str | Path | None = None, *, mode: str = "checked",
+                      config_overrides: Mapping[str, Any] | None = None) -> ControllerReplayReport:
+    """Check every recorded solve of ``bag`` (see the module docstring). ``model``: the model file (default: the
+    recorded path, else one of that name beside the bag); its sha256 must be the recorded one.
+    ``config_overrides`` change recorded config fields (what-if replays; a changed weight must fail)."""
+    if mode not in ("checked", "exact"):
+        raise ValueError(f"mode must be 'checked' or 'exact', got {mode!r}")
     bag = Path(bag)
-    run = _run_json(bag)
-    if model is None:
-        model = run.get("model") or packaged_model_path()
-        if not Path(model).exists() and (bag.parent / Path(str(model)).name).exists():
-            model = bag.parent / Path(str(model)).name
-    report = ControllerReplayReport(str(bag), str(model))
-    reader = BagReader(bag)
-    msgs = read_messages(reader, (EFFORT_COMMANDS_TOPIC, STATUS_TOPIC, PREDICTED_TOPIC, JOINT_STATES_TOPIC,
-                                  REFERENCE_TOPIC, APPLIED_EFFORT_TOPIC))
-    commands, statuses, predicted = msgs[EFFORT_COMMANDS_TOPIC], msgs[STATUS_TOPIC], msgs[PREDICTED_TOPIC]
-    if not commands:
-        raise ValueError(f"{bag}: no {EFFORT_COMMANDS_TOPIC} recorded")
-    if not predicted:
-        raise ValueError(f"{bag}: no {PREDICTED_TOPIC} recorded: the solved states cannot be identified")
-    states_by_stamp = {_stamp(m.value): m for m in msgs[JOINT_STATES_TOPIC]}
-
-    # configuration from the bag
-    first = predicted[0].value
-    joints = tuple(first.joint_names)
-    status_values = [key_values(m.value.values) for m in statuses]
-    # /nnmpc_node/predicted holds the measured state, the delay steps through the committed commands, then the
-    # plan's rollout: delay_steps + horizon + 1 points (older bags: no delay, horizon + 1).
-    delay_steps = int(status_values[0].get("delay_steps", "0")) if status_values else 0
-    horizon = int(status_values[0]["horizon"]) if status_values and "horizon" in status_values[0] else \
-        len(first.points) - 1 - delay_steps
-    dt = first.points[1].time_from_start.sec + first.points[1].time_from_start.nanosec * 1e-9
-    solver = status_values[0].get("solver", "cobyla") if status_values else "cobyla"
-    adaptive = any("adaptation_gain" in v for v in status_values)
-    overrides = dict(config_overrides or {})
-    delay_fraction = float(status_values[0].get("delay_fraction", "0")) if status_values else 0.0
-    cfg = MPCConfig(**{"joints": joints, "horizon": horizon, "dt": round(dt, 9), "solver": solver,
-                       "delay_steps": delay_steps, "delay_fraction": delay_fraction, **overrides})
-    report.config = {"joints": list(joints), "horizon": horizon, "dt": cfg.dt, "solver": solver,
-                     "adaptation": adaptive, "max_evals": cfg.max_evals, **{k: str(v) for k, v in overrides.items()}}
-    report.notes.append("nnmpc_node does not record its weights, bounds or budgets: MPCConfig defaults assumed "
-                        f"(+ overrides {sorted(overrides)})" if overrides else
-                        "nnmpc_node does not record its weights, bounds or budgets: MPCConfig defaults assumed")
-    ref_msgs = msgs[REFERENCE_TOPIC]
-    if reference is None and not ref_msgs:
-        if "reference" not in run:
-            raise ValueError(f"{bag}: the reference is not recorded (no {REFERENCE_TOPIC}, no run.json): pass it")
-        reference = [float(v) for v in run["reference"]]
-        report.notes.append(f"reference {reference} from run.json (not in the bag)")
-    fast = load_model(model, expect_joints=joints, expect_dt=cfg.dt).fast
-
-    # the recorded solves
-    solves: list[_Solve] = []
-    for cmd in commands:
-        status_msg = _nearest_after(statuses, cmd.t, 40_000_000)
-        pred_msg = _nearest_after(predicted, cmd.t, 40_000_000)
-        if status_msg is None or pred_msg is None:
-            report.notes.append(f"command at {cmd.t} has no status / predicted beside it: skipped")
-            continue
-        state = states_by_stamp.get(_stamp(pred_msg.value))
-        if state is None:
-            report.notes.append(f"the state of the solve at {cmd.t} is not in the bag: skipped")
-            continue
-        values = key_values(status_msg.value.values)
-        now = float(values["now"]) if "now" in values else cmd.t / 1e9 - float(values.get("solve_ms", "0")) / 1e3
-        solves.append(_Solve(cmd, values, pred_msg.value, state.value, now))
-    report.solves_recorded = len(solves)
-    if not solves:
-        report.notes.append("no solve could be identified in the bag")
-        return report
-    applied_t = [m.t for m in msgs[APPLIED_EFFORT_TOPIC]]
-    before = bisect.bisect_left(applied_t, solves[0].command.t) if applied_t else 0
-    report.solves_unrecorded_before = before
-    # exact: every input of every compared solve is recorded — the clock and evaluation count of each solve, and
-    # either the whole run or (from the second recorded solve on) the controller memory the status carries
-    timed = all("now" in s.status and "evals" in s.status for s in solves)
-    memory = all(all(k in s.status for k in MEMORY_KEYS) for s in solves) and not adaptive
-    exact = timed and (before == 0 or memory)
-    report.mode = "exact" if exact else "reconstructed"
-    report.tolerance = tolerance if tolerance is not None else (COMMAND_ATOL if exact else RECONSTRUCTED_ATOL)
-    report.allowed_outliers = 0.0 if exact else RECONSTRUCTED_OUTLIERS
-    if not exact:
-        report.notes.append("the clock of each solve and its evaluation count are not recorded (status keys 'now' "
-                            "and 'evals'): estimated; tolerance " + f"{report.tolerance:g} N·m (measured, see "
-                            "RECONSTRUCTED_ATOL)")
-
-    def reference_at(t: int) -> tuple[np.ndarray, np.ndarray | None]:
-        if reference is not None:
-            return np.asarray(reference, dtype=float), None
-        i = bisect.bisect_right([m.t for m in ref_msgs], t) - 1
-        if i < 0:
-            raise ValueError(f"{bag}: no reference published before the solve at {t}")
-        msg = ref_msgs[i].value
-        vel = _pick(msg, msg.velocity, joints) if len(msg.velocity) else None
-        return _pick(msg, msg.position, joints), vel
-
-    controller = NNMPC(fast, cfg, _RecordedGain(WeightAdaptation()) if adaptive else None,  # type: ignore[arg-type]
-                       solver=_BudgetCobyla(cfg))
-    budget = cast_solver(controller)
-
-    # solves before the capture: rebuild the integral and adaptation state from the states before the first one
-    if before:
-        first_state = solves[0].state
-        stamps = sorted(states_by_stamp)
-        k0 = stamps.index(_stamp(first_state))
-        warm = [states_by_stamp[s] for s in stamps[max(0, k0 - before):k0]]
-        latency = float(np.median([s.now - _state_time(s.state) for s in solves]))
-        nfev = int(np.median([int(s.status.get("nfev", cfg.max_evals)) for s in solves]))
-        for msg in warm:
-            r_q, r_dq = reference_at(msg.t)
-            budget.max_evals = max(1, nfev - 1)
-            controller.solve(_pick(msg.value, msg.value.position, joints), _pick(msg.value, msg.value.velocity, joints),
-                             r_q, r_dq, now=_state_time(msg.value) + latency)
-        report.notes.append(f"{before} solve(s) before the capture: integral and adaptation rebuilt from the "
-                            f"{len(warm)} states before the first recorded solve")
-
-    diffs: list[np.ndarray] = []
-    previous: _Solve | None = None
-    t_first = solves[0].now
-    for index, solve in enumerate(solves):
-        q = _pick(solve.state, solve.state.position, joints)
-        dq = _pick(solve.state, solve.state.velocity, joints)
-        r_q, r_dq = reference_at(solve.command.t)
-        if previous is not None and solve.now - previous.now > state_timeout:
-            controller.reset()
-        elif previous is not None or before:
-            _restore_memory(controller, previous, msgs[APPLIED_EFFORT_TOPIC], solve)
-        gain = _recorded_gain(solve.status)
-        if isinstance(controller.adaptation, _RecordedGain):
-            controller.adaptation.recorded = gain
-        status = solve.status.get("status", "")
-        nfev = int(solve.status.get("nfev", "0"))
-        controller, result = _solve_as_recorded(controller, (q, dq, r_q, r_dq, solve.now), solve.status,
-                                                cfg.max_evals, report)
-        expected = np.asarray(floats(solve.command.value.data))
-        diff = np.abs(result.u - expected)
-        evals = cast_solver(controller).max_evals
-        report.solves.append({"index": index, "status": status, "nfev": nfev, "replay_nfev": result.nfev,
-                              "evals": evals, "max_diff": float(diff.max())})
-        if index == 0 and before:
-            report.notes.append("solve #0 follows unrecorded solves (its warm start is unknown): not compared, "
-                                f"|u - recorded| max {float(diff.max()):.3g} N·m")
-            previous = solve
-            continue
-        diffs.append(diff)
-        report.solves_compared += 1
-        for j, name in enumerate(joints):
-            if not diff[j] <= report.tolerance:
-                report.differences.append(Difference("command", index, solve.now - t_first, f"u[{name}]",
-                                                     float(expected[j]), float(result.u[j])))
-        if gain is not None and isinstance(controller.adaptation, _RecordedGain):
-            law_gain = controller.adaptation.law.gain
-            if law_gain.shape == gain.shape:
-                report.max_gain_diff = max(report.max_gain_diff, float(np.max(np.abs(gain - law_gain))))
-        previous = solve
-    stacked = np.vstack(diffs)
-    report.max_abs_diff = float(stacked.max())
-    report.max_abs_diff_per_joint = [float(v) for v in stacked.max(axis=0)]
-    report.p95_abs_diff = float(np.percentile(stacked.max(axis=1), 95))
+    run = read_run(bag)
+    if run.controller != "nnmpc":
+        raise NotReplayableError(f"{bag}: recorded with controller {run.controller!r}: only the NNMPC is replayed")
+    model_path = _model_path(bag, run, model)
+    report = ControllerReplayReport(str(bag), str(model_path), mode=mode, solves_recorded=len(run.solves))
+    sha = hashlib.sha256(model_path.read_bytes()).hexdigest()
+    if run.model_sha256 is not None and sha != run.model_sha256:
+        report.differences.append(Difference("model", 0, 0.0, "sha256", run.model_sha256, sha))
+    controller = _controller(run, model_path, config_overrides, report)
+    t0 = run.solves[0].now
+    for i, solve in enumerate(run.solves):
+        following = run.solves[i + 1] if i + 1 < len(run.solves) else None
+        if tuple(solve.q.tolist()) not in run.joint_positions:
+            report.differences.append(Difference("state", solve.index, solve.now - t0, "q", "a recorded "
+                                                 "/joint_states position", solve.q.tolist()))
+        if mode == "exact":
+            _resolve(controller, solve, report, t0)
+        else:
+            _check(controller, solve, following, report, t0)
     return report
 
 
-def _solve_as_recorded(controller: Any, inputs: tuple[Any, Any, Any, Any, float], status: Mapping[str, str],
-                       max_evals: int, report: ControllerReplayReport) -> tuple[Any, Any]:
-    """Solve once with the evaluation budget the recorded solve had; returns (controller after, result).
-
-    A solve the node's wall-time budget stopped (``max_time``) is re-run with each evaluation budget that
-    reproduces the recorded rollout count ``nfev`` (= a few warm-start rollouts + the solver's evaluations + 0–2
-    re-evaluations of the chosen point; nondecreasing in the budget); of those, the one whose cost matches the
-    recorded cost (6 significant digits) is kept, so the command stays an independent check.
-    """
-    q, dq, r_q, r_dq, now = inputs
-    trials: dict[int, tuple[Any, Any]] = {}
-
-    def trial(k: int) -> tuple[Any, Any]:
-        if k not in trials:
-            c = copy.deepcopy(controller)
-            cast_solver(c).max_evals = k
-            trials[k] = (c, c.solve(q, dq, r_q, r_dq, now=now))
-        return trials[k]
-
-    if int(status.get("evals", "0")) > 0:  # 0: the solver raised before evaluating (the node fell back)
-        return trial(int(status["evals"]))
-    nfev = int(status.get("nfev", "0"))
-    if status.get("status") != "max_time" or nfev <= 0:
-        return trial(max_evals)
-    report.budget_inferred += 1
-    k = max(1, nfev - 4)
-    for _ in range(6):
-        got = trial(k)[1].nfev
-        if got == nfev:
-            break
-        k = max(1, k + (nfev - got))
-        if k in trials:
-            break
-    matching = {kk for kk, (_, res) in trials.items() if res.nfev == nfev}
-    if not matching:
-        report.budget_unmatched += 1
-        return min(trials.values(), key=lambda item: abs(item[1].nfev - nfev))
-    for step in (-1, 1):
-        kk = min(matching) if step < 0 else max(matching)
-        for _ in range(4):
-            kk += step
-            if kk < 1 or trial(kk)[1].nfev != nfev:
-                break
-            matching.add(kk)
-    report.budget_ambiguous += int(len(matching) > 1)
-    recorded_cost = float(status.get("cost", "nan"))
-    if not math.isfinite(recorded_cost):
-        return trials[min(matching)]
-    return min((trials[kk] for kk in sorted(matching)), key=lambda item: abs(float(item[1].cost) - recorded_cost))
-
-
-RECONSTRUCTED_ATOL = 0.02
-"""N·m: per-command tolerance of a reconstructed replay. Measured on test/data (38–52 compared solves per bag):
-median max|Δu| 1e-4, 5e-4 and 5e-5 N·m (unloaded, wrench, faults); 95, 87 and 100 % of the solves within
-0.02 N·m. The residual comes from what is not recorded — the clock of each solve (Δt of the integral), the
-adaptation gain beyond 3 decimals, the state of the solves before the logger subscribed — and is amplified, in
-isolated solves, by COBYLA runs cut by the wall-time budget whose path flips on a 1e-5 change (0.03–1.5 N·m; the
-next solve agrees again because the memory is restored from the recording). A 1 % change of the model's output
-layer puts 71 % of the solves beyond it (test_mutation_changed_model_is_reported)."""
-RECONSTRUCTED_OUTLIERS = 0.2
-"""Fraction of solves allowed beyond RECONSTRUCTED_ATOL in a reconstructed replay (exact mode allows none)."""
-
-
-def cast_solver(controller: Any) -> _BudgetCobyla:
-    solver = controller.solver
-    if not isinstance(solver, _BudgetCobyla):
-        raise TypeError("the replayed controller must use the replay's solver")
-    return solver
-
-
-def _recorded_gain(status: Mapping[str, str]) -> np.ndarray | None:
-    text = status.get("adaptation_gain")
-    return None if not text else np.asarray([float(v) for v in text.split(",")], dtype=float)
-
-
-def _state_time(state: Any) -> float:
-    return float(state.header.stamp.sec) + float(state.header.stamp.nanosec) * 1e-9
-
-
-MEMORY_KEYS = ("integral", "torque_offset", "bias")
-"""nnmpc_node status keys with the controller's state after each solve (full precision)."""
-
-
-def _restore_memory(controller: Any, previous: _Solve | None, applied: Sequence[RecordedMessage],
-                    solve: _Solve) -> None:
-    """Set the controller's memory of the previous period to what the recording shows the node had (through the
-    public ``snapshot`` / ``restore``)."""
-    if previous is None:  # the first recorded solve after unrecorded ones: the driver's last applied command
-        i = bisect.bisect_left([m.t for m in applied], solve.command.t) - 1
-        if i >= 0:
-            controller.set_last_command(floats(applied[i].value.data))
-        return
-    memory = controller.snapshot()
-    if all(k in previous.status for k in MEMORY_KEYS):
-        memory.integral, memory.torque_offset, memory.bias = (
-            np.asarray([float(v) for v in previous.status[k].split(",")], dtype=float) for k in MEMORY_KEYS)
-    d = controller.config.delay_steps
-    points = previous.predicted.points
-    efforts = [floats(p.effort) for p in points if len(p.effort)]
-    plan = np.asarray(efforts[d:d + controller.config.horizon], dtype=float)
-    command = np.asarray(floats(previous.command.value.data), dtype=float)
-    if plan.shape == (controller.config.horizon, controller.config.n_joints):
-        memory.plan = plan
-        # The command without the torque offset, as the node's controller held it: the plan's first step (the
-        # recorded command minus the offset would differ in the last bit, and COBYLA amplifies that).
-        memory.last_u = plan[0].copy()
+def _model_path(bag: Path, run: RecordedRun, model: str | Path | None) -> Path:
+    if model is not None:
+        path = Path(model)
     else:
-        memory.last_u = command - memory.torque_offset
-    if d:
-        # committed before this solve: the previous solves' commands as sent (delay 1: the previous one)
-        # (the replayed controller's own last command is replaced by the recorded one)
-        memory.sent = np.vstack([memory.sent[:-1], command[None, :]])
-    if len(points) > 1:
-        memory.last_prediction = np.asarray(floats(points[1].positions) + floats(points[1].velocities))
-    controller.restore(memory)
+        path = Path(run.model_path)
+        if not path.is_file() and (bag / path.name).is_file():
+            path = bag / path.name
+        elif not path.is_file() and (bag.parent / path.name).is_file():
+            path = bag.parent / path.name
+    if not path.is_file():
+        raise FileNotFoundError(f"{bag}: model file {path} not found (recorded {run.model_path!r}): pass --model")
+    return path
+
+
+def _controller(run: RecordedRun, model_path: Path, overrides: Mapping[str, Any] | None,
+                report: ControllerReplayReport) -> Any:
+    from reach_nnmpc.model.modelfile import load_model
+    from reach_nnmpc.mpc.adaptation import AdaptationConfig, WeightAdaptation
+    from reach_nnmpc.mpc.config import MPCConfig
+    from reach_nnmpc.mpc.controller import NNMPC
+
+    kwargs, notes = config_fields(run.config, mpc_config_fields())
+    report.notes += notes
+    kwargs.update(overrides or {})
+    if overrides:
+        report.notes.append(f"recorded config overridden: {sorted(overrides)}")
+    config = MPCConfig(**kwargs)
+    report.config = {k: str(v) for k, v in config.as_dict().items()}
+    fast = load_model(model_path, expect_joints=config.joints, expect_dt=config.dt).fast
+    adaptation = None
+    if run.adaptation is not None:
+        adaptation = WeightAdaptation(AdaptationConfig(**{k: _tuple(v) for k, v in run.adaptation.items()}))
+    return NNMPC(fast, config, adaptation)
+
+
+def _tuple(value: Any) -> Any:
+    return tuple(value) if isinstance(value, list) else value
+
+
+def _check(controller: Any, solve: RecordedSolve, following: RecordedSolve | None,
+           report: ControllerReplayReport, t0: float) -> None:
+    from reach_nnmpc.mpc.tracker import SolverResult
+
+    cfg = controller.config
+    t = solve.now - t0
+
+    def differ(kind: str, name: str, expected: Any, got: Any) -> None:
+        report.differences.append(Difference(kind, solve.index, t, name, expected, got))
+
+    controller.restore(solve.memory)
+    prepared = controller.prepare(solve.q, solve.dq, solve.r_q, solve.r_dq, solve.now)
+    problem = controller.problem
+    plan_w = solve.plan * prepared.gain  # the problem's variables are in the model's input units w = ĝ⊙u
+    v = problem.to_v(plan_w)
+    evaluation = problem.evaluate(v)
+    # 2. the recorded cost
+    rel = abs(evaluation.cost - solve.cost) / max(abs(solve.cost), 1e-12)
+    report.max_cost_rel_diff = max(report.max_cost_rel_diff, rel)
+    if not rel <= COST_RTOL:
+        differ("cost", "J(recorded plan)", solve.cost, evaluation.cost)
+    # 3. the solver's part
+    lo, hi = problem.u_center - problem.u_half, problem.u_center + problem.u_half
+    slack = 1e-9 * np.maximum(1.0, np.abs(hi))
+    if np.any(plan_w < lo - slack) or np.any(plan_w > hi + slack):
+        differ("bounds", "plan", f"within [{lo.min():g}, {hi.max():g}]", float(np.max(np.abs(plan_w))))
+    if solve.fallback is None:
+        if evaluation.max_violation > cfg.constraint_tol + 1e-9:
+            differ("constraint", "max_violation", f"<= {cfg.constraint_tol:g}", evaluation.max_violation)
+        start = problem.evaluate(prepared.v0)
+        if start.max_violation <= cfg.constraint_tol:
+            report.warm_starts_compared += 1
+            if evaluation.cost > start.cost + COST_RTOL * max(abs(start.cost), 1e-12):
+                differ("warm_start", "J(plan) <= J(warm start)", start.cost, evaluation.cost)
+    # 4. the command, the fallback and the memory the solve leaves
+    result = controller.finish(prepared, SolverResult(None if solve.fallback else v, evaluation.cost,
+                                                      evaluation.max_violation, 0, solve.status or "replayed"))
+    report.solves_compared += 1
+    _compare_command(result.u, solve, report, t)
+    if (result.fallback or None) != solve.fallback:
+        differ("fallback", "fallback", solve.fallback, result.fallback)
+    if following is not None and following.memory.last_now is not None:  # None: the node reset the controller
+        for name, expected, got, worst in _memory_differences(following.memory, controller.snapshot()):
+            report.max_memory_rel_diff = max(report.max_memory_rel_diff, worst)
+            if expected is not None or got is not None:
+                differ("memory", name, expected, got)
+
+
+def _resolve(controller: Any, solve: RecordedSolve, report: ControllerReplayReport, t0: float) -> None:
+    from reach_nnmpc.mpc.solvers import make_solver
+
+    cfg = controller.config
+    if solve.status == "max_time" and cfg.solver != "cobyla":
+        report.solves_skipped += 1  # cut by the wall clock: its iteration count is not an input we can set
+        return
+    budget = replace(cfg, max_solve_ms=1e9, max_evals=solve.evals if solve.evals > 0 else cfg.max_evals)
+    controller.solver = make_solver(budget)
+    controller.restore(solve.memory)
+    result = controller.solve(solve.q, solve.dq, solve.r_q, solve.r_dq, now=solve.now)
+    report.solves_compared += 1
+    _compare_command(result.u, solve, report, solve.now - t0)
+
+
+def _compare_command(u: np.ndarray, solve: RecordedSolve, report: ControllerReplayReport, t: float) -> None:
+    diff = np.abs(u - solve.command)
+    report.max_command_diff = max(report.max_command_diff, float(diff.max()))
+    for j in np.flatnonzero(~(diff <= COMMAND_ATOL)):
+        report.differences.append(Difference("command", solve.index, t, f"u[{j}]", float(solve.command[j]),
+                                             float(u[j])))
+    if solve.published is None:
+        report.differences.append(Difference("published", solve.index, t, "command message", "published",
+                                             "not in the bag"))
+    elif not np.array_equal(solve.published, solve.command):
+        report.differences.append(Difference("published", solve.index, t, "command message",
+                                             solve.command.tolist(), solve.published.tolist()))
+
+
+def _memory_differences(expected: Any, got: Any) -> list[tuple[str, Any, Any, float]]:
+    """(field, expected, got, worst relative error) per field; expected/got None when the field agrees."""
+    out: list[tuple[str, Any, Any, float]] = []
+    want, have = expected.as_dict(), got.as_dict()
+    for name in want:
+        a, b = want[name], have[name]
+        if name == "adaptation":
+            for key in a:
+                out += _field_difference(f"adaptation.{key}", a[key], b.get(key))
+        else:
+            out += _field_difference(name, a, b)
+    return out
+
+
+def _field_difference(name: str, a: Any, b: Any) -> list[tuple[str, Any, Any, float]]:
+    if a is None or b is None:
+        return [] if a is None and b is None else [(name, a, b, float("inf"))]
+    x, y = np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64)
+    if x.shape != y.shape:
+        return [(name, f"shape {x.shape}", f"shape {y.shape}", float("inf"))]
+    if x.size == 0:
+        return []
+    err = np.abs(y - x)
+    worst = float(np.max(err / np.maximum(np.abs(x), MEMORY_ATOL / MEMORY_RTOL)))
+    if np.all(err <= MEMORY_ATOL + MEMORY_RTOL * np.abs(x)):
+        return [(name, None, None, worst)]
+    k = int(np.argmax(err - MEMORY_RTOL * np.abs(x)))
+    return [(name, float(x.flat[k]), float(y.flat[k]), worst)]

@@ -12,14 +12,16 @@ from dataclasses import asdict, dataclass, field
 from typing import Any
 
 COMMAND_ATOL = 1e-6
-"""N·m: the controller replay tolerance when the recording holds everything the solve depends on (exact mode)."""
+"""N·m: the controller replay's tolerance on a command (checked mode: from the recorded plan; exact: re-solved)."""
 
 
 @dataclass(frozen=True)
 class Difference:
     """One place where the replay differs from the recording."""
 
-    kind: str  # write | state | missing_state | extra_state | applied | counter | unsent | schedule | command
+    # driver: write | state | missing_state | extra_state | applied | counter | unsent | schedule;
+    # controller: command | cost | bounds | constraint | warm_start | fallback | memory | published | model | state
+    kind: str
     index: int  # write index, state index (recorded /joint_states order), diagnostics index, solve index
     time_s: float  # seconds since the first serial message of the capture (controller: since the first solve)
     field: str  # e.g. position[axis_d], bytes, crc_errors, u[axis_e]
@@ -102,56 +104,50 @@ class DriverReplayReport:
 
 @dataclass
 class ControllerReplayReport:
+    """The controller replay (replay/controller.py): ``checked`` (portable) or ``exact`` (same machine)."""
+
     bag: str
     model: str
-    mode: str = "reconstructed"  # exact: every input of every solve is in the bag; reconstructed: see notes
-    tolerance: float = COMMAND_ATOL
-    allowed_outliers: float = 0.0  # fraction of compared solves that may exceed the tolerance
+    mode: str = "checked"
     solves_recorded: int = 0
     solves_compared: int = 0
-    solves_unrecorded_before: int = 0
-    budget_inferred: int = 0  # solves stopped by the wall-time budget, re-run with the evaluation count inferred
-    budget_ambiguous: int = 0
-    budget_unmatched: int = 0
-    max_abs_diff: float = 0.0
-    max_abs_diff_per_joint: list[float] = field(default_factory=list)
-    p95_abs_diff: float = 0.0
-    max_gain_diff: float = 0.0
+    solves_skipped: int = 0  # exact mode: cut by the wall clock with a solver whose budget cannot be replayed
+    warm_starts_compared: int = 0  # checked mode: solves whose warm start was feasible (the plan must beat it)
+    max_cost_rel_diff: float = 0.0
+    max_command_diff: float = 0.0
+    max_memory_rel_diff: float = 0.0
     config: dict[str, Any] = field(default_factory=dict)
-    solves: list[dict[str, Any]] = field(default_factory=list)  # per solve: nfev recorded / replayed, evals, diff
     notes: list[str] = field(default_factory=list)
     differences: list[Difference] = field(default_factory=list)
 
     @property
-    def outlier_solves(self) -> int:
-        return len({d.index for d in self.differences if d.kind == "command"})
-
-    @property
     def ok(self) -> bool:
-        if self.solves_compared == 0:
-            return False
-        if any(d.kind != "command" for d in self.differences):
-            return False
-        return self.outlier_solves <= self.allowed_outliers * self.solves_compared
+        return self.solves_compared > 0 and not self.differences
+
+    def kinds(self) -> dict[str, int]:
+        """How many differences of each kind (cost, command, memory, warm_start, bounds, constraint, ...)."""
+        out: dict[str, int] = {}
+        for d in self.differences:
+            out[d.kind] = out.get(d.kind, 0) + 1
+        return out
 
     def as_dict(self) -> dict[str, Any]:
         out = asdict(self)
         out["ok"] = self.ok
-        out["outlier_solves"] = self.outlier_solves
         return out
 
     def format(self, limit: int = 20) -> str:
         lines = [
-            f"controller replay of {self.bag} ({self.mode}, model {self.model}): {'OK' if self.ok else 'DIFFERS'}: "
-            f"{self.outlier_solves} of {self.solves_compared} solves beyond {self.tolerance:g} N·m (allowed "
-            f"{self.allowed_outliers:.0%})",
-            f"  solves {self.solves_compared} compared of {self.solves_recorded} recorded "
-            f"({self.solves_unrecorded_before} before the capture); budget inferred {self.budget_inferred} "
-            f"(ambiguous {self.budget_ambiguous}, unmatched {self.budget_unmatched})",
-            f"  |u - recorded| max {self.max_abs_diff:.3g} N·m (per joint "
-            f"{', '.join(f'{v:.3g}' for v in self.max_abs_diff_per_joint)}), p95 {self.p95_abs_diff:.3g}; "
-            f"adaptation gain max diff {self.max_gain_diff:.3g}",
+            f"controller replay of {self.bag} ({self.mode}, model {self.model}): {'OK' if self.ok else 'DIFFERS'}",
+            f"  solves {self.solves_compared} compared of {self.solves_recorded} recorded"
+            + (f", {self.solves_skipped} skipped (cut by the wall clock)" if self.solves_skipped else ""),
+            f"  max |u - recorded| {self.max_command_diff:.3g} N·m"
+            + (f"; recorded plans' cost: max relative difference {self.max_cost_rel_diff:.3g}; memory "
+               f"{self.max_memory_rel_diff:.3g}; {self.warm_starts_compared} warm starts compared"
+               if self.mode == "checked" else ""),
         ]
+        if self.differences:
+            lines.append(f"  differences by kind: {self.kinds()}")
         lines += [f"  note: {n}" for n in self.notes]
         lines += _format_diffs(self.differences, limit)
         return "\n".join(lines)
