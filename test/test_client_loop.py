@@ -22,7 +22,7 @@ from pathlib import Path
 import pytest
 
 from reach_nnmpc.arm import joint_by_name
-from reach_nnmpc.driver.client import ArmClient, decode_status_flags
+from reach_nnmpc.driver.client import ArmClient
 from reach_nnmpc.driver.decoder import StreamDecoder
 from reach_nnmpc.driver.link import LinkDownError, SerialLink
 from reach_nnmpc.driver.protocol import (
@@ -35,6 +35,7 @@ from reach_nnmpc.driver.protocol import (
     encode_float_packet,
     encode_packet,
 )
+from reach_nnmpc.driver.status_flags import decode_status_flags
 
 from waits import wait_for
 
@@ -197,7 +198,7 @@ def test_poll_state_requests_each_device_and_converts_units(arm: PtyArm, client:
     assert state is not None
     assert before <= state.stamp <= time.time()
     assert state.names == ("axis_e", "axis_d", "axis_c", "axis_b", "axis_a")
-    assert state.fresh == (True,) * 5 and state.fresh_mask == state.fresh
+    assert state.fresh == (True,) * 5
     e = joint_by_name("axis_e")
     assert state.position[0] == pytest.approx(1.5)
     assert state.velocity[0] == pytest.approx(-0.5)

@@ -1,4 +1,8 @@
-"""The arm client: joint state by request, current (torque) commands, the safe hold, device information.
+"""The arm client: joint state by request, the dispatch of every received packet, the one write path.
+
+The commands it sends (modes, current setpoints, the safe hold) are the mixin :mod:`reach_nnmpc.driver.arm_commands`,
+the device-information requests the mixin :mod:`reach_nnmpc.driver.info_queries`, and the state a poll returns is
+:class:`reach_nnmpc.driver.arm_state.ArmState`.
 
 It speaks packets through a SerialLink and a StreamDecoder and converts between the arm's native units (mm, mA) and
 SI units (rad, m, N·m) with the JointSpec constants. No ROS here: driver_node wires it to topics.
@@ -25,8 +29,9 @@ from dataclasses import dataclass, field
 
 from reach_nnmpc.arm import ALPHA5_JOINTS, JointSpec
 from reach_nnmpc.driver.arm_commands import MM_PER_M, ArmCommands
+from reach_nnmpc.driver.arm_state import ArmState
 from reach_nnmpc.driver.decoder import StreamDecoder
-from reach_nnmpc.driver.device_info import ArmInfo, DeviceInfo
+from reach_nnmpc.driver.info_queries import INFO_PACKETS, ArmInfoQueries
 from reach_nnmpc.driver.link import LinkDownError, SerialLink
 from reach_nnmpc.driver.protocol import (
     Mode,
@@ -38,55 +43,9 @@ from reach_nnmpc.driver.reply_matcher import ReplyMatcher
 from reach_nnmpc.driver.status_flags import decode_status_flags
 
 STATE_PACKETS: tuple[int, ...] = (PacketID.POSITION, PacketID.VELOCITY, PacketID.CURRENT)
-INFO_PACKETS: tuple[int, ...] = (
-    PacketID.SERIAL_NUMBER,
-    PacketID.MODEL_NUMBER,
-    PacketID.SOFTWARE_VERSION,
-    PacketID.INTERNAL_TEMPERATURE,
-    PacketID.VOLTAGE,
-    PacketID.CURRENT_LIMITS,
-    PacketID.HARDWARE_STATUS,
-)
 HEALTH_PACKETS: tuple[int, ...] = (PacketID.INTERNAL_TEMPERATURE, PacketID.VOLTAGE)
 """Asked of one device per poll now and then (``poll_state(health=...)``) for the driver's diagnostics."""
 _ECHO_WINDOW_S = 0.5  # an adapter echo comes back within a few byte times; older sent frames cannot be echoes
-
-@dataclass(frozen=True, slots=True)
-class ArmState:
-    """One poll of the arm in SI units (jaws in m and m/s), in the client's joint order.
-
-    ``effort`` is N·m from the measured current by the linear map of JointSpec.current_ma_to_torque (friction not
-    included). For the jaws the current→force map is unknown, so their entry is the same map applied to the jaw
-    actuator (a torque-equivalent of the motor current, not a gripping force in N).
-    A joint whose three replies did not all arrive this cycle has ``fresh`` False and carries its last known values
-    (NaN if it never replied).
-
-    ``sent_at`` is, per joint, the time.time() at which the request was written that the oldest of its three values
-    answers (NaN: never answered); ``stamp`` is the oldest of them, the time the state describes at the latest.
-    """
-
-    stamp: float  # time.time() of the oldest request this state's values answer
-    names: tuple[str, ...]
-    position: tuple[float, ...]
-    velocity: tuple[float, ...]
-    effort: tuple[float, ...]
-    fresh: tuple[bool, ...]
-    sent_at: tuple[float, ...] = ()
-
-    def stamp_of(self, names: Sequence[str]) -> float:
-        """The oldest request time among the values of ``names`` (NaN if one of them never answered)."""
-        index = {name: i for i, name in enumerate(self.names)}
-        times = [self.sent_at[index[name]] for name in names] if self.sent_at else [self.stamp]
-        return min(times) if all(math.isfinite(t) for t in times) else math.nan
-
-    @property
-    def fresh_mask(self) -> tuple[bool, ...]:
-        """docs/interfaces.md's name for ``fresh``."""
-        return self.fresh
-
-    @property
-    def all_fresh(self) -> bool:
-        return all(self.fresh)
 
 
 @dataclass(slots=True)
@@ -136,7 +95,7 @@ class _Sync:
 PacketCallback = Callable[[Packet], None]
 
 
-class ArmClient(ArmCommands):
+class ArmClient(ArmCommands, ArmInfoQueries):
     """Reach Alpha 5 over a SerialLink. Thread-safe: one lock for receiving, one for commanding."""
 
     def __init__(self, link: SerialLink, joints: Sequence[JointSpec] = ALPHA5_JOINTS, *,
@@ -407,82 +366,6 @@ class ArmClient(ArmCommands):
         if joint is None:
             raise ValueError(f"{device!r} is not one of the configured joints {self.names}")
         return joint
-
-    # --- information -------------------------------------------------------------------------------------------
-
-    def info(self, timeout: float = 0.5) -> ArmInfo:
-        """Serial and model numbers, firmware, temperature, voltage, current limits and status flags per device.
-
-        HARDWARE_STATUS is requested too, but a device that does not answer it keeps the last unsolicited one.
-        Raises LinkDownError (an OSError) if the link is down.
-        """
-        with self._rx_lock:
-            self._receive(wait=False)
-            for joint in self.joints:
-                for pid in INFO_PACKETS:
-                    self._info.pop((joint.device_id, pid), None)
-            requested_at = time.time()
-            self._write_frames(
-                b"".join(encode_packet(j.device_id, PacketID.REQUEST, INFO_PACKETS) for j in self.joints),
-                record=False,
-            )
-            pending = {(j.device_id, pid) for j in self.joints for pid in INFO_PACKETS}
-            deadline = time.monotonic() + timeout
-            while pending and time.monotonic() < deadline:
-                for packet in self._receive(wait=True):
-                    pending.discard((packet.device_id, packet.packet_id))
-            return ArmInfo(requested_at, tuple(self._device_info(j) for j in self.joints))
-
-    def _device_info(self, joint: JointSpec) -> DeviceInfo:
-        def floats(pid: int) -> tuple[float, ...]:
-            packet = self._info.get((joint.device_id, pid))
-            return packet.floats() if packet is not None else ()
-
-        def number(pid: int) -> int | None:
-            values = floats(pid)
-            return round(values[0]) if values and math.isfinite(values[0]) else None
-
-        version = self._info.get((joint.device_id, PacketID.SOFTWARE_VERSION))
-        status = self._status.get(joint.device_id)
-        status_bytes = status[1] if status is not None else None
-        limits = floats(PacketID.CURRENT_LIMITS)
-        temperature = floats(PacketID.INTERNAL_TEMPERATURE)
-        voltage = floats(PacketID.VOLTAGE)
-        return DeviceInfo(
-            device_id=joint.device_id,
-            name=joint.name,
-            serial_number=number(PacketID.SERIAL_NUMBER),
-            model_number=number(PacketID.MODEL_NUMBER),
-            software_version=(
-                (version.data[0], version.data[1], version.data[2])
-                if version is not None and len(version.data) >= 3
-                else None
-            ),
-            temperature_c=temperature[0] if temperature else None,
-            voltage_v=voltage[0] if voltage else None,
-            current_limits_ma=(limits[0], limits[1]) if len(limits) >= 2 else None,
-            status_flags=decode_status_flags(status_bytes) if status_bytes is not None else None,
-            status_bytes=status_bytes,
-        )
-
-    def joint_name(self, device_id: int) -> str:
-        """The configured joint of a device id."""
-        return self._joint(device_id).name
-
-    def health(self, device: int | str) -> tuple[float | None, float | None]:
-        """The last temperature [°C] and voltage [V] a device reported (None: not yet)."""
-        joint = self._joint(device)
-
-        def value(pid: int) -> float | None:
-            packet = self._info.get((joint.device_id, pid))
-            return packet.float() if packet is not None and len(packet.data) >= 4 else None
-
-        return value(PacketID.INTERNAL_TEMPERATURE), value(PacketID.VOLTAGE)
-
-    def status_flags(self, device: int | str) -> tuple[str, ...] | None:
-        """Flag names of the last HARDWARE_STATUS from a device (None: none seen, i.e. no fault reported)."""
-        status = self._status.get(self._joint(device).device_id)
-        return decode_status_flags(status[1]) if status is not None else None
 
     # --- diagnostics -------------------------------------------------------------------------------------------
 

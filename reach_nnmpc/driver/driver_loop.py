@@ -26,7 +26,8 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 from reach_nnmpc.arm import JointSpec
-from reach_nnmpc.driver.client import ArmClient, ArmState
+from reach_nnmpc.driver.arm_state import ArmState
+from reach_nnmpc.driver.client import ArmClient
 
 
 class SafeAction(enum.Enum):

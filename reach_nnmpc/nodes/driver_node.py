@@ -53,7 +53,8 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64, Float64MultiArray, UInt8MultiArray
 
 from reach_nnmpc.arm import JointSpec, joint_by_name, with_overrides
-from reach_nnmpc.driver.client import ArmClient, ArmState
+from reach_nnmpc.driver.arm_state import ArmState
+from reach_nnmpc.driver.client import ArmClient
 from reach_nnmpc.driver.driver_loop import CommandRejectedError, DriverLoop, SafeAction
 from reach_nnmpc.driver.link import SerialLink
 from reach_nnmpc.interfaces import (
