@@ -10,21 +10,28 @@ from __future__ import annotations
 import contextlib
 import errno
 import os
-from collections.abc import Iterable, Mapping
+from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
 import yaml
+
+from reach_nnmpc.recording.bag_files import SERIALIZATION_FORMAT, FileStats, TopicRecord
+from reach_nnmpc.recording.schemas import get_schema
 
 __all__ = [
     "INFINITE_DURATION",
     "METADATA_VERSION",
     "BagMetadataError",
     "BagPathError",
+    "bag_information",
     "dump_yaml",
     "parse_qos",
     "qos_profiles_yaml",
     "read_metadata",
+    "recorded_files",
+    "recorded_topics",
+    "topic_entry",
     "write_metadata",
 ]
 
@@ -90,6 +97,67 @@ def parse_qos(text: str, topic: str) -> list[Any]:
     if not isinstance(value, list):
         raise ValueError(f"offered QoS for {topic} must be a YAML list of profiles, got {type(value).__name__}")
     return value
+
+
+def topic_entry(name: str, msgtype: str, qos: list[Any], type_hash: str, messages: int) -> dict[str, Any]:
+    """One entry of ``topics_with_message_count``."""
+    return {
+        "topic_metadata": {
+            "name": name,
+            "type": msgtype,
+            "serialization_format": SERIALIZATION_FORMAT,
+            "offered_qos_profiles": qos,
+            "type_description_hash": type_hash,
+        },
+        "message_count": messages,
+    }
+
+
+def bag_information(topics: list[dict[str, Any]], files: Sequence[FileStats], *, message_count: int,
+                    custom_data: Mapping[str, str] | None, ros_distro: str) -> dict[str, Any]:
+    """The ``rosbag2_bagfile_information`` mapping of a bag: ``topics`` from :func:`topic_entry`, its files in order.
+
+    The writer builds it as the bag grows, the recovery from the files a dead writer left."""
+    starts = [f.start_ns for f in files if f.start_ns is not None]
+    ends = [f.end_ns for f in files if f.end_ns is not None]
+    start = min(starts) if starts else 0
+    end = max(ends) if ends else start
+    return {
+        "version": METADATA_VERSION,
+        "storage_identifier": "mcap",
+        "duration": {"nanoseconds": max(0, end - start)},
+        "starting_time": {"nanoseconds_since_epoch": start},
+        "message_count": message_count,
+        "topics_with_message_count": topics,
+        "compression_format": "",  # chunk compression is storage-internal (MCAP), as in rosbag2
+        "compression_mode": "",
+        "relative_file_paths": [f.path.name for f in files],
+        "files": [f.as_metadata() for f in files],
+        "custom_data": custom_data,
+        "ros_distro": ros_distro,
+    }
+
+
+def recorded_topics(info: Mapping[str, Any]) -> list[TopicRecord]:
+    """The topics a bag's metadata lists, with their message counts (to continue recording them)."""
+    topics = []
+    for entry in info.get("topics_with_message_count", []):
+        meta = entry["topic_metadata"]
+        qos = meta.get("offered_qos_profiles") or []
+        topic = TopicRecord(meta["name"], get_schema(meta["type"]), dump_yaml(qos) if qos else "[]", list(qos))
+        topic.messages = int(entry.get("message_count", 0))
+        topics.append(topic)
+    return topics
+
+
+def recorded_files(directory: Path, info: Mapping[str, Any]) -> list[FileStats]:
+    """The storage files a bag's metadata lists, with their time ranges and message counts."""
+    files = []
+    for entry in info.get("files", []):
+        start = int(entry["starting_time"]["nanoseconds_since_epoch"])
+        files.append(FileStats(directory / entry["path"], start, start + int(entry["duration"]["nanoseconds"]),
+                               int(entry["message_count"])))
+    return files
 
 
 def write_metadata(directory: Path, info: Mapping[str, Any], *, sync: bool = False) -> None:

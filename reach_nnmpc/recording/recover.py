@@ -27,13 +27,15 @@ from mcap.records import Channel, Header, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader
 from mcap.writer import CompressionType, IndexType, Writer
 
+from reach_nnmpc.recording.bag_files import FileStats
 from reach_nnmpc.recording.bag_metadata import (
-    METADATA_VERSION,
     BagMetadataError,
     BagPathError,
+    bag_information,
     dump_yaml,
     parse_qos,
     read_metadata,
+    topic_entry,
     write_metadata,
 )
 
@@ -206,45 +208,12 @@ def _metadata(files: list[FileRecovery], old: dict[str, Any] | None) -> dict[str
             types.setdefault(topic, name)
             qos.setdefault(topic, f.qos.get(topic, ""))
             hashes.setdefault(topic, f.hashes.get(topic, ""))
-    starts = [f.start_ns for f in files if f.start_ns is not None]
-    ends = [f.end_ns for f in files if f.end_ns is not None]
-    start = min(starts) if starts else 0
-    end = max(ends) if ends else start
     old = old or {}
-    return {
-        "version": METADATA_VERSION,
-        "storage_identifier": "mcap",
-        "duration": {"nanoseconds": max(0, end - start)},
-        "starting_time": {"nanoseconds_since_epoch": start},
-        "message_count": sum(counts.values()),
-        "topics_with_message_count": [
-            {
-                "topic_metadata": {
-                    "name": topic,
-                    "type": msgtype,
-                    "serialization_format": "cdr",
-                    "offered_qos_profiles": _qos_list(qos[topic], topic),
-                    "type_description_hash": hashes[topic],
-                },
-                "message_count": counts.get(topic, 0),
-            }
-            for topic, msgtype in types.items()
-        ],
-        "compression_format": "",
-        "compression_mode": "",
-        "relative_file_paths": [f.path.name for f in files],
-        "files": [
-            {
-                "path": f.path.name,
-                "starting_time": {"nanoseconds_since_epoch": f.start_ns or 0},
-                "duration": {"nanoseconds": max(0, (f.end_ns or 0) - (f.start_ns or 0))},
-                "message_count": f.messages,
-            }
-            for f in files
-        ],
-        "custom_data": old.get("custom_data"),
-        "ros_distro": old.get("ros_distro", "jazzy"),
-    }
+    topics = [topic_entry(topic, msgtype, _qos_list(qos[topic], topic), hashes[topic], counts.get(topic, 0))
+              for topic, msgtype in types.items()]
+    stats = [FileStats(f.path, f.start_ns, f.end_ns, f.messages) for f in files]
+    return bag_information(topics, stats, message_count=sum(counts.values()), custom_data=old.get("custom_data"),
+                           ros_distro=old.get("ros_distro", "jazzy"))
 
 
 def _qos_list(text: str, topic: str) -> list[Any]:

@@ -20,13 +20,15 @@ open it holds an exclusive ``flock``, so recovery can tell a live writer's file 
 
 Errors writing (unwritable directory, full disk) raise :class:`BagWriteError`, an ``OSError`` carrying the
 path; the writer never drops messages silently.
+
+This module decides when to flush, split and rewrite the metadata; what one ``.mcap`` file is made of (lock, header,
+channels) is :mod:`reach_nnmpc.recording.bag_files`, the ``metadata.yaml`` mapping
+:mod:`reach_nnmpc.recording.bag_metadata` (shared with the recovery).
 """
 
 from __future__ import annotations
 
 import errno
-import fcntl
-import io
 import os
 import time
 from collections.abc import Callable, Mapping
@@ -34,15 +36,26 @@ from pathlib import Path
 from types import TracebackType
 from typing import Any
 
-from mcap.writer import CompressionType, IndexType, Writer
-
-from reach_nnmpc.recording.bag_files import BagWriteError, FileStats, OpenFile, TopicRecord, error, mcap_library
+from reach_nnmpc.recording.bag_files import (
+    COMPRESSION,
+    BagWriteError,
+    FileStats,
+    OpenFile,
+    TopicRecord,
+    error,
+    open_storage_file,
+    register_topic,
+)
 from reach_nnmpc.recording.bag_metadata import (
     INFINITE_DURATION,
     METADATA_VERSION,
+    bag_information,
     dump_yaml,
     parse_qos,
     qos_profiles_yaml,
+    recorded_files,
+    recorded_topics,
+    topic_entry,
     write_metadata,
 )
 from reach_nnmpc.recording.schemas import get_schema
@@ -61,10 +74,6 @@ DEFAULT_CHUNK_SIZE = 256 * 1024  # modest: a chunk is the unit of compression an
 DEFAULT_MAX_CHUNK_AGE_S = 0.5  # what a hard kill may lose at most (plus the time the kill takes to land)
 DEFAULT_FSYNC_PERIOD_S = 1.0  # how often flushed chunks are forced to the device (a power cut, not just a kill)
 DEFAULT_METADATA_PERIOD_S = 2.0  # how often metadata.yaml is rewritten as the bag grows (recovery rebuilds it)
-SERIALIZATION_FORMAT = "cdr"
-_LIBRARY = "reach_nnmpc"
-_COMPRESSION = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4, "none": CompressionType.NONE,
-                "": CompressionType.NONE}
 
 
 class BagWriter:
@@ -91,7 +100,7 @@ class BagWriter:
         custom_data: Mapping[str, str] | None = None,
         resume: bool = False,
     ) -> None:
-        if compression not in _COMPRESSION:
+        if compression not in COMPRESSION:
             raise ValueError(f"compression must be one of zstd, lz4, none; got {compression!r}")
         if split_bytes is not None and split_bytes <= 0:
             raise ValueError("split_bytes must be positive (or None)")
@@ -151,7 +160,7 @@ class BagWriter:
         current = self._file
         assert current is not None
         info = known
-        self._guard(lambda: self._register(current, info), "write")
+        self._guard(lambda: register_topic(current, info), "write")
 
     def write(self, topic: str, cdr_bytes: bytes, log_time_ns: int, publish_time_ns: int | None = None) -> None:
         """Append one serialized (CDR) message. ``log_time_ns``: receive time; ``publish_time_ns``: send time
@@ -167,7 +176,7 @@ class BagWriter:
         current = self._file
         assert current is not None
         if topic not in current.channels:  # a topic added before a resume, first seen again in this file
-            self._guard(lambda: self._register(current, info), "write")
+            self._guard(lambda: register_topic(current, info), "write")
         data = bytes(cdr_bytes)
         now = time.monotonic()
 
@@ -290,36 +299,10 @@ class BagWriter:
 
     def metadata(self) -> dict[str, Any]:
         """The ``rosbag2_bagfile_information`` mapping as it stands."""
-        starts = [f.start_ns for f in self._files if f.start_ns is not None]
-        ends = [f.end_ns for f in self._files if f.end_ns is not None]
-        start = min(starts) if starts else 0
-        end = max(ends) if ends else start
-        return {
-            "version": METADATA_VERSION,
-            "storage_identifier": "mcap",
-            "duration": {"nanoseconds": max(0, end - start)},
-            "starting_time": {"nanoseconds_since_epoch": start},
-            "message_count": self.message_count,
-            "topics_with_message_count": [
-                {
-                    "topic_metadata": {
-                        "name": t.name,
-                        "type": t.schema.name,
-                        "serialization_format": SERIALIZATION_FORMAT,
-                        "offered_qos_profiles": t.qos,
-                        "type_description_hash": t.schema.type_hash,
-                    },
-                    "message_count": t.messages,
-                }
-                for t in self._topics.values()
-            ],
-            "compression_format": "",  # chunk compression is storage-internal (MCAP), as in rosbag2
-            "compression_mode": "",
-            "relative_file_paths": [f.path.name for f in self._files],
-            "files": [f.as_metadata() for f in self._files],
-            "custom_data": self.custom_data,
-            "ros_distro": self.ros_distro,
-        }
+        topics = [topic_entry(t.name, t.schema.name, t.qos, t.schema.type_hash, t.messages)
+                  for t in self._topics.values()]
+        return bag_information(topics, self._files, message_count=self.message_count,
+                               custom_data=self.custom_data, ros_distro=self.ros_distro)
 
     # ---- internals ----------------------------------------------------------------------------------------
 
@@ -351,17 +334,9 @@ class BagWriter:
                                 str(self.path))
         report = recover_bag(self.path)
         info = report.metadata
-        for entry in info.get("topics_with_message_count", []):
-            meta = entry["topic_metadata"]
-            qos = meta.get("offered_qos_profiles") or []
-            topic = TopicRecord(meta["name"], get_schema(meta["type"]), dump_yaml(qos) if qos else "[]", list(qos))
-            topic.messages = int(entry.get("message_count", 0))
+        for topic in recorded_topics(info):
             self._topics[topic.name] = topic
-        for entry in info.get("files", []):
-            start = int(entry["starting_time"]["nanoseconds_since_epoch"])
-            stats = FileStats(self.path / entry["path"], start, start + int(entry["duration"]["nanoseconds"]),
-                               int(entry["message_count"]))
-            self._files.append(stats)
+        self._files.extend(recorded_files(self.path, info))
         self.custom_data = self.custom_data or info.get("custom_data")
         self.resumed_from = self.flushed_messages = self.message_count
 
@@ -389,45 +364,11 @@ class BagWriter:
         return self.path / f"{self.name}_{index}.mcap"
 
     def _open_file(self) -> None:
-        path = self._next_file_path()
-        try:
-            stream = open(path, "xb", buffering=io.DEFAULT_BUFFER_SIZE)  # noqa: SIM115 (closed in _finish_file)
-        except OSError as exc:
-            raise error(exc, "create", path) from exc
-        try:
-            # Held until the file is finished (the OS drops it when the process dies, however it dies): recovery
-            # leaves a locked file alone, since its writer is alive.
-            fcntl.flock(stream.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
-            mcap = Writer(
-                stream,
-                chunk_size=self.chunk_size,
-                compression=_COMPRESSION[self.compression],
-                index_types=IndexType.ALL,
-                repeat_channels=True,
-                repeat_schemas=True,
-                use_chunking=True,
-                use_statistics=True,
-                use_summary_offsets=True,
-            )
-            mcap.start(profile="ros2", library=f"{_LIBRARY} ({mcap_library()})")
-            stream.flush()  # the header reaches the file at once: a writer killed now leaves a recoverable file
-        except OSError as exc:
-            stream.close()
-            raise error(exc, "write", path) from exc
-        self._file = OpenFile(FileStats(path), stream, mcap)
+        self._file = open_storage_file(self._next_file_path(), chunk_size=self.chunk_size,
+                                       compression=self.compression)
         self._files.append(self._file.stats)
         for info in self._topics.values():
-            self._register(self._file, info)
-
-    def _register(self, current: OpenFile, info: TopicRecord) -> None:
-        schema_id = current.mcap.register_schema(info.schema.name, info.schema.encoding, info.schema.data)
-        current.channels[info.name] = current.mcap.register_channel(
-            info.name,
-            SERIALIZATION_FORMAT,
-            schema_id,
-            metadata={"offered_qos_profiles": info.qos_yaml, "topic_type_hash": info.schema.type_hash},
-        )
-        current.sequences[info.name] = 0
+            register_topic(self._file, info)
 
     def _finish_file(self) -> None:
         current, self._file = self._file, None
