@@ -12,7 +12,8 @@ import pytest
 torch = pytest.importorskip("torch")
 
 from reach_nnmpc.arm import CONTROLLED_JOINTS  # noqa: E402
-from reach_nnmpc.model.dataset import DatasetError, DatasetOptions, TransitionDataset, hold_commands  # noqa: E402
+from reach_nnmpc.model.bag_arrays import DatasetError, DatasetOptions, hold_commands  # noqa: E402
+from reach_nnmpc.model.dataset import TransitionDataset  # noqa: E402
 from reach_nnmpc.model.evaluate import evaluate  # noqa: E402
 from reach_nnmpc.model.fast import FastMLP  # noqa: E402
 from reach_nnmpc.model.mlp import DeltaStateMLP  # noqa: E402

@@ -42,7 +42,8 @@ def _json_safe(value: Any) -> Any:
 def run(args: argparse.Namespace) -> int:
     if args.horizon < 1:
         raise ValueError(f"--horizon must be at least 1 step, got {args.horizon}")
-    from reach_nnmpc.model.dataset import DatasetOptions, TransitionDataset
+    from reach_nnmpc.model.bag_arrays import DatasetOptions
+    from reach_nnmpc.model.dataset import TransitionDataset
     from reach_nnmpc.model.evaluate import evaluate, format_class_table, format_table, plot_report
     from reach_nnmpc.model.modelfile import load_model
 
