@@ -25,7 +25,7 @@ import threading
 import time
 from collections import deque
 from collections.abc import Callable, Iterable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 
 from reach_nnmpc.arm import ALPHA5_JOINTS, JointSpec
 from reach_nnmpc.driver.arm_commands import MM_PER_M, ArmCommands
@@ -374,24 +374,8 @@ class ArmClient(ArmCommands, ArmInfoQueries):
         """Decoder counters (unprefixed), link counters (``link_``), client counters, timeouts per joint."""
         flat = dict(self.decoder.stats.as_dict())
         flat.update({f"link_{key}": value for key, value in self.link.stats.as_dict().items()})
-        counters = self._counters
-        flat.update(
-            {
-                "polls": counters.polls,
-                "complete_polls": counters.complete_polls,
-                "empty_polls": counters.empty_polls,
-                "link_down_polls": counters.link_down_polls,
-                "echoes_ignored": counters.echoes_ignored,
-                "status_packets": counters.status_packets,
-                "unexpected_packets": counters.unexpected_packets,
-                "commands_sent": counters.commands_sent,
-                "stream_restarts": counters.stream_restarts,
-                "late_replies": counters.late_replies,
-                "reply_resyncs": counters.reply_resyncs,
-                "replies_lost": self._matcher.lost,
-                "link_connected": int(self.link.connected),
-            }
-        )
+        flat.update(asdict(self._counters))
+        flat.update({"replies_lost": self._matcher.lost, "link_connected": int(self.link.connected)})
         for device_id, count in self._timeouts.items():
             flat[f"timeouts_{self._by_device[device_id].name}"] = count
         flat["timeouts_total"] = sum(self._timeouts.values())

@@ -9,7 +9,7 @@ the trick the vendor library uses to trim stray prefix bytes (bpl-protocol.md §
 from __future__ import annotations
 
 from collections.abc import Iterator
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 
 from reach_nnmpc.driver.protocol import MAX_PACKET_LENGTH, DecodeError, Packet, decode_frame
 
@@ -33,15 +33,7 @@ class DecoderStats:
         return self.framing_errors + self.length_errors + self.crc_errors
 
     def as_dict(self) -> dict[str, int]:
-        return {
-            "packets": self.packets,
-            "bytes_in": self.bytes_in,
-            "framing_errors": self.framing_errors,
-            "length_errors": self.length_errors,
-            "crc_errors": self.crc_errors,
-            "resyncs": self.resyncs,
-            "overflow_bytes": self.overflow_bytes,
-        }
+        return asdict(self)
 
 
 @dataclass

@@ -22,7 +22,7 @@ import os
 import threading
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
@@ -82,14 +82,7 @@ class LinkStats:
     open_failures: int = 0  # attempts to (re)open that failed
 
     def as_dict(self) -> dict[str, int]:
-        return {
-            "bytes_in": self.bytes_in,
-            "bytes_out": self.bytes_out,
-            "writes": self.writes,
-            "disconnects": self.disconnects,
-            "reconnects": self.reconnects,
-            "open_failures": self.open_failures,
-        }
+        return asdict(self)
 
 
 ByteCallback = Callable[[bytes], None]
