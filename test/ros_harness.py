@@ -3,13 +3,15 @@ the nodes under test and the test's own probe nodes together (the real rclpy, re
 
 Use the ``ros`` fixture (test/conftest.py), or ``ros_session()`` where a test needs the session inside a context
 manager of its own. A deadline wait (``spin_until``) is never a timing assertion: its deadline only bounds how long
-a failing test hangs.
+a failing test hangs. A node a test starts as a process of its own is stopped in its ``finally`` by
+``kill_if_running``.
 """
 
 from __future__ import annotations
 
 import contextlib
 import os
+import subprocess
 import time
 from collections.abc import Callable, Iterator
 from typing import TYPE_CHECKING, Any, TypeVar
@@ -21,6 +23,13 @@ N = TypeVar("N", bound="Node")
 
 FALLBACK_DOMAIN_BASE = 150
 """Without ROS_DOMAIN_ID, a domain 150–229 from the process id: apart from a default-domain (0) stack."""
+
+
+def kill_if_running(proc: subprocess.Popen[Any]) -> None:
+    """Kill ``proc`` if it is still running and reap it (the ``finally`` of a test that started a node)."""
+    if proc.poll() is None:
+        proc.kill()
+        proc.communicate()
 
 
 def domain_id() -> int:

@@ -25,7 +25,7 @@ from reach_nnmpc.driver.protocol import PacketID  # noqa: E402
 from reach_nnmpc.sim.emulator import ArmEmulator  # noqa: E402
 from reach_nnmpc.sim.simple_plant import SimplePlant  # noqa: E402
 
-from ros_harness import RosHarness  # noqa: E402
+from ros_harness import RosHarness, kill_if_running  # noqa: E402
 
 pytestmark = pytest.mark.ros
 TRIES_PER_SIGNAL = int(os.environ.get("REACH_STOP_TRIES", "4"))  # 20 for the measurement in the report
@@ -71,9 +71,7 @@ def _stop_once(emulator: ArmEmulator, port: str, commander: Commander, sig: int,
             commander.spin_for(0.02)  # commands keep coming while it stops
         _, err = proc.communicate(timeout=10)
     finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.communicate()
+        kill_if_running(proc)
     name = signal.Signals(sig).name
     assert proc.returncode == 0, f"{name}: exit {proc.returncode}\n{err}"
     assert "Traceback" not in err and "Error" not in err, f"{name}:\n{err}"

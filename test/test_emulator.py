@@ -26,7 +26,7 @@ from reach_nnmpc.driver.protocol import (
     encode_float_packet,
     encode_packet,
 )
-from reach_nnmpc.sim.emulator import ArmEmulator
+from reach_nnmpc.sim.emulator import ArmEmulator, Clock
 from reach_nnmpc.sim.faults import FaultConfig, FaultInjector
 from reach_nnmpc.sim.simple_plant import SimplePlant
 
@@ -85,20 +85,22 @@ def plant() -> SimplePlant:
     return SimplePlant()
 
 
-@pytest.fixture
-def lockstep(plant: SimplePlant) -> Iterator[tuple[ArmEmulator, Port]]:
-    with ArmEmulator(plant, clock="lockstep") as emulator:
+def running(plant: SimplePlant, clock: Clock) -> Iterator[tuple[ArmEmulator, Port]]:
+    """An emulator of ``plant`` on ``clock`` and a port on its pty, for the length of a test."""
+    with ArmEmulator(plant, clock=clock) as emulator:
         port = Port(emulator.start())
         yield emulator, port
         port.close()
+
+
+@pytest.fixture
+def lockstep(plant: SimplePlant) -> Iterator[tuple[ArmEmulator, Port]]:
+    yield from running(plant, "lockstep")
 
 
 @pytest.fixture
 def realtime(plant: SimplePlant) -> Iterator[tuple[ArmEmulator, Port]]:
-    with ArmEmulator(plant, clock="realtime") as emulator:
-        port = Port(emulator.start())
-        yield emulator, port
-        port.close()
+    yield from running(plant, "realtime")
 
 
 def request(device: int, *ids: int) -> bytes:

@@ -26,7 +26,7 @@ from reach_nnmpc.interfaces import LOGGER_STATUS_NAME  # noqa: E402
 from reach_nnmpc.nodes.logger_node import wanted  # noqa: E402
 from reach_nnmpc.recording.reader import BagReader  # noqa: E402
 
-from ros_harness import RosHarness  # noqa: E402
+from ros_harness import RosHarness, kill_if_running  # noqa: E402
 
 pytestmark = pytest.mark.ros
 
@@ -129,9 +129,7 @@ def test_records_counts_new_topics_and_survives_sigterm(watch: LoggerWatch, tmp_
             watch.spin(0.005)
         out, err = proc.communicate(timeout=20)
     finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.communicate()
+        kill_if_running(proc)
     assert proc.returncode == 0, err
     assert f"bag {bag}" in out
 
@@ -218,9 +216,7 @@ def test_sigkill_loses_only_what_was_not_on_disk_and_bag_recover_finishes_the_ba
         proc.kill()
         proc.communicate(timeout=20)
     finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.communicate()
+        kill_if_running(proc)
     with pytest.raises(Exception, match="magic"):  # unfinished: rosbags refuses it as it stands
         AnyReader([bag], default_typestore=get_typestore(Stores.ROS2_JAZZY)).open()
     result = subprocess.run([sys.executable, "-m", "reach_nnmpc.cli", "bag", "recover", str(bag)],
@@ -242,8 +238,6 @@ def test_sigkill_loses_only_what_was_not_on_disk_and_bag_recover_finishes_the_ba
         again.send_signal(signal.SIGTERM)
         _, err = again.communicate(timeout=20)
     finally:
-        if again.poll() is None:
-            again.kill()
-            again.communicate()
+        kill_if_running(again)
     assert again.returncode == 0, err
     assert BagReader(bag).message_counts["/joint_states"] == len(positions) + 1

@@ -57,7 +57,7 @@ class SimulatedDeviceIdentity:
     """Who a simulated device says it is (SERIAL_NUMBER, MODEL_NUMBER, SOFTWARE_VERSION replies).
 
     Arbitrary but plausible: 4-digit serial and model numbers, a V1.12-era firmware. The driver's view of what a
-    device reported is ``reach_nnmpc.driver.client.DeviceInfo``; this is the simulator's side of it.
+    device reported is ``reach_nnmpc.driver.device_info.DeviceInfo``; this is the simulator's side of it.
     """
 
     serial_number: float
