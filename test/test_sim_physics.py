@@ -13,6 +13,7 @@ import mujoco
 import numpy as np
 import pytest
 
+from reach_nnmpc import kinematics
 from reach_nnmpc.arm import CONTROLLED_JOINTS, joint_by_name
 from reach_nnmpc.driver.protocol import Mode
 from reach_nnmpc.sim import statics
@@ -70,7 +71,7 @@ def test_forward_kinematics_matches_dh() -> None:
     lo, hi = np.asarray(NOMINAL.position_min), np.asarray(NOMINAL.position_max)
     for q in [np.zeros(4), np.array(R1), np.array(R2), *rng.uniform(lo, hi, (20, 4))]:
         arm.set_joint_positions(q)
-        expected = statics.forward_kinematics(q)
+        expected = kinematics.forward_kinematics(q)
         site = arm.data.site(DH_END_SITE)
         np.testing.assert_allclose(site.xpos, expected[:3, 3], atol=1e-9)
         np.testing.assert_allclose(site.xmat.reshape(3, 3), expected[:3, :3], atol=1e-9)
@@ -79,10 +80,10 @@ def test_forward_kinematics_matches_dh() -> None:
 
 def test_outer_reach_from_shoulder() -> None:
     """ref §1.2: outer reach from the shoulder a1 + √(d3² + a2²) = 331.8 mm (independent of the DH code)."""
-    frames, _ = statics.link_frames(R1)
+    frames, _ = kinematics.link_frames(R1)
     shoulder = frames[1][:3, 3]
     reach = max(
-        float(np.linalg.norm(statics.forward_kinematics((1.7, 1.8, c, 1.6))[:3, 3] - shoulder))
+        float(np.linalg.norm(kinematics.forward_kinematics((1.7, 1.8, c, 1.6))[:3, 3] - shoulder))
         for c in np.linspace(-math.pi, math.pi, 3601)
     )
     assert reach == pytest.approx(0.3318, abs=2e-4)

@@ -37,7 +37,8 @@ import math
 import numpy as np
 
 from reach_nnmpc.arm import CONTROLLED_JOINTS
-from reach_nnmpc.sim.params import DH_ROWS, TCP_DISTANCE, ArmParams
+from reach_nnmpc.kinematics import DH_ROWS, TCP_DISTANCE
+from reach_nnmpc.sim.params import ArmParams
 from reach_nnmpc.sim.payloads import Payload
 
 LINK_BODIES: tuple[str, ...] = ("link_e", "link_d", "link_c", "link_b")

@@ -43,21 +43,8 @@ def _per_joint(attr: str) -> Vec4:
     return (values[0], values[1], values[2], values[3])
 
 
-# --- kinematics: standard DH, ref §1.2 (DS Table 1). Rows (d [m], θ offset [rad], a [m], α [rad]). -----------------
-THETA_C = math.atan(40.0 / 145.3)  # ref §1.2: θc = atan(40/145.3) = 0.2686 rad
-A1 = math.hypot(40.0, 145.3) * _MM  # ref §1.2: a1 = √(40² + 145.3²) = 150.71 mm (not FKD's 154.3 typo)
-DH_ROWS: tuple[tuple[float, float, float, float], ...] = (
-    (46.2 * _MM, math.pi, 20.0 * _MM, math.pi / 2),  # row 0: joint E
-    (0.0, THETA_C - math.pi / 2, A1, math.pi),  # row 1: joint D
-    (0.0, THETA_C - math.pi / 2, 20.0 * _MM, -math.pi / 2),  # row 2: joint C
-    (-180.0 * _MM, math.pi / 2, 0.0, math.pi / 2),  # row 3: joint B
-    (0.0, -math.pi / 2, 0.0, 0.0),  # row 4: fixed end frame (the TCP, see below)
-)
-"""Standard DH rows: ``T_i = Rz(θ_i + offset_i)·Tz(d_i)·Tx(a_i)·Rx(α_i)``; θ_i is the angle the firmware reports."""
-
-TCP_DISTANCE = 180.0 * _MM
-"""The TCP = the DH end frame, |d3| = 180 mm down the forearm from the elbow-offset point (ref §1.2). The ref §5.3
-payload rows reproduce with this TCP (0.1725 m from the URDF origins would change C's torque by ~5%)."""
+# Kinematics (the DH table and the TCP) live in reach_nnmpc/kinematics.py, shared with the description and the
+# controller's task-space goals; this module holds the physical parameters only.
 
 
 @dataclass(frozen=True, slots=True)

@@ -1,4 +1,4 @@
-"""Restoring torques g(q) − b(q) and forward kinematics by hand (numpy), independently of MuJoCo.
+"""Restoring torques g(q) − b(q) by hand (numpy, over reach_nnmpc.kinematics), independently of MuJoCo.
 
 Used by the physics tests to check the MJCF model (:mod:`reach_nnmpc.sim.mjcf`) and by anyone who wants a
 gravity-and-buoyancy feed-forward. Frames as in ref §2.1: link k's COM and COB are given in the frame that follows
@@ -15,50 +15,9 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from reach_nnmpc.sim.params import DH_ROWS, TCP_DISTANCE, ArmParams
+from reach_nnmpc.kinematics import TCP_DISTANCE, link_frames
+from reach_nnmpc.sim.params import ArmParams
 from reach_nnmpc.sim.payloads import Payload
-
-
-def _rz(theta: float) -> np.ndarray:
-    c, s = np.cos(theta), np.sin(theta)
-    t = np.eye(4)
-    t[:2, :2] = [[c, -s], [s, c]]
-    return t
-
-
-def _dh_rest(d: float, a: float, alpha: float) -> np.ndarray:
-    """Tz(d)·Tx(a)·Rx(α)."""
-    c, s = np.cos(alpha), np.sin(alpha)
-    return np.array([[1.0, 0.0, 0.0, a], [0.0, c, -s, 0.0], [0.0, s, c, d], [0.0, 0.0, 0.0, 1.0]])
-
-
-def base_rotation(mount: str) -> np.ndarray:
-    """World-from-base transform of the mount: upright = identity, inverted = Rx(π) (base z points down)."""
-    if mount == "upright":
-        return np.eye(4)
-    if mount == "inverted":
-        return np.diag([1.0, -1.0, -1.0, 1.0])
-    raise ValueError(f"mount must be 'upright' or 'inverted', not {mount!r}")
-
-
-def link_frames(q: Sequence[float] | np.ndarray, mount: str = "upright") -> tuple[list[np.ndarray], np.ndarray]:
-    """World transforms of the four link frames (E, D, C, B; origin on each joint axis, z = the axis) and of the
-    DH end frame (after row 4)."""
-    q = np.asarray(q, dtype=float).reshape(4)
-    t = base_rotation(mount)
-    frames = []
-    for i in range(4):
-        d, offset, a, alpha = DH_ROWS[i]
-        t = t @ _rz(q[i] + offset)
-        frames.append(t)
-        t = t @ _dh_rest(d, a, alpha)
-    end = t @ _rz(DH_ROWS[4][1])
-    return frames, end
-
-
-def forward_kinematics(q: Sequence[float] | np.ndarray, mount: str = "upright") -> np.ndarray:
-    """4×4 world pose of the DH end frame (the TCP point) at joint angles ``q`` [rad]."""
-    return link_frames(q, mount)[1]
 
 
 def _point_loads(
