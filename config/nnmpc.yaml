@@ -31,3 +31,5 @@
     state_timeout: 0.25             # s; older / later states are not commanded on (driver then holds position)
     reference: []                   # initial reference [rad]; empty = hold the first measured position
     diagnostics_period: 1.0
+    base_frame: base_link           # frame of ~/markers and of ~/goal_point (the arm's base_link, DH frame 0)
+    markers_period: 0.1             # s between ~/markers (0 = off)

@@ -1,17 +1,32 @@
-"""launch/reach_nnmpc.launch.py compiles, and every executable and config file it names exists and is installed.
+"""The launch description: its table (reach_nnmpc/launch_spec.py) and the launch file built from it.
 
-``launch`` / ``launch_ros`` are not installable here (ros2-conventions.md §4.1), so the file is checked by its AST.
+The table: every argument documented in the README (``--show-args`` text), every node's executable a console
+script, every parameter file installed and every parameter name one the node declares, every condition and value
+naming a declared argument, and what starts for given argument values (``resolve``). The launch file: run against
+recording stand-ins of ``launch`` / ``launch_ros`` (not installable here, test/launch_recorder.py) with the real
+ament index over a temporary install prefix, it declares exactly the table's arguments and builds exactly the
+table's actions, whose conditions select the same processes as ``resolve`` for every switch combination.
 """
 
 from __future__ import annotations
 
-import ast
+import argparse
 import configparser
-import py_compile
+import importlib.util
+import itertools
 from pathlib import Path
+from types import ModuleType
+from typing import Any
+
+import pytest
+import yaml
+from launch_recorder import ExecuteProcess, Node, ParameterValue, perform, recording_launch_modules
+
+from reach_nnmpc import launch_spec as spec
 
 ROOT = Path(__file__).resolve().parents[1]
 LAUNCH = ROOT / "launch" / "reach_nnmpc.launch.py"
+OURS = [n for n in spec.NODES if n.package == spec.PACKAGE]
 
 
 def _setup_cfg() -> configparser.ConfigParser:
@@ -24,103 +39,208 @@ def _listed(value: str) -> list[str]:
     return [f.strip() for f in value.replace("\n", ",").split(",") if f.strip()]
 
 
-def _calls(tree: ast.AST, name: str) -> list[ast.Call]:
-    def called(node: ast.Call) -> str:
-        func = node.func
-        return func.id if isinstance(func, ast.Name) else func.attr if isinstance(func, ast.Attribute) else ""
-
-    return [n for n in ast.walk(tree) if isinstance(n, ast.Call) and called(n) == name]
+def _config_parameters(parameter_file: str) -> set[str]:
+    [section] = yaml.safe_load((ROOT / parameter_file).read_text()).values()
+    return set(section["ros__parameters"])
 
 
-def _keyword(call: ast.Call, name: str) -> ast.expr | None:
-    return next((k.value for k in call.keywords if k.arg == name), None)
-
-
-def _constants(tree: ast.AST) -> dict[str, object]:
-    """Module-level NAME = "constant" assignments (the file may name its package once)."""
-    out: dict[str, object] = {}
-    for node in ast.walk(tree):
-        if isinstance(node, ast.Assign) and isinstance(node.value, ast.Constant):
-            for target in node.targets:
-                if isinstance(target, ast.Name):
-                    out[target.id] = node.value.value
-    return out
-
-
-def _value(node: ast.expr | None, constants: dict[str, object]) -> object:
-    if isinstance(node, ast.Constant):
-        return node.value
-    if isinstance(node, ast.Name):
-        return constants.get(node.id)
-    return None
-
-
-def test_launch_file_compiles() -> None:
-    py_compile.compile(str(LAUNCH), doraise=True)
-    tree = ast.parse(LAUNCH.read_text())
-    names = [n.name for n in tree.body if isinstance(n, ast.FunctionDef)]
-    assert "generate_launch_description" in names
+# --- the table -------------------------------------------------------------------------------------------------------
+def test_readme_shows_the_arguments_as_show_args_does() -> None:
+    readme = (ROOT / "README.md").read_text()
+    assert spec.show_args() in readme, "README: paste `python -m reach_nnmpc.launch_spec` output"
+    for argument in spec.ARGUMENTS:
+        named = f"`{argument.name}`" in readme or f"`{argument.name}:=" in readme
+        assert named, f"README's launch table lacks {argument.name}"
 
 
 def test_every_executable_is_a_console_script() -> None:
-    tree = ast.parse(LAUNCH.read_text())
-    constants = _constants(tree)
     scripts = {line.split("=")[0].strip() for line in _listed(_setup_cfg()["options.entry_points"]["console_scripts"])}
-    nodes = _calls(tree, "Node")
-    executables = [_value(_keyword(n, "executable"), constants) for n in nodes]
-    assert sorted(map(str, executables)) == ["driver_node", "logger_node", "nnmpc_node"]
-    for node, executable in zip(nodes, executables, strict=True):
-        assert _value(_keyword(node, "package"), constants) == "reach_nnmpc"
-        assert executable in scripts, f"{executable} is not a console_scripts entry in setup.cfg"
+    for node in OURS:
+        assert node.executable in scripts, f"{node.executable} is not a console_scripts entry in setup.cfg"
+    others = [n for n in spec.NODES if n.package != spec.PACKAGE]
+    assert all(n.needs_package == n.package for n in others), "another package's node starts only where installed"
 
 
-def test_every_config_file_exists_and_is_installed() -> None:
-    tree = ast.parse(LAUNCH.read_text())
+def test_every_parameter_file_exists_and_is_installed() -> None:
     data_files = _setup_cfg()["options.data_files"]
-    installed = {Path(f).name for f in _listed(data_files.get("share/reach_nnmpc/config", ""))}
-    yamls = [n.value for n in ast.walk(tree) if isinstance(n, ast.Constant) and isinstance(n.value, str)
-             and n.value.endswith(".yaml")]
-    assert sorted(yamls) == ["driver.yaml", "logger.yaml", "nnmpc.yaml"]
-    for name in yamls:
-        assert (ROOT / "config" / name).is_file(), f"config/{name} does not exist"
-        assert name in installed, f"config/{name} is not in setup.cfg data_files share/reach_nnmpc/config"
+    for node in (n for n in OURS if not n.process):
+        assert node.parameter_file is not None, f"{node.name}: give it a config/*.yaml"
+        assert (ROOT / node.parameter_file).is_file(), node.parameter_file
+        folder, name = node.parameter_file.rsplit("/", 1)
+        assert node.parameter_file in _listed(data_files.get(f"share/reach_nnmpc/{folder}", "")), name
     assert "launch/reach_nnmpc.launch.py" in _listed(data_files.get("share/reach_nnmpc/launch", ""))
+    assert "urdf/alpha5.urdf.xacro" in _listed(data_files.get("share/reach_nnmpc/urdf", ""))
 
 
-def test_port_and_model_are_launch_arguments() -> None:
-    tree = ast.parse(LAUNCH.read_text())
-    arguments = {}
-    for call in _calls(tree, "DeclareLaunchArgument"):
-        name = call.args[0].value if call.args and isinstance(call.args[0], ast.Constant) else None
-        arguments[name] = _value(_keyword(call, "default_value"), {})
-    assert arguments["port"] == "/dev/ttyUSB0"
-    assert "model" in arguments
-    used = {c.args[0].value for c in _calls(tree, "LaunchConfiguration") if isinstance(c.args[0], ast.Constant)}
-    assert set(arguments) == used, "every declared argument is used, every used one declared"
+def test_every_parameter_is_one_the_node_declares() -> None:
+    """A parameter the node does not declare would be ignored silently; the YAML file holds the node's parameters
+    (test_interfaces holds the YAML equal to the nodes' tables)."""
+    for node in spec.NODES:
+        known = _config_parameters(node.parameter_file) if node.parameter_file else set(spec.RSP_PARAMETERS)
+        unknown = {name for name, _ in node.parameters} - known
+        assert not unknown, f"{node.name}: unknown parameters {unknown}"
 
 
-def test_parameter_overrides_name_parameters_of_the_config_files() -> None:
-    """A launch override of an unknown parameter name would be ignored silently by the node."""
-    import yaml
+def _args_used(value: Any) -> set[str]:
+    if isinstance(value, spec.Arg):
+        return {value.name}
+    if isinstance(value, spec.Concat):
+        return set().union(*(_args_used(p) for p in value.parts))
+    if isinstance(value, spec.Xacro):
+        return set().union(*(_args_used(v) for _, v in value.args))
+    return set()
 
-    tree = ast.parse(LAUNCH.read_text())
-    for node in _calls(tree, "Node"):
-        params = _keyword(node, "parameters")
-        assert isinstance(params, ast.List)
-        files = [n.value for n in ast.walk(params) if isinstance(n, ast.Constant) and str(n.value).endswith(".yaml")]
-        overrides = [k.value for d in params.elts if isinstance(d, ast.Dict) for k in d.keys
-                     if isinstance(k, ast.Constant)]
-        [config_file] = files
-        config = yaml.safe_load((ROOT / "config" / str(config_file)).read_text())
-        [section] = config.values()
-        known = set(section["ros__parameters"])
-        assert set(overrides) <= known, f"{config_file}: unknown parameters {set(overrides) - known}"
+
+def test_every_argument_is_declared_and_used() -> None:
+    declared = [a.name for a in spec.ARGUMENTS]
+    assert len(declared) == len(set(declared))
+    used = {"namespace"}  # every node's namespace
+    for node in spec.NODES:
+        used |= {w.arg for w in node.when}
+        for _, value in node.parameters:
+            used |= _args_used(value)
+        for part in node.arguments:
+            used |= _args_used(part)
+    assert used == set(declared)
+    for argument in spec.ARGUMENTS:
+        assert not argument.choices or argument.default in argument.choices, argument.name
+        assert argument.description, argument.name
+
+
+def test_the_defaults_start_the_vehicle_stack() -> None:
+    started = spec.resolve()
+    assert [s.spec.name for s in started] == ["driver_node", "nnmpc_node", "logger_node", "description_node"]
+    driver = started[0]
+    assert driver.parameters["port"] == "/dev/ttyUSB0"
+    assert started[1].parameters["controller"] == "nnmpc"
+    assert started[1].parameters["base_frame"] == "base_link"
+
+
+def test_use_sim_starts_the_simulated_arm_and_points_the_driver_at_it() -> None:
+    started = {s.spec.name: s for s in spec.resolve({"use_sim": "true", "sim_link": "/tmp/x_tty",
+                                                     "serial_port": "/dev/ttyUSB7"})}
+    assert started["driver_node"].parameters["port"] == "/tmp/x_tty"
+    sim = started["sim"]
+    assert sim.spec.process and sim.spec.executable == "reach-nnmpc"
+    from reach_nnmpc.cli import build_parser
+
+    parsed = build_parser().parse_args(list(sim.arguments))  # the real CLI accepts what the launch file runs
+    assert isinstance(parsed, argparse.Namespace) and parsed.link == "/tmp/x_tty" and parsed.verb == "serve"
+
+
+@pytest.mark.parametrize(("overrides", "absent"), [
+    ({"controller": "none"}, "nnmpc_node"),
+    ({"record": "false"}, "logger_node"),
+    ({"use_sim": "false"}, "sim"),
+])
+def test_switches_leave_a_process_out(overrides: dict[str, str], absent: str) -> None:
+    assert absent not in {s.spec.name for s in spec.resolve(overrides)}
+
+
+def test_robot_state_publisher_replaces_description_node_where_installed() -> None:
+    started = {s.spec.name: s for s in spec.resolve({"prefix": "alpha_", "mount": "inverted"},
+                                                    installed=frozenset({spec.RSP}))}
+    assert "description_node" not in started
+    assert started[spec.RSP].parameters["robot_description"] == (
+        "xacro", "urdf/alpha5.urdf.xacro", "prefix:=alpha_", "parent_link:=world", "mount:=inverted")
+    assert started["nnmpc_node"].parameters["base_frame"] == "alpha_base_link"
+
+
+@pytest.mark.parametrize("overrides", [{"controller": "mpc"}, {"mount": "sideways"}, {"no_such_argument": "1"}])
+def test_bad_arguments_are_one_clear_error(overrides: dict[str, str]) -> None:
+    with pytest.raises(ValueError, match="launch argument"):
+        spec.resolve(overrides)
+
+
+# --- the launch file -------------------------------------------------------------------------------------------------
+def _install_prefix(tmp_path: Path, packages: tuple[str, ...]) -> Path:
+    """An install prefix that the real ament index finds: the package markers, and our share directory."""
+    prefix = tmp_path / "install"
+    index = prefix / "share" / "ament_index" / "resource_index" / "packages"
+    index.mkdir(parents=True)
+    for package in packages:
+        (index / package).write_text("")
+        (prefix / "share" / package).mkdir(parents=True, exist_ok=True)
+    for folder in ("config", "urdf", "launch"):
+        (prefix / "share" / spec.PACKAGE / folder).symlink_to(ROOT / folder)
+    return prefix
+
+
+def _load_launch_file(tmp_path: Path, monkeypatch: pytest.MonkeyPatch, packages: tuple[str, ...]) -> list[Any]:
+    prefix = _install_prefix(tmp_path, packages)
+    monkeypatch.setenv("AMENT_PREFIX_PATH", str(prefix))
+    with recording_launch_modules():
+        module_spec = importlib.util.spec_from_file_location("reach_nnmpc_launch", LAUNCH)
+        assert module_spec is not None and module_spec.loader is not None
+        module = importlib.util.module_from_spec(module_spec)
+        assert isinstance(module, ModuleType)
+        module_spec.loader.exec_module(module)
+        description = module.generate_launch_description()
+    return list(description.entities)
+
+
+def _started_names(actions: list[Any], arguments: dict[str, str]) -> list[str]:
+    names = []
+    for action in actions[len(spec.ARGUMENTS):]:
+        condition = action.kwargs.get("condition")
+        if condition is None or condition.evaluate(arguments):
+            names.append(action.kwargs["name"])
+    return names
+
+
+@pytest.mark.parametrize("packages", [(spec.PACKAGE,), (spec.PACKAGE, spec.RSP)])
+def test_the_launch_file_builds_the_table(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+                                         packages: tuple[str, ...]) -> None:
+    actions = _load_launch_file(tmp_path, monkeypatch, packages)
+    declared = actions[:len(spec.ARGUMENTS)]
+    assert [(a.name, a.kwargs["default_value"], a.kwargs["description"]) for a in declared] == [
+        (a.name, a.default, a.description) for a in spec.ARGUMENTS]
+    for action, argument in zip(declared, spec.ARGUMENTS, strict=True):
+        assert action.kwargs.get("choices", []) == list(argument.choices)
+    # every switch combination: the launch file's conditions start what resolve() says
+    installed = frozenset(packages)
+    switches = {"use_sim": ("true", "false"), "controller": spec.CONTROLLERS, "record": ("true", "false")}
+    for values in itertools.product(*switches.values()):
+        arguments = {**spec.defaults(), **dict(zip(switches, values, strict=True))}
+        expected = [s.spec.name for s in spec.resolve(arguments, installed)]
+        assert _started_names(actions, arguments) == expected, arguments
+
+
+def test_the_launch_files_nodes_carry_the_tables_parameters(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    actions = _load_launch_file(tmp_path, monkeypatch, (spec.PACKAGE, spec.RSP))
+    share = tmp_path / "install" / "share" / spec.PACKAGE
+    arguments = {**spec.defaults(), "use_sim": "true", "prefix": "alpha_", "namespace": "arm"}
+    built = actions[len(spec.ARGUMENTS):]
+    assert len(built) == len(spec.NODES) - 1  # description_node is left out where robot_state_publisher is
+    nodes = [n for n in spec.NODES if n.unless_package != spec.RSP]
+    for node, action in zip(nodes, built, strict=True):
+        assert action.kwargs["name"] == node.name
+        if node.process:
+            assert isinstance(action, ExecuteProcess)
+            cmd = [perform(part, arguments) for part in action.kwargs["cmd"]]
+            assert cmd[0].endswith(f"lib/{spec.PACKAGE}/{node.executable}")
+            continue
+        assert isinstance(action, Node)
+        assert action.kwargs["executable"] == node.executable and action.kwargs["package"] == node.package
+        assert perform(action.kwargs["namespace"], arguments) == "arm"
+        parameters = action.kwargs["parameters"]
+        if node.parameter_file is not None:
+            assert Path(parameters[0]) == share / node.parameter_file and Path(parameters[0]).is_file()
+        overrides = parameters[-1]
+        assert set(overrides) == {name for name, _ in node.parameters}
+        for value in overrides.values():  # typed: "" stays a string, "true" a bool (not YAML-parsed)
+            assert isinstance(value, ParameterValue) and value.value_type in (str, bool)
+        if node.name == spec.RSP:
+            command = perform(overrides["robot_description"].value, arguments)
+            assert command.startswith("xacro ") and "prefix:=alpha_" in command
+            assert Path(command.split()[1]).is_file()
+    [nnmpc] = [a for a in built if a.kwargs["name"] == "nnmpc_node"]
+    base_frame = nnmpc.kwargs["parameters"][-1]["base_frame"]
+    assert perform(base_frame.value, arguments) == "alpha_base_link" and base_frame.value_type is str
 
 
 def test_nnmpc_yaml_repeats_the_mpc_defaults() -> None:
     """config/nnmpc.yaml says its values are MPCConfig's defaults; a stale copy would silently re-tune the arm."""
-    import yaml
-
     from reach_nnmpc.mpc.config import MPCConfig
 
     [section] = yaml.safe_load((ROOT / "config" / "nnmpc.yaml").read_text()).values()
