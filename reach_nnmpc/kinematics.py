@@ -1,17 +1,17 @@
 """Kinematics of the Reach Alpha 5 (joints E, D, C, B): the datasheet DH table, forward and inverse kinematics.
 
 ROS-free and simulator-free: the simulator (``sim/``), the arm description (``urdf/alpha5.urdf.xacro``), the
-controller's markers and the task-space goals all use these numbers (docs/physics.md §1).
+controller's markers and the task-space goals all use these numbers (docs/kinematics.md §1).
 
 Frames. Standard DH, ``T_i = Rz(θ_i + offset_i)·Tz(d_i)·Tx(a_i)·Rx(α_i)``, θ_i the angle the firmware reports.
 Link frame k (k = 0..3 = E, D, C, B) is the frame that follows the ``Rz(θ_k + offset_k)`` of row k: its origin lies on
-joint k's axis and its z axis is that axis; the datasheet gives each link's mass properties in it (docs/physics.md
+joint k's axis and its z axis is that axis; the datasheet gives each link's mass properties in it (docs/kinematics.md
 §2). The *base frame* is the DH frame {0} (``base_link`` of the description); ``mount`` says how it sits in the
 vehicle: upright (identity) or inverted (``Rx(π)``, hanging under the vehicle).
 
 The tool point (TCP) is the origin of the DH end frame, 180 mm down the forearm from the elbow offset; joint B
 rotates about the forearm axis, which passes through the TCP, so the tool *position* depends on E, D and C only.
-Inverse kinematics is therefore closed form: a base yaw plus a planar two-link arm (docs/physics.md §1.3).
+Inverse kinematics is therefore closed form: a base yaw plus a planar two-link arm (docs/kinematics.md §1.3).
 """
 
 from __future__ import annotations
@@ -27,7 +27,7 @@ FloatArray = npt.NDArray[np.float64]
 
 _MM = 1e-3
 
-# --- the datasheet DH table (docs/physics.md §1.1). Rows (d [m], θ offset [rad], a [m], α [rad]). -----------------
+# --- the datasheet DH table (docs/kinematics.md §1.1). Rows (d [m], θ offset [rad], a [m], α [rad]). -----------------
 THETA_C = math.atan(40.0 / 145.3)
 """θc = atan(40/145.3) = 0.2686 rad: the upper arm's bend, folded into the D and C offsets."""
 A1 = math.hypot(40.0, 145.3) * _MM
@@ -107,7 +107,7 @@ def arm_points(q: Sequence[float] | npt.ArrayLike) -> FloatArray:
 
 
 # --- inverse kinematics ----------------------------------------------------------------------------------------------
-# The tool position in the base frame, from the DH rows (docs/physics.md §1.3):
+# The tool position in the base frame, from the DH rows (docs/kinematics.md §1.3):
 #     p = (ρ·cos φ, ρ·sin φ, d0 + py),  φ = θ_E + π,  ρ = a0 + px,
 #     (px, py) = a1·(cos β1, sin β1) + l2·(cos(β1 − β2 + δ), sin(β1 − β2 + δ)),
 #     β1 = θ_D + θc − π/2,  β2 = θ_C + θc − π/2,  l2 = √(a2² + d3²),  δ = atan2(|d3|, a2):

@@ -3,7 +3,7 @@
   Reach Alpha 5 (joints axis_e ... axis_a): the xacro macro of this project's own description.
 
   Written from the manufacturer's published kinematic and dynamic properties (standard DH table, link masses,
-  centres of mass and inertias): docs/physics.md §1-§2 gives the numbers and their source. Geometry is primitive
+  centres of mass and inertias): docs/kinematics.md §1-§2 gives the numbers and their source. Geometry is primitive
   (20 mm radius cylinders along each link, boxes for the jaws): good for RViz / Foxglove, not a collision model.
 
   Frames. Each DH row i, T_i = Rz(theta_i + offset_i) Tz(d_i) Tx(a_i) Rx(alpha_i), is written as two joints:
@@ -20,7 +20,7 @@
 -->
 <robot xmlns:xacro="http://www.ros.org/wiki/xacro">
 
-  <!-- standard DH rows (m, rad), docs/physics.md §1.1 -->
+  <!-- standard DH rows (m, rad), docs/kinematics.md §1.1 -->
   <xacro:property name="theta_c" value="${atan(40.0 / 145.3)}"/>
   <xacro:property name="dh_e_d" value="0.0462"/>
   <xacro:property name="dh_e_offset" value="${pi}"/>
