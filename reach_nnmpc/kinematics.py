@@ -27,7 +27,7 @@ FloatArray = npt.NDArray[np.float64]
 
 _MM = 1e-3
 
-# --- the datasheet DH table (docs/kinematics.md §1.1). Rows (d [m], θ offset [rad], a [m], α [rad]). -----------------
+# --- the datasheet DH table (docs/kinematics.md §1.1). Rows (d [m], θ offset [rad], a [m], α [rad]). ---------------
 THETA_C = math.atan(40.0 / 145.3)
 """θc = atan(40/145.3) = 0.2686 rad: the upper arm's bend, folded into the D and C offsets."""
 A1 = math.hypot(40.0, 145.3) * _MM
