@@ -65,6 +65,28 @@ def test_demo_bag_opens_with_rosbags_and_every_message_decodes(demo_run: tuple[d
     assert counts == {k: v for k, v in summary["message_counts"].items() if v}
 
 
+def test_demo_bag_holds_the_markers_and_the_robot_description(demo_run: tuple[dict, Path]) -> None:
+    """Decoded by rosbags: the controller's markers (the arm, its plan, the target in base_link) and the URDF."""
+    import xml.etree.ElementTree as ET
+
+    summary, _ = demo_run
+    typestore = rosbags_typesys.get_typestore(rosbags_typesys.Stores.ROS2_JAZZY)
+    markers, descriptions = [], []
+    with rosbags_highlevel.AnyReader([Path(summary["bag"])], default_typestore=typestore) as reader:
+        wanted = [c for c in reader.connections if c.topic in ("/nnmpc_node/markers", "/robot_description")]
+        assert {c.msgtype for c in wanted} == {"visualization_msgs/msg/MarkerArray", "std_msgs/msg/String"}
+        for connection, _, raw in reader.messages(connections=wanted):
+            message = reader.deserialize(raw, connection.msgtype)
+            (markers if connection.topic == "/nnmpc_node/markers" else descriptions).append(message)
+    assert len(markers) > 10  # every markers_period (0.1 s) of the 4 s run
+    namespaces = {m.ns for array in markers for m in array.markers}
+    assert {"arm", "joints", "plan", "target"} <= namespaces
+    assert {m.header.frame_id for array in markers for m in array.markers} == {"base_link"}
+    [description] = descriptions  # latched: published once, recorded once
+    joints = {j.get("name") for j in ET.fromstring(description.data).iter("joint")}
+    assert {"axis_e", "axis_d", "axis_c", "axis_b", "axis_a"} <= joints
+
+
 def test_demo_bag_counts_match_what_was_published(demo_run: tuple[dict, Path]) -> None:
     from mcap.reader import make_reader
     from mcap_ros2.decoder import DecoderFactory

@@ -6,6 +6,7 @@ What runs, each in its own process, exactly as on the vehicle:
     driver_node            (serial ⇄ /joint_states, effort_controller/commands; raw serial captured)
     nnmpc_node             (or the PID baseline with --controller pid)
     logger_node            (every topic into a rosbag2 MCAP bag)
+    description_node       (/robot_description, so the bag shows the arm in Foxglove)
 
 A reference step is applied from the start pose; when ``--duration`` seconds have passed since the first command,
 everything is stopped, the bag is read back and the step response is summarised (settling, overshoot, RMSE, solve
@@ -159,6 +160,7 @@ def run(args: argparse.Namespace) -> int:
         # from the moment the logger has found it.
         stack.start("logger", [*_node("logger_node"), "--ros-args", "-p", f"output_dir:={bag}",
                                "-p", "discovery_period_s:=0.1"])
+        stack.start("description", [*_node("description_node")])  # /robot_description, latched
         stack.start("driver", [*_node("driver_node"), "--ros-args", "-p", f"port:={port}",
                                "-p", "capture_serial:=true"])
         controller_args = ["-p", f"reference:={_ros_list(target)}", "-p", f"controller:={args.controller}",

@@ -13,13 +13,19 @@ own; config/nnmpc.yaml repeats both)
   adaptation      the on-line weight law of mpc/adaptation.py
   controller      nnmpc | pid (pid: the baseline mpc/pid.py, same topics and torque bounds, no model)
   state_timeout [s], reference (empty: hold the first measured position), diagnostics_period [s]
+  base_frame      the frame of ~/goal_point and ~/markers (the arm's base_link);  markers_period [s] (0 = off)
 
 Topics (names: reach_nnmpc.interfaces)
   sub  /joint_states               sensor_msgs/JointState (sensor QoS)
   sub  ~/reference                 sensor_msgs/JointState (by name)
+  sub  ~/goal_point                geometry_msgs/PointStamped (base_frame)
+  sub  ~/joint_trajectory          trajectory_msgs/JointTrajectory
   pub  effort_controller/commands  std_msgs/Float64MultiArray (reliable)
   pub  ~/status                    diagnostic_msgs/DiagnosticStatus
   pub  ~/predicted                 trajectory_msgs/JointTrajectory
+  pub  ~/markers                   visualization_msgs/MarkerArray
+  pub  ~/active_reference          sensor_msgs/JointState
+  pub  ~/solve_ms                  std_msgs/Float64
   pub  /diagnostics                diagnostic_msgs/DiagnosticArray
 
 Empty weight / bound lists keep ``MPCConfig``'s tuned defaults.
@@ -38,6 +44,12 @@ arrives after a gap longer than ``state_timeout``, is not commanded on: the node
 which would drop the arm), so the driver's command watchdog (``command_timeout``) takes its safe action (position
 hold). When fresh states resume, the controller is reset (integral and warm start are stale) before solving.
 A malformed parameter or a missing / bad model file is a clear error and exit code 2.
+
+Task space (reach_nnmpc/nodes/task_space.py): a ``~/goal_point`` is turned by inverse kinematics into the joint
+reference nearest the current pose (an unreachable point, or one in another frame, is a warning and the reference
+stays); a ``~/joint_trajectory`` (names by joint, ``time_from_start`` from the header stamp, or from arrival when it
+is zero) replaces the reference by the trajectory; a new ``~/reference`` or goal point ends it. ``~/markers`` shows
+the measured arm, the plan's tool path, the reference's and the target in ``base_frame`` (E, D, C, B only).
 """
 
 from __future__ import annotations
@@ -77,6 +89,7 @@ from reach_nnmpc.mpc.pid import JointPID, PIDGains
 from reach_nnmpc.mpc.problem import StepModel
 from reach_nnmpc.nodes.params import ParameterError, declare_and_get
 from reach_nnmpc.nodes.runner import run_node
+from reach_nnmpc.nodes.task_space import TaskSpace
 
 PER_JOINT = ("q1", "q2", "r", "p", "u_min", "u_max", "torque_integral_gain", "torque_integral_limit")
 SCALARS = ("horizon", "dt", "solver", "max_evals", "max_solve_ms", "rhobeg", "xtol", "model_correction",
@@ -180,6 +193,7 @@ class NNMPCNode(Node):
         self.create_subscription(JointState, JOINT_STATES, self._on_state, qos_profile_sensor_data)
         self.create_subscription(JointState, REFERENCE, self._on_reference, 10)
         self.create_timer(float(p["diagnostics_period"]), self._publish_diagnostics)
+        self.task = TaskSpace(self, self.joints, self.config, self._set_reference)
         self.get_logger().info(f"model {model_path}, solver {self.config.solver}, joints {list(self.joints)}, "
                                f"N={self.config.horizon}, dt={self.config.dt}")
 
@@ -196,8 +210,12 @@ class NNMPCNode(Node):
             self.get_logger().warning(f"reference rejected: needs finite positions for {list(self.joints)}")
             return
         velocity = self._pick(msg, msg.velocity) if len(msg.velocity) else None
+        self.task.trajectory = None
         self.reference = position
         self.reference_velocity = velocity if velocity is not None and np.all(np.isfinite(velocity)) else None
+
+    def _set_reference(self, position: np.ndarray, velocity: np.ndarray | None) -> None:
+        self.reference, self.reference_velocity = position, velocity
 
     def _on_state(self, msg: JointState) -> None:
         rx = time.monotonic()
@@ -225,8 +243,11 @@ class NNMPCNode(Node):
             if self.pid is not None:
                 self.pid.reset()
                 self._pid_last_now = None
+        self.task.last_q = q
         if self.reference is None:
             self.reference = q.copy()  # no reference yet: hold where the arm is
+        if self.task.trajectory is not None:
+            self._set_reference(*self.task.trajectory.sample(self.task.clock_s()))
         try:
             result = self._solve(q, dq, rx)
         except ValueError as exc:
@@ -240,6 +261,8 @@ class NNMPCNode(Node):
         self._publish_status(result, rx)
         if self.pid is None:
             self._publish_predicted(result, msg)
+        self.task.publish(q, self.reference, self.reference_velocity, result, msg.header.stamp,
+                          planned=self.pid is None)
 
     def _solve(self, q: np.ndarray, dq: np.ndarray, now: float) -> MPCResult:
         assert self.reference is not None
