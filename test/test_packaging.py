@@ -15,7 +15,7 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-EXECUTABLES = ("driver_node", "nnmpc_node", "logger_node", "reach-nnmpc")
+EXECUTABLES = ("driver_node", "nnmpc_node", "logger_node", "description_node", "reach-nnmpc")
 
 
 def test_setup_cfg_lists_existing_data_files() -> None:
@@ -103,6 +103,12 @@ def test_colcon_build_installs_runnable_executables(tmp_path: Path) -> None:
                 proc.wait()
             reader.join(timeout=5.0)
     assert proc.returncode == 0, "".join(lines)[-2000:]
+    # The installed package finds its arm description in the install's share directory (as on the vehicle).
+    found = subprocess.run(
+        [sys.executable, "-c", "from reach_nnmpc.description import xacro_path; print(xacro_path())"],
+        env=dict(env, AMENT_PREFIX_PATH=str(prefix)), cwd=tmp_path, capture_output=True, text=True,
+    )
+    assert found.stdout.strip() == str(prefix / "share" / "reach_nnmpc" / "urdf" / "alpha5.urdf.xacro"), found
     assert str(site) in subprocess.run(
         [sys.executable, "-c", "import reach_nnmpc, sys; print(reach_nnmpc.__file__)"],
         env=env,
