@@ -87,6 +87,36 @@ def test_demo_bag_holds_the_markers_and_the_robot_description(demo_run: tuple[di
     assert {"axis_e", "axis_d", "axis_c", "axis_b", "axis_a"} <= joints
 
 
+def _layout_topics(layout: dict) -> set[str]:
+    topics: set[str] = set()
+    for config in layout["configById"].values():
+        topics |= {path["value"].split(".")[0] for path in config.get("paths", [])}
+        topics |= set(config.get("topics", {}))
+        if "topicToRender" in config:
+            topics.add(config["topicToRender"])
+    return topics
+
+
+def _layout_panels(tree: object) -> set[str]:
+    if isinstance(tree, str):
+        return {tree}
+    assert isinstance(tree, dict)
+    return _layout_panels(tree["first"]) | _layout_panels(tree["second"])
+
+
+def test_every_topic_of_the_foxglove_layout_is_in_the_demo_bag(demo_run: tuple[dict, Path]) -> None:
+    """config/foxglove/reach_nnmpc.json opens the demo's bag: each panel it places is configured, and each topic a
+    panel shows was recorded."""
+    summary, _ = demo_run
+    layout = json.loads((Path(__file__).resolve().parents[1] / "config" / "foxglove" / "reach_nnmpc.json")
+                        .read_text())
+    assert _layout_panels(layout["layout"]) == set(layout["configById"])
+    recorded = {topic for topic, count in summary["message_counts"].items() if count}
+    topics = _layout_topics(layout)
+    assert {"/nnmpc_node/markers", "/robot_description", "/joint_states", "/diagnostics"} <= topics
+    assert topics <= recorded, topics - recorded
+
+
 def test_demo_bag_counts_match_what_was_published(demo_run: tuple[dict, Path]) -> None:
     from mcap.reader import make_reader
     from mcap_ros2.decoder import DecoderFactory
