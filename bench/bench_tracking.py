@@ -73,9 +73,9 @@ def track(kind: str, model: Any, trajectory: JointTrajectoryReference, seed: int
         r_now, v_now = trajectory.sample(t)
         wall = time.perf_counter()
         if controller is not None and kind == "nnmpc":
-            # the reference at the predicted states' times: the delay steps, then the plan's N steps
-            r_h, v_h = trajectory.horizon(t, dt, d + config.horizon)
-            u = controller.solve(q, dq, r_h, v_h, now=t).u
+            # one row per period from now: now, the delay steps, then the plan's N predicted states
+            r_h, v_h = trajectory.sample(t + dt * np.arange(1 + d + config.horizon))
+            u = controller.solve(q, dq, r_h, v_h, now=t, reference_changed=not q_log).u
         elif controller is not None:
             u = controller.solve(q, dq, r_now, v_now, now=t).u
         else:

@@ -86,7 +86,8 @@ def test_cost_matches_the_written_formula() -> None:
         x = model.step(x, u[k])
         e = R1 - x[:4]
         integral = integral + 0.05 * e
-        expected += float(np.sum(w.p * integral**2) + np.sum(w.q1 * e**2) + np.sum(w.q2 * (problem.r_dq - x[4:]) ** 2))
+        edq = problem.r_dq[k] - x[4:]
+        expected += float(np.sum(w.p * integral**2) + np.sum(w.q1 * e**2) + np.sum(w.q2 * edq**2))
     evaluation = problem.evaluate(v)
     assert evaluation.cost == pytest.approx(expected, rel=1e-12)
     assert evaluation.states.shape == (8, 8)

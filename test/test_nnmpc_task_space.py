@@ -186,6 +186,9 @@ def test_a_joint_trajectory_is_followed_over_time(context: object) -> None:
             assert np.all(position <= np.maximum(START, end) + 1e-9)
             seen.append(float(position[0]))
         assert seen == sorted(seen) and seen[-1] > seen[0]
+        # the solve got the trajectory over its horizon: the plan's references move along it, step by step
+        rows = node.controller.problem.r_q
+        assert rows.shape == (7, 4) and np.all(np.diff(rows[:, 0]) > 0)
         q, _ = trajectory.sample(trajectory.end + 1.0)
         np.testing.assert_allclose(q, end)
 

@@ -58,7 +58,7 @@ import numpy.typing as npt
 
 from reach_nnmpc.mpc.adaptation import AdaptationInput, WeightAdaptation
 from reach_nnmpc.mpc.config import MPCConfig
-from reach_nnmpc.mpc.problem import MPCProblem, StepModel, Weights, finite_vector
+from reach_nnmpc.mpc.problem import MPCProblem, StepModel, Weights, finite_vector, reference_rows
 from reach_nnmpc.mpc.solvers import Solver, SolverResult, make_solver
 
 FloatArray = npt.NDArray[np.float64]
@@ -159,14 +159,21 @@ class NNMPC:
         return int(sum(self.fallbacks.values()))
 
     def solve(self, q: npt.ArrayLike, dq: npt.ArrayLike, r_q: npt.ArrayLike, r_dq: npt.ArrayLike | None = None,
-              now: float | None = None) -> MPCResult:
+              now: float | None = None, reference_changed: bool | None = None) -> MPCResult:
+        """``r_q``, ``r_dq``: a constant reference (n,), or one row per period from now, (1 + d + N) × n: row i is the
+        reference at t_k + i·dt (row 0 now, rows 1..d the delay steps, the rest the plan's predicted states), e.g. a
+        trajectory sampled ahead. ``reference_changed``: whether this is a new reference (the integral and the torque
+        offset restart); None compares row 0 with the previous solve's, which suits a constant reference — a caller
+        that follows a trajectory says True once when a new one starts, False while following it."""
         t_start = time.perf_counter()
         cfg = self.config
         n, horizon = cfg.n_joints, cfg.horizon
         q_arr = finite_vector(q, n, "q")
         dq_arr = finite_vector(dq, n, "dq")
-        r_arr = finite_vector(r_q, n, "r_q")
-        rdq_arr = np.zeros(n) if r_dq is None else finite_vector(r_dq, n, "r_dq")
+        rows = 1 + cfg.delay_steps + horizon
+        r_rows = reference_rows(r_q, rows, n, "r_q")
+        rdq_rows = np.zeros((rows, n)) if r_dq is None else reference_rows(r_dq, rows, n, "r_dq")
+        r_arr = r_rows[0]
         if now is not None and not np.isfinite(now):
             raise ValueError(f"now must be finite, got {now!r}")
         # clock and integral
@@ -175,7 +182,9 @@ class NNMPC:
         else:
             dt_eff = float(np.clip(now - self._last_now, 0.0, 2.0 * cfg.dt))
         self._last_now = now
-        if self._last_ref is not None and np.any(np.abs(r_arr - self._last_ref) > 1e-9):
+        if reference_changed is None:
+            reference_changed = self._last_ref is not None and bool(np.any(np.abs(r_arr - self._last_ref) > 1e-9))
+        if reference_changed:
             self.torque_offset = np.zeros(n)
             if cfg.reset_integral_on_new_reference:
                 self.integral = np.zeros(n)
@@ -207,10 +216,12 @@ class NNMPC:
             if not np.all(np.isfinite(x)):
                 x = delay_states[i].copy()  # a broken model must not poison the problem; the solver falls back
             delay_states[i + 1] = x
-            integral = integral + cfg.dt * (r_arr - x[:n])
+            integral = integral + cfg.dt * (r_rows[i + 1] - x[:n])
         u_prev = committed[-1] if cfg.delay_steps else self.last_u
         problem = self.problem
-        problem.set_state(delay_states[-1], r_arr, rdq_arr, u_prev, integral, weights, self.bias)
+        plan_rows = slice(1 + cfg.delay_steps, rows)
+        problem.set_state(delay_states[-1], r_rows[plan_rows], rdq_rows[plan_rows], u_prev, integral, weights,
+                          self.bias)
         # warm start
         if self._plan is not None:
             shifted = np.vstack([self._plan[1:], self._plan[-1:]])

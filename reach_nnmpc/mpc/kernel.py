@@ -12,8 +12,9 @@ Only ReLU networks are compiled (the shipped model's activation); others use the
 
 Layout: the network is packed once into one float64 vector (per layer W row-major then b, with the input
 normalisation already folded into W_1 by ``FastMLP``; then the output scale and offset), its layer sizes into an
-int64 vector. The per-period problem data (x_0, bias, r_q, r_q̇, u_(−1), I_past, P, Q1, Q2, R, q_lo, q_hi, dt) is
-packed into one vector by ``pack_problem``: numba's call overhead grows with the number of array arguments.
+int64 vector. The per-period problem data (x_0, bias, the reference r_q, r_q̇ per step, u_(−1), I_past, P, Q1, Q2,
+R, q_lo, q_hi, dt) is packed into one vector by ``pack_problem``: numba's call overhead grows with the number of
+array arguments.
 The compiled code is cached on disk (numba ``cache=True``), so only the first run on a machine pays the ~1 s
 compilation; ``PlanKernel`` triggers it at construction, not in the first control period.
 """
@@ -31,8 +32,10 @@ from reach_nnmpc.model.fast import FastMLP
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int64]
 
-# order of the per-joint blocks in the packed problem vector (after x0 and bias, 2n each)
-PROBLEM_FIELDS: tuple[str, ...] = ("r_q", "r_dq", "u_prev", "integral", "p", "q1", "q2", "r", "q_lo", "q_hi")
+# order of the blocks in the packed problem vector after dt, x0 and bias (2n each): the per-step reference
+# (N·n each, step-major: row k is the reference for the predicted state x_(k+1)), then the per-joint blocks
+STEP_FIELDS: tuple[str, ...] = ("r_q", "r_dq")
+PROBLEM_FIELDS: tuple[str, ...] = ("u_prev", "integral", "p", "q1", "q2", "r", "q_lo", "q_hi")
 
 
 @njit(cache=True, nogil=True)
@@ -45,21 +48,23 @@ def _evaluate_plan(net: FloatArray, sizes: IntArray, problem: FloatArray, u: Flo
         width = max(width, size)
     a = np.empty(width)
     b = np.empty(width)
-    # the packed problem: dt, x0, bias, then the per-joint blocks of PROBLEM_FIELDS
+    # the packed problem: dt, x0, bias, the per-step STEP_FIELDS, then the per-joint blocks of PROBLEM_FIELDS
     dt = problem[0]
     x0 = problem[1:1 + ns]
     bias = problem[1 + ns:1 + 2 * ns]
     o = 1 + 2 * ns
-    r_q = problem[o:o + n]
-    r_dq = problem[o + n:o + 2 * n]
-    u_prev = problem[o + 2 * n:o + 3 * n]
-    integ = problem[o + 3 * n:o + 4 * n].copy()
-    wp = problem[o + 4 * n:o + 5 * n]
-    wq1 = problem[o + 5 * n:o + 6 * n]
-    wq2 = problem[o + 6 * n:o + 7 * n]
-    wr = problem[o + 7 * n:o + 8 * n]
-    q_lo = problem[o + 8 * n:o + 9 * n]
-    q_hi = problem[o + 9 * n:o + 10 * n]
+    steps = horizon * n
+    r_q = problem[o:o + steps]
+    r_dq = problem[o + steps:o + 2 * steps]
+    o += 2 * steps
+    u_prev = problem[o:o + n]
+    integ = problem[o + n:o + 2 * n].copy()
+    wp = problem[o + 2 * n:o + 3 * n]
+    wq1 = problem[o + 3 * n:o + 4 * n]
+    wq2 = problem[o + 4 * n:o + 5 * n]
+    wr = problem[o + 5 * n:o + 6 * n]
+    q_lo = problem[o + 6 * n:o + 7 * n]
+    q_hi = problem[o + 7 * n:o + 8 * n]
     n_layers = sizes.shape[0] - 1
     out_scale_at = 0
     for layer in range(n_layers):
@@ -95,9 +100,9 @@ def _evaluate_plan(net: FloatArray, sizes: IntArray, problem: FloatArray, u: Flo
         for i in range(ns):
             states[k + 1, i] = states[k, i] + offset[i] + scale[i] * np.tanh(a[i]) + bias[i]
         for j in range(n):
-            e = r_q[j] - states[k + 1, j]
+            e = r_q[k * n + j] - states[k + 1, j]
             integ[j] += dt * e
-            edq = r_dq[j] - states[k + 1, n + j]
+            edq = r_dq[k * n + j] - states[k + 1, n + j]
             du = u[k, j] - (u_prev[j] if k == 0 else u[k - 1, j])
             cost += wp[j] * integ[j] * integ[j] + wq1[j] * e * e + wq2[j] * edq * edq + wr[j] * du * du
             margins[k * n + j] = states[k + 1, j] - q_lo[j]
@@ -129,7 +134,8 @@ class PlanKernel:
         self._margins = 2 * horizon * model.n_joints
         # compile (or load from numba's disk cache) now, not inside the first control period
         n = self.n_joints
-        self.evaluate(np.zeros(1 + 2 * 2 * n + len(PROBLEM_FIELDS) * n), np.zeros((horizon, n)))
+        size = 1 + 2 * 2 * n + len(STEP_FIELDS) * horizon * n + len(PROBLEM_FIELDS) * n
+        self.evaluate(np.zeros(size), np.zeros((horizon, n)))
 
     def evaluate(self, problem: FloatArray, u: FloatArray) -> tuple[FloatArray, float, FloatArray]:
         """(states (N+1, 2n), cost, margins (2·N·n,)) of the plan u (N × n) for a ``pack_problem`` vector."""
@@ -139,7 +145,10 @@ class PlanKernel:
         return states, float(cost), margins
 
 
-def pack_problem(dt: float, x0: FloatArray, bias: FloatArray, per_joint: dict[str, FloatArray]) -> FloatArray:
-    """The problem vector the kernel reads: dt, x0, bias, then ``per_joint[name]`` for name in PROBLEM_FIELDS."""
-    return np.concatenate([[dt], x0, bias, *(np.asarray(per_joint[name], dtype=np.float64)
-                                             for name in PROBLEM_FIELDS)])
+def pack_problem(dt: float, x0: FloatArray, bias: FloatArray, per_step: dict[str, FloatArray],
+                 per_joint: dict[str, FloatArray]) -> FloatArray:
+    """The problem vector the kernel reads: dt, x0, bias, ``per_step[name]`` (N × n, flattened step-major) for name
+    in STEP_FIELDS, then ``per_joint[name]`` for name in PROBLEM_FIELDS."""
+    return np.concatenate([[dt], x0, bias,
+                           *(np.asarray(per_step[name], dtype=np.float64).ravel() for name in STEP_FIELDS),
+                           *(np.asarray(per_joint[name], dtype=np.float64) for name in PROBLEM_FIELDS)])

@@ -9,9 +9,12 @@ x_0 = [q, q̇] measured, x = [q, q̇].
 
 Cost (the paper's eq. costf; all weights diagonal, one value per joint)::
 
-    J = Σ_{k=1..N} ( ‖I_k‖²_P + ‖r_q − q_k‖²_Q1 + ‖r_q̇ − q̇_k‖²_Q2 )  +  Σ_{k=0..N−1} ‖u_k − u_{k−1}‖²_R
+    J = Σ_{k=1..N} ( ‖I_k‖²_P + ‖r_q,k − q_k‖²_Q1 + ‖r_q̇,k − q̇_k‖²_Q2 )  +  Σ_{k=0..N−1} ‖u_k − u_{k−1}‖²_R
 
-    I_k = I_past + Δl · Σ_{i=1..k} (r_q − q_i),        u_{−1} = the command applied in the previous period
+    I_k = I_past + Δl · Σ_{i=1..k} (r_q,i − q_i),      u_{−1} = the command applied in the previous period
+
+The reference may differ per step (r_q,k, r_q̇,k: a trajectory sampled at the predicted states' times, N × n);
+a constant reference is the same row N times (the paper's case).
 
 Our reading of the paper's integral term ``P(t) Σ_{t0}^{t} e_t Δl``: e is the position error r_q − q and Δl the
 integration step (= dt). The sum runs from t0 — the moment the current reference was set — to the end of the
@@ -129,8 +132,9 @@ class MPCProblem:
         self.dt = config.dt
         n = self.n_joints
         self.x0: FloatArray = np.zeros(2 * n)
-        self.r_q: FloatArray = np.zeros(n)
-        self.r_dq: FloatArray = np.zeros(n)
+        self.r_q: FloatArray = np.zeros((self.horizon, n))
+        """The reference per predicted step (N × n): row k for x_(k+1); a constant reference has equal rows."""
+        self.r_dq: FloatArray = np.zeros((self.horizon, n))
         self.u_prev: FloatArray = np.zeros(n)
         self.integral: FloatArray = np.zeros(n)
         self.bias: FloatArray = np.zeros(2 * n)
@@ -153,8 +157,8 @@ class MPCProblem:
         (the controller's optional model-error correction; zero by default)."""
         n = self.n_joints
         self.x0 = finite_vector(x0, 2 * n, "x0")
-        self.r_q = finite_vector(r_q, n, "r_q")
-        self.r_dq = np.zeros(n) if r_dq is None else finite_vector(r_dq, n, "r_dq")
+        self.r_q = reference_rows(r_q, self.horizon, n, "r_q")
+        self.r_dq = np.zeros((self.horizon, n)) if r_dq is None else reference_rows(r_dq, self.horizon, n, "r_dq")
         self.u_prev = np.zeros(n) if u_prev is None else finite_vector(u_prev, n, "u_prev")
         self.integral = np.zeros(n) if integral is None else finite_vector(integral, n, "integral")
         self.bias = np.zeros(2 * n) if bias is None else finite_vector(bias, 2 * n, "bias")
@@ -162,9 +166,9 @@ class MPCProblem:
             self.weights = weights
         if self._kernel is not None:
             w = self.weights
-            self._packed = pack_problem(self.dt, self.x0, self.bias, {
-                "r_q": self.r_q, "r_dq": self.r_dq, "u_prev": self.u_prev, "integral": self.integral,
-                "p": w.p, "q1": w.q1, "q2": w.q2, "r": w.r, "q_lo": self.q_lo, "q_hi": self.q_hi})
+            self._packed = pack_problem(self.dt, self.x0, self.bias, {"r_q": self.r_q, "r_dq": self.r_dq}, {
+                "u_prev": self.u_prev, "integral": self.integral, "p": w.p, "q1": w.q1, "q2": w.q2, "r": w.r,
+                "q_lo": self.q_lo, "q_hi": self.q_hi})
         self.nfev = 0
         self.ngev = 0
         self._cache_key = self._gcache_key = None
@@ -292,6 +296,18 @@ class MPCProblem:
 
     def margins_jacobian(self, v: npt.ArrayLike) -> FloatArray:
         return self.evaluate_with_derivatives(v)[2]
+
+
+def reference_rows(a: npt.ArrayLike, rows: int, size: int, name: str) -> FloatArray:
+    """A reference as ``rows`` × ``size`` finite values: a constant (``size``,) vector repeated, or the rows given."""
+    arr = np.asarray(a, dtype=np.float64)
+    if arr.ndim <= 1:
+        return np.tile(finite_vector(arr, size, name), (rows, 1))
+    if arr.shape != (rows, size):
+        raise ValueError(f"{name}: expected {size} values or {rows} × {size} (one row per step), got {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"{name}: contains NaN or inf")
+    return arr.copy()
 
 
 def finite_vector(a: npt.ArrayLike, size: int, name: str) -> FloatArray:

@@ -267,6 +267,9 @@ class NNMPCNode(Node):
     def _solve(self, q: np.ndarray, dq: np.ndarray, now: float) -> MPCResult:
         assert self.reference is not None
         if self.pid is None:
+            if self.task.trajectory is not None:  # the trajectory over the horizon: tracked, not chased
+                rows, velocities, changed = self.task.reference_rows()
+                return self.controller.solve(q, dq, rows, velocities, now=now, reference_changed=changed)
             return self.controller.solve(q, dq, self.reference, self.reference_velocity, now=now)
         start = time.perf_counter()
         last = self._pid_last_now

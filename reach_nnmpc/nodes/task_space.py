@@ -136,6 +136,7 @@ class TaskSpace:
         self.markers_period = float(p["markers_period"])
         self.set_reference = set_reference
         self.trajectory: JointTrajectoryReference | None = None
+        self._trajectory_is_new = False
         self.last_q: FloatArray | None = None
         self._last_markers: float | None = None
         self.kinematic = self.joints == CONTROLLED_JOINTS  # goals and markers need the four arm joints
@@ -173,7 +174,18 @@ class TaskSpace:
             self.node.get_logger().warning(f"joint trajectory rejected, the arm keeps its reference: {exc}")
             return
         self.trajectory = trajectory
+        self._trajectory_is_new = True
         self.set_reference(*trajectory.sample(self.clock_s()))
+
+    def reference_rows(self) -> tuple[FloatArray, FloatArray, bool]:
+        """The trajectory at now, now + dt, … (1 + delay_steps + horizon rows: the controller's per-period
+        reference), its velocities, and whether the trajectory is new since the last call (the controller then
+        restarts its integral)."""
+        assert self.trajectory is not None
+        rows = 1 + self.config.delay_steps + self.config.horizon
+        position, velocity = self.trajectory.sample(self.clock_s() + self.config.dt * np.arange(rows))
+        new, self._trajectory_is_new = self._trajectory_is_new, False
+        return position, velocity, new
 
     def publish(self, q: FloatArray, reference: FloatArray, velocity: FloatArray | None, res: MPCResult,
                 stamp: Time, planned: bool) -> None:
