@@ -29,10 +29,10 @@ from typing import Any
 
 import numpy as np
 
-from reach_nnmpc.driver.joints import CONTROLLED_JOINTS, joint_by_name
+from reach_nnmpc.arm import CONTROLLED_JOINTS, joint_by_name
 from reach_nnmpc.kinematics import tool_position
+from reach_nnmpc.loop.closed_loop import apply_torque, mujoco_plant, read_state
 from reach_nnmpc.model.modelfile import load_model, packaged_model_path
-from reach_nnmpc.mpc.closed_loop import apply_torque, mujoco_plant, read_state
 from reach_nnmpc.mpc.config import MPCConfig
 from reach_nnmpc.mpc.controller import NNMPC
 from reach_nnmpc.mpc.pid import JointPID, PIDGains

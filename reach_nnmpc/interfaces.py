@@ -4,7 +4,8 @@
   a namespace or a remap moves them all, and the names they get in a stack launched in the root namespace, which is
   what a bag holds (``*_TOPIC``: the readers, ``collect``, the replay).
 - The names of the ``/diagnostics`` statuses other modules look for (``DRIVER_STATUS_NAME``).
-- The nodes' parameter defaults (``DRIVER_PARAMETERS``, ``NNMPC_NODE_PARAMETERS``, ``LOGGER_PARAMETERS``);
+- The nodes' parameter defaults (``DRIVER_PARAMETERS``, ``NNMPC_NODE_PARAMETERS``, ``LOGGER_PARAMETERS``,
+  ``DESCRIPTION_PARAMETERS``);
   ``config/*.yaml`` repeats them for the launch file and a test checks that both agree. The NNMPC's tuned values
   (weights, bounds, budgets) are ``MPCConfig``'s defaults, not repeated here (``nodes/nnmpc_node.py`` declares them
   from it).
@@ -26,6 +27,7 @@ from reach_nnmpc.arm import CONTROLLED_JOINTS
 DRIVER_NODE = "driver_node"
 NNMPC_NODE = "nnmpc_node"
 LOGGER_NODE = "logger_node"
+DESCRIPTION_NODE = "description_node"
 
 # --- topics, as the nodes create them --------------------------------------------------------------------------------
 JOINT_STATES = "/joint_states"
@@ -44,6 +46,17 @@ GRIPPER = "~/gripper"
 REFERENCE = "~/reference"
 STATUS = "~/status"
 PREDICTED = "~/predicted"
+GOAL_POINT = "~/goal_point"
+"""nnmpc_node: ``geometry_msgs/PointStamped`` in the base frame → inverse kinematics → the joint reference."""
+JOINT_TRAJECTORY = "~/joint_trajectory"
+"""nnmpc_node: ``trajectory_msgs/JointTrajectory`` (joint_trajectory_controller's convention) → the reference."""
+MARKERS = "~/markers"
+ACTIVE_REFERENCE = "~/active_reference"
+SOLVE_MS = "~/solve_ms"
+"""nnmpc_node: ``visualization_msgs/MarkerArray`` (arm, plan, reference, target), the reference each solve used
+(``sensor_msgs/JointState``), each solve's time (``std_msgs/Float64``)."""
+ROBOT_DESCRIPTION = "robot_description"
+"""description_node (or robot_state_publisher): the URDF, ``std_msgs/String``, transient local."""
 """nnmpc_node: the reference it tracks, one status per solve, the predicted horizon."""
 
 
@@ -67,6 +80,12 @@ SERIAL_TX_TOPIC = resolve(SERIAL_TX, DRIVER_NODE)
 REFERENCE_TOPIC = resolve(REFERENCE, NNMPC_NODE)
 STATUS_TOPIC = resolve(STATUS, NNMPC_NODE)
 PREDICTED_TOPIC = resolve(PREDICTED, NNMPC_NODE)
+GOAL_POINT_TOPIC = resolve(GOAL_POINT, NNMPC_NODE)
+JOINT_TRAJECTORY_TOPIC = resolve(JOINT_TRAJECTORY, NNMPC_NODE)
+MARKERS_TOPIC = resolve(MARKERS, NNMPC_NODE)
+ACTIVE_REFERENCE_TOPIC = resolve(ACTIVE_REFERENCE, NNMPC_NODE)
+SOLVE_MS_TOPIC = resolve(SOLVE_MS, NNMPC_NODE)
+ROBOT_DESCRIPTION_TOPIC = resolve(ROBOT_DESCRIPTION, DESCRIPTION_NODE)
 
 # --- /diagnostics status names ---------------------------------------------------------------------------------------
 DRIVER_STATUS_NAME = "reach_nnmpc/driver"
@@ -112,8 +131,17 @@ NNMPC_NODE_PARAMETERS: Mapping[str, Any] = MappingProxyType({
     "state_timeout": 0.25,  # s; older / later states are not commanded on (the driver then holds position)
     "reference": EmptyList(float),  # initial reference [rad]; empty = hold the first measured position
     "diagnostics_period": 1.0,  # s
+    "base_frame": "base_link",  # frame of ~/goal_point and ~/markers: the arm's base link (DH frame 0)
+    "markers_period": 0.1,  # s between ~/markers (0 = off)
 })
 """nnmpc_node's own parameters; the controller's (joints, horizon, weights, bounds, budgets) are MPCConfig's."""
+
+DESCRIPTION_PARAMETERS: Mapping[str, Any] = MappingProxyType({
+    "prefix": "",  # prefix of every link and joint name of the description
+    "parent_link": "world",  # the link base_link hangs from
+    "mount": "upright",  # upright | inverted (base rolled by pi, hanging under the vehicle)
+    "xacro_file": "",  # "" = the packaged urdf/alpha5.urdf.xacro
+})
 
 LOGGER_PARAMETERS: Mapping[str, Any] = MappingProxyType({
     "output_dir": "",  # bag directory to create; "" = ./bags/reach_nnmpc_<YYYYmmdd-HHMMSS>

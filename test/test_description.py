@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 
 from reach_nnmpc import kinematics
-from reach_nnmpc.description import DescriptionError, robot_description
 from reach_nnmpc.arm import ALPHA5_JOINTS, CONTROLLED_JOINTS, joint_by_name
+from reach_nnmpc.description import DescriptionError, robot_description
 from reach_nnmpc.sim.params import ArmParams
 
 pin = pytest.importorskip("pinocchio")

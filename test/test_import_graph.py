@@ -24,7 +24,7 @@ from pathlib import Path
 PACKAGE_DIR = Path(__file__).resolve().parent.parent / "reach_nnmpc"
 
 LAYERS: dict[str, int] = {
-    "arm": 0, "interfaces": 0,
+    "arm": 0, "interfaces": 0, "kinematics": 0, "trajectory": 0, "description": 0, "launch_spec": 0,
     "driver": 1, "recording": 1,
     "sim": 2, "model": 2,
     "mpc": 3,
@@ -34,9 +34,10 @@ LAYERS: dict[str, int] = {
 """Bottom to top, as in the layer table; a new package or top-level module must be placed here."""
 
 MODULE_NAME = re.compile(r"reach_nnmpc(\.[A-Za-z_]\w*)+")
-ROS_FREE = ("arm", "interfaces", "driver", "recording", "sim", "model", "mpc", "replay")
+ROS_FREE = ("arm", "interfaces", "kinematics", "trajectory", "description", "launch_spec", "driver", "recording",
+            "sim", "model", "mpc", "replay")
 ROS_MODULES = ("rclpy", "rcl_interfaces", "std_msgs", "sensor_msgs", "diagnostic_msgs", "trajectory_msgs",
-               "builtin_interfaces", "launch", "launch_ros")
+               "builtin_interfaces", "geometry_msgs", "visualization_msgs", "launch", "launch_ros")
 
 
 @dataclass(frozen=True)

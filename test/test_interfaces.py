@@ -83,12 +83,19 @@ def test_nnmpc_yaml_is_the_node_s_defaults_with_mpcconfig_s_tuned_values() -> No
     assert_same(yaml_parameters("nnmpc.yaml", NNMPC_NODE), expected, "nnmpc.yaml")
 
 
+def test_description_yaml_is_the_description_node_s_defaults() -> None:
+    expected = {k: as_yaml(v) for k, v in interfaces.DESCRIPTION_PARAMETERS.items()}
+    assert_same(yaml_parameters("description.yaml", interfaces.DESCRIPTION_NODE), expected, "description.yaml")
+
+
 def test_recorded_names_are_the_nodes_names_resolved() -> None:
     assert interfaces.JOINT_STATES_TOPIC == "/joint_states"
     assert interfaces.EFFORT_COMMANDS_TOPIC == "/effort_controller/commands"
     assert interfaces.APPLIED_EFFORT_TOPIC == "/driver_node/applied_effort"
     assert interfaces.SERIAL_RX_TOPIC == "/driver_node/serial/rx"
     assert interfaces.STATUS_TOPIC == "/nnmpc_node/status"
+    assert interfaces.MARKERS_TOPIC == "/nnmpc_node/markers"
+    assert interfaces.ROBOT_DESCRIPTION_TOPIC == "/robot_description"
     assert resolve(interfaces.EFFORT_COMMANDS, NNMPC_NODE, "/arm") == "/arm/effort_controller/commands"
     assert resolve(interfaces.APPLIED_EFFORT, DRIVER_NODE, "/arm/") == "/arm/driver_node/applied_effort"
     assert resolve(interfaces.JOINT_STATES, DRIVER_NODE, "/arm") == "/joint_states"

@@ -1,10 +1,13 @@
 """description_node: publishes the arm's URDF on /robot_description, where robot_state_publisher is not installed.
 
-Parameters                                  Topics
-  prefix        ""        link/joint prefix   pub  robot_description  std_msgs/String (reliable, transient local)
-  parent_link   world     base_link's parent
+Parameters (defaults: reach_nnmpc.interfaces.DESCRIPTION_PARAMETERS; config/description.yaml repeats them)
+  prefix        link and joint name prefix
+  parent_link   the link base_link hangs from
   mount         upright | inverted
-  xacro_file    ""        "" = the packaged urdf/alpha5.urdf.xacro
+  xacro_file    "" = the packaged urdf/alpha5.urdf.xacro
+
+Topics (names: reach_nnmpc.interfaces)
+  pub  robot_description  std_msgs/String (reliable, transient local)
 
 The URDF is expanded once at start (reach_nnmpc/description.py) and published latched, like robot_state_publisher
 publishes it, so a late subscriber (Foxglove, RViz, the logger) still gets it. On the vehicle the launch file starts
@@ -22,6 +25,7 @@ from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import String
 
 from reach_nnmpc.description import DescriptionError, robot_description
+from reach_nnmpc.interfaces import DESCRIPTION_NODE, DESCRIPTION_PARAMETERS, ROBOT_DESCRIPTION
 from reach_nnmpc.nodes.params import ParameterError, declare_and_get
 from reach_nnmpc.nodes.runner import run_node
 
@@ -31,20 +35,20 @@ LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability
 
 class DescriptionNode(Node):
     def __init__(self, **node_kwargs: Any) -> None:
-        super().__init__("description_node", **node_kwargs)
-        p = declare_and_get(self, {"prefix": "", "parent_link": "world", "mount": "upright", "xacro_file": ""})
+        super().__init__(DESCRIPTION_NODE, **node_kwargs)
+        p = declare_and_get(self, DESCRIPTION_PARAMETERS)
         try:
             self.urdf = robot_description(p["prefix"], p["parent_link"], p["mount"], p["xacro_file"] or None)
         except DescriptionError as exc:
             raise ParameterError(str(exc)) from None
-        self.publisher = self.create_publisher(String, "robot_description", LATCHED)
+        self.publisher = self.create_publisher(String, ROBOT_DESCRIPTION, LATCHED)
         self.publisher.publish(String(data=self.urdf))
         self.get_logger().info(f"published robot_description ({len(self.urdf)} characters, mount {p['mount']}, "
                                f"prefix {p['prefix']!r})")
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    return run_node("description_node", DescriptionNode, argv)
+    return run_node(DESCRIPTION_NODE, DescriptionNode, argv)
 
 
 if __name__ == "__main__":

@@ -193,7 +193,8 @@ class NNMPCNode(Node):
         self.create_subscription(JointState, JOINT_STATES, self._on_state, qos_profile_sensor_data)
         self.create_subscription(JointState, REFERENCE, self._on_reference, 10)
         self.create_timer(float(p["diagnostics_period"]), self._publish_diagnostics)
-        self.task = TaskSpace(self, self.joints, self.config, self._set_reference)
+        self.task = TaskSpace(self, self.joints, self.config, self._set_reference, p["base_frame"],
+                              p["markers_period"])
         self.get_logger().info(f"model {model_path}, solver {self.config.solver}, joints {list(self.joints)}, "
                                f"N={self.config.horizon}, dt={self.config.dt}")
 

@@ -1,7 +1,7 @@
 """nnmpc_node's task-space interfaces: goal points, joint trajectories, markers, and the reference it tracks.
 
 :class:`TaskSpace` owns the node's ``~/goal_point`` and ``~/joint_trajectory`` subscriptions and its ``~/markers``,
-``~/active_reference`` and ``~/solve_ms`` publishers (parameters ``base_frame``, ``markers_period``); the functions
+``~/active_reference`` and ``~/solve_ms`` publishers (the node's ``base_frame``, ``markers_period``); the functions
 below convert messages to the ROS-free types (reach_nnmpc.kinematics, reach_nnmpc.trajectory) and back.
 
 - :func:`markers`: ``~/markers`` (visualization_msgs/MarkerArray in the base frame): the arm's links from forward
@@ -26,11 +26,12 @@ from std_msgs.msg import ColorRGBA, Float64
 from trajectory_msgs.msg import JointTrajectory
 from visualization_msgs.msg import Marker, MarkerArray
 
-from reach_nnmpc.driver.joints import CONTROLLED_JOINTS
+from reach_nnmpc.arm import CONTROLLED_JOINTS
+from reach_nnmpc.interfaces import ACTIVE_REFERENCE, GOAL_POINT, JOINT_TRAJECTORY, MARKERS, SOLVE_MS
 from reach_nnmpc.kinematics import arm_points, inverse_kinematics, tool_position
 from reach_nnmpc.mpc.config import MPCConfig
 from reach_nnmpc.mpc.controller import MPCResult
-from reach_nnmpc.nodes.params import ParameterError, declare_and_get
+from reach_nnmpc.nodes.params import ParameterError
 from reach_nnmpc.trajectory import JointTrajectoryReference, TrajectoryError
 
 FloatArray = npt.NDArray[np.float64]
@@ -123,28 +124,28 @@ class TaskSpace:
     """The task-space side of nnmpc_node. ``set_reference(position, velocity)`` changes the node's reference."""
 
     def __init__(self, node: Node, joints: Sequence[str], config: MPCConfig,
-                 set_reference: Callable[[FloatArray, FloatArray | None], None]) -> None:
-        p = declare_and_get(node, {"base_frame": "base_link", "markers_period": 0.1})
-        if not p["markers_period"] >= 0:
-            raise ParameterError(f"parameter 'markers_period' must be >= 0, got {p['markers_period']}")
-        if not p["base_frame"]:
+                 set_reference: Callable[[FloatArray, FloatArray | None], None], base_frame: str,
+                 markers_period: float) -> None:
+        if not markers_period >= 0:
+            raise ParameterError(f"parameter 'markers_period' must be >= 0, got {markers_period}")
+        if not base_frame:
             raise ParameterError("parameter 'base_frame' must name the arm's base frame")
         self.node = node
         self.joints = tuple(joints)
         self.config = config
-        self.base_frame: str = p["base_frame"]
-        self.markers_period = float(p["markers_period"])
+        self.base_frame = base_frame
+        self.markers_period = float(markers_period)
         self.set_reference = set_reference
         self.trajectory: JointTrajectoryReference | None = None
         self._trajectory_is_new = False
         self.last_q: FloatArray | None = None
         self._last_markers: float | None = None
         self.kinematic = self.joints == CONTROLLED_JOINTS  # goals and markers need the four arm joints
-        self.markers_pub = node.create_publisher(MarkerArray, "~/markers", 10)
-        self.active_reference_pub = node.create_publisher(JointState, "~/active_reference", 10)
-        self.solve_ms_pub = node.create_publisher(Float64, "~/solve_ms", 10)
-        node.create_subscription(PointStamped, "~/goal_point", self.on_goal_point, 10)
-        node.create_subscription(JointTrajectory, "~/joint_trajectory", self.on_joint_trajectory, 10)
+        self.markers_pub = node.create_publisher(MarkerArray, MARKERS, 10)
+        self.active_reference_pub = node.create_publisher(JointState, ACTIVE_REFERENCE, 10)
+        self.solve_ms_pub = node.create_publisher(Float64, SOLVE_MS, 10)
+        node.create_subscription(PointStamped, GOAL_POINT, self.on_goal_point, 10)
+        node.create_subscription(JointTrajectory, JOINT_TRAJECTORY, self.on_joint_trajectory, 10)
 
     def clock_s(self) -> float:
         return float(self.node.get_clock().now().nanoseconds) * 1e-9
