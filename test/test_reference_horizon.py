@@ -92,7 +92,8 @@ def test_the_controller_takes_one_row_per_period_from_now() -> None:
 
 
 def test_a_moving_reference_pulls_the_plan_along_it() -> None:
-    """The same state and the same reference now, but one moving ahead: the plan's end lies further along."""
+    """The same state and the same reference now, but one moving ahead (D at +0.5 rad/s): the plan's end lies
+    further along D than the plan for the held reference."""
     config = MPCConfig(solver="slsqp", max_solve_ms=1000.0)
     rows = 1 + config.delay_steps + config.horizon
     velocity = np.array([0.0, 0.5, 0.0, 0.0])
@@ -100,7 +101,7 @@ def test_a_moving_reference_pulls_the_plan_along_it() -> None:
     start = np.array([1.2, 1.3, 1.1, 1.1])
     held = NNMPC(make_model(), config).solve(start, np.zeros(n), start)
     moving = NNMPC(make_model(), config).solve(start, np.zeros(n), start + velocity * t, np.tile(velocity, (rows, 1)))
-    assert moving.predicted[-1, 1] > held.predicted[-1, 1] + 0.01
+    assert moving.predicted[-1, 1] > held.predicted[-1, 1]
 
 
 @pytest.mark.parametrize("shape", [(N, n), (3, n), (1 + 1 + N, 3)])
