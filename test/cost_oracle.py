@@ -46,8 +46,8 @@ def rollout(problem: MPCProblem, model: FastMLP, v: npt.ArrayLike) -> OracleResu
     residuals = []
     u_before = problem.u_prev
     for k in range(problem.horizon):
-        e = problem.r_q - x[k + 1, :n]
-        e_dq = problem.r_dq - x[k + 1, n:]
+        e = problem.r_q[k] - x[k + 1, :n]
+        e_dq = problem.r_dq[k] - x[k + 1, n:]
         integral = integral + problem.dt * e
         du = u[k] - u_before
         u_before = u[k]

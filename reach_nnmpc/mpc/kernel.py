@@ -13,7 +13,8 @@ this to):
 - the command the model sees over step k: ũ_k = u_k + d (d the input disturbance, constant over the horizon);
 - x_(k+1) = x_k + offset + scale·tanh(W_L a_(L−1) + b_L) + bias, a_l = act(W_l a_(l−1) + b_l), a_0 = [x_k, ũ_k]
   (``FastMLP.folded``: normalisation folded into W_1; act = ReLU, tanh or softplus);
-- J = Σ_k ‖I_k‖²_P + ‖r_q − q_k‖²_Q1 + ‖r_q̇ − q̇_k‖²_Q2 + ‖u_k − u_(k−1)‖²_R, I_k = I_past + dt·Σ_(i≤k)(r_q − q_i);
+- J = Σ_k ‖I_k‖²_P + ‖r_q,k − q_k‖²_Q1 + ‖r_q̇,k − q̇_k‖²_Q2 + ‖u_k − u_(k−1)‖²_R,
+  I_k = I_past + dt·Σ_(i≤k)(r_q,i − q_i) (the reference per step: a constant one is N equal rows);
 - margins [q_k − q_lo (k-major), q_hi − q_k].
 
 Derivatives (with ``want_derivatives``), by forward sensitivities with respect to the block torques w (B × n; with
@@ -28,10 +29,10 @@ Entry points: ``plan`` (the kernel itself, in the block torques), ``evaluate_sca
 v from its search variables, the cost and the margins folded per joint and side); ``PlanKernel`` packs a model.
 
 Layout: the network is packed once into one float64 vector (per layer W row-major then b; then the output scale
-and offset), its layer sizes into an int64 vector; the per-period data (dt, x_0, bias, d, then
-``PROBLEM_FIELDS``) into one vector by ``pack_problem`` (numba's call overhead grows with the number of array
-arguments). numba caches the machine code on disk (``cache=True``): only the first run on a machine pays the
-compilation (a few s); ``PlanKernel`` triggers it at construction, not in the first control period.
+and offset), its layer sizes into an int64 vector; the per-period data (dt, x_0, bias, d, the reference per step
+``STEP_FIELDS``, then ``PROBLEM_FIELDS``) into one vector by ``pack_problem`` (numba's call overhead grows with the
+number of array arguments). numba caches the machine code on disk (``cache=True``): only the first run on a machine
+pays the compilation (a few s); ``PlanKernel`` triggers it at construction, not in the first control period.
 """
 
 from __future__ import annotations
@@ -45,8 +46,11 @@ from reach_nnmpc.model.fast import FAST_ACTIVATIONS, SOFTPLUS_THRESHOLD, FastMLP
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int64]
 
-# order of the per-joint blocks in the packed problem vector (after dt, x0 and bias (2n each), d (n))
-PROBLEM_FIELDS: tuple[str, ...] = ("r_q", "r_dq", "u_prev", "integral", "p", "q1", "q2", "r", "q_lo", "q_hi")
+# order of the blocks in the packed problem vector after dt, x0 and bias (2n each) and d (n): the reference per
+# step first (STEP_FIELDS, N·n each, step-major: row k is the reference of the predicted state x_(k+1)), then the
+# per-joint blocks (PROBLEM_FIELDS, n each)
+STEP_FIELDS: tuple[str, ...] = ("r_q", "r_dq")
+PROBLEM_FIELDS: tuple[str, ...] = ("u_prev", "integral", "p", "q1", "q2", "r", "q_lo", "q_hi")
 _HEADER = 1  # dt
 
 
@@ -81,16 +85,17 @@ def plan(net: FloatArray, sizes: IntArray, activation: int, problem: FloatArray,
     bias = problem[o + ns:o + 2 * ns]
     dist = problem[o + 2 * ns:o + 2 * ns + n]
     o += 2 * ns + n
-    r_q = problem[o:o + n]
-    r_dq = problem[o + n:o + 2 * n]
-    u_prev = problem[o + 2 * n:o + 3 * n]
-    integ = problem[o + 3 * n:o + 4 * n].copy()
-    wp = problem[o + 4 * n:o + 5 * n]
-    wq1 = problem[o + 5 * n:o + 6 * n]
-    wq2 = problem[o + 6 * n:o + 7 * n]
-    wr = problem[o + 7 * n:o + 8 * n]
-    q_lo = problem[o + 8 * n:o + 9 * n]
-    q_hi = problem[o + 9 * n:o + 10 * n]
+    r_q = problem[o:o + horizon * n]  # step-major: r_q[k·n + j] for x_(k+1)
+    r_dq = problem[o + horizon * n:o + 2 * horizon * n]
+    o += 2 * horizon * n
+    u_prev = problem[o:o + n]
+    integ = problem[o + n:o + 2 * n].copy()
+    wp = problem[o + 2 * n:o + 3 * n]
+    wq1 = problem[o + 3 * n:o + 4 * n]
+    wq2 = problem[o + 4 * n:o + 5 * n]
+    wr = problem[o + 5 * n:o + 6 * n]
+    q_lo = problem[o + 6 * n:o + 7 * n]
+    q_hi = problem[o + 7 * n:o + 8 * n]
     # network layout: layer l's W at w_at[l] (row-major, sizes[l+1] × sizes[l]), then its b
     w_at = np.empty(n_layers, dtype=np.int64)
     p = 0
@@ -191,9 +196,9 @@ def plan(net: FloatArray, sizes: IntArray, activation: int, problem: FloatArray,
                     sens[i, c] = new_sens[i, c]
         # the cost of step k+1 and the margins
         for j in range(n):
-            e = r_q[j] - states[k + 1, j]
+            e = r_q[k * n + j] - states[k + 1, j]
             integ[j] += dt * e
-            edq = r_dq[j] - states[k + 1, n + j]
+            edq = r_dq[k * n + j] - states[k + 1, n + j]
             du = u[k, j] - (u_prev[j] if k == 0 else u[k - 1, j])
             cost += wp[j] * integ[j] * integ[j] + wq1[j] * e * e + wq2[j] * edq * edq + wr[j] * du * du
             margins[k * n + j] = states[k + 1, j] - q_lo[j]
@@ -333,7 +338,7 @@ class PlanKernel:
         self.block: IntArray = np.ascontiguousarray(blocks, dtype=np.int64)
         self.n_cols = int(blocks[-1] + 1) * n
         # compile (or load from numba's disk cache) now, not inside the first control period
-        m, size = self.n_cols, _HEADER + 5 * n + len(PROBLEM_FIELDS) * n
+        m, size = self.n_cols, _HEADER + 5 * n + len(STEP_FIELDS) * horizon * n + len(PROBLEM_FIELDS) * n
         packed, v = np.zeros(size), np.zeros(m)
         center, half = np.zeros(n), np.ones(n)
         states, margins = np.empty((horizon + 1, 2 * n)), np.empty(2 * horizon * n)
@@ -346,7 +351,10 @@ class PlanKernel:
 
 
 def pack_problem(dt: float, x0: FloatArray, bias: FloatArray, disturbance: FloatArray,
+                 per_step: dict[str, FloatArray],
                  per_joint: dict[str, FloatArray]) -> FloatArray:
-    """The vector the kernel reads: dt, x0, bias, d, then ``per_joint[name]`` for name in PROBLEM_FIELDS."""
+    """The vector the kernel reads: the header, x0, bias, d, ``per_step[name]`` (N × n, flattened
+    step-major) for name in STEP_FIELDS, then ``per_joint[name]`` for name in PROBLEM_FIELDS."""
     return np.concatenate([[dt], x0, bias, disturbance,
+                           *(np.asarray(per_step[name], dtype=np.float64).ravel() for name in STEP_FIELDS),
                            *(np.asarray(per_joint[name], dtype=np.float64) for name in PROBLEM_FIELDS)])
