@@ -1,6 +1,6 @@
 """``NNMPC``: one solve per control period, with the integral state, warm start, weights and a safe fallback.
 
-Per ``solve(q, dq, r_q, r_dq=None, now=None)``:
+Per ``solve(q, dq, r_q, r_dq=None, now=None, reference_changed=None)`` (a reference constant or one row per period):
 
 1. Inputs are checked (sizes, finite): a NaN/inf state or reference raises ``ValueError`` and changes nothing.
 2. The integral of the position error I_past += Δt·(r_q − q) is advanced (Δt = now − previous now, clipped to
@@ -26,7 +26,7 @@ Per ``solve(q, dq, r_q, r_dq=None, now=None)``:
    c_i) + bias, and the plan u_0 … u_(N−1) is optimised from x̂_(k+d), where the arm will be when u_0 takes
    effect. Δu_0 is taken against the newest committed command (the one u_0 follows on the arm), and the
    integral term continues the measured integral with the predicted errors of the delay steps,
-   I = I_past + dt·Σ_(i=1..d) (r_q − q̂_(k+i)), exactly as the horizon continues it. The one-step prediction
+   I = I_past + dt·Σ_(i=1..d) (r_q,k+i − q̂_(k+i)), exactly as the horizon continues it. The one-step prediction
    the model correction and the adaptation law compare with the next measurement is x̂_(k+1) (the committed
    command's), not the plan's first step. d = 0 plans from the measured state (the command applied at once).
    ``MPCResult.predicted`` is the plan's rollout from x̂_(k+d) (``delay_states`` holds x_k … x̂_(k+d)).
@@ -65,7 +65,7 @@ import numpy.typing as npt
 
 from reach_nnmpc.mpc.adaptation import AdaptationInput, WeightAdaptation
 from reach_nnmpc.mpc.config import MPCConfig
-from reach_nnmpc.mpc.problem import MPCProblem, StepModel, Weights, finite_vector
+from reach_nnmpc.mpc.problem import MPCProblem, StepModel, Weights, finite_vector, reference_rows
 from reach_nnmpc.mpc.solvers import Solver, SolverResult, make_solver
 
 FloatArray = npt.NDArray[np.float64]
@@ -166,14 +166,21 @@ class NNMPC:
         return int(sum(self.fallbacks.values()))
 
     def solve(self, q: npt.ArrayLike, dq: npt.ArrayLike, r_q: npt.ArrayLike, r_dq: npt.ArrayLike | None = None,
-              now: float | None = None) -> MPCResult:
+              now: float | None = None, reference_changed: bool | None = None) -> MPCResult:
+        """``r_q``, ``r_dq``: a constant reference (n,), or one row per period from now, (1 + d + N) × n: row i is the
+        reference at t_k + i·dt (row 0 now, rows 1..d the delay steps, the rest the plan's predicted states), e.g. a
+        trajectory sampled ahead. ``reference_changed``: whether this is a new reference (the integral and the torque
+        offset restart); None compares row 0 with the previous solve's, which suits a constant reference — a caller
+        that follows a trajectory says True once when a new one starts, False while following it."""
         t_start = time.perf_counter()
         cfg = self.config
         n, horizon = cfg.n_joints, cfg.horizon
         q_arr = finite_vector(q, n, "q")
         dq_arr = finite_vector(dq, n, "dq")
-        r_arr = finite_vector(r_q, n, "r_q")
-        rdq_arr = np.zeros(n) if r_dq is None else finite_vector(r_dq, n, "r_dq")
+        rows = 1 + cfg.delay_steps + horizon
+        r_rows = reference_rows(r_q, rows, n, "r_q")
+        rdq_rows = np.zeros((rows, n)) if r_dq is None else reference_rows(r_dq, rows, n, "r_dq")
+        r_arr = r_rows[0]
         if now is not None and not np.isfinite(now):
             raise ValueError(f"now must be finite, got {now!r}")
         # clock and integral
@@ -182,7 +189,9 @@ class NNMPC:
         else:
             dt_eff = float(np.clip(now - self._last_now, 0.0, 2.0 * cfg.dt))
         self._last_now = now
-        if self._last_ref is not None and np.any(np.abs(r_arr - self._last_ref) > 1e-9):
+        if reference_changed is None:
+            reference_changed = self._last_ref is not None and bool(np.any(np.abs(r_arr - self._last_ref) > 1e-9))
+        if reference_changed:
             self.torque_offset = np.zeros(n)
             if cfg.reset_integral_on_new_reference:
                 self.integral = np.zeros(n)
@@ -219,10 +228,18 @@ class NNMPC:
             if not np.all(np.isfinite(x)):
                 x = delay_states[i].copy()  # a broken model must not poison the problem; the solver falls back
             delay_states[i + 1] = x
-            integral = integral + share * cfg.dt * (r_arr - x[:n])
+            # the reference where this lag ends: row i + 1 after a whole period, in between after a fraction
+            r_lag = r_rows[i] + share * (r_rows[i + 1] - r_rows[i])
+            integral = integral + share * cfg.dt * (r_lag - x[:n])
         u_prev = committed[-1] if cfg.delay_steps else self.last_u
         problem = self.problem
-        problem.set_state(delay_states[-1], r_arr, rdq_arr, u_prev, integral, weights, self.bias)
+        plan_r, plan_rdq = r_rows[1 + cfg.delay_steps:], rdq_rows[1 + cfg.delay_steps:]
+        if fraction > 0:
+            # the plan starts a fraction of a period late, so its steps fall that far between the rows (the last
+            # row, with none after it, held)
+            plan_r = plan_r + fraction * (np.vstack([plan_r[1:], plan_r[-1:]]) - plan_r)
+            plan_rdq = plan_rdq + fraction * (np.vstack([plan_rdq[1:], plan_rdq[-1:]]) - plan_rdq)
+        problem.set_state(delay_states[-1], plan_r, plan_rdq, u_prev, integral, weights, self.bias)
         # warm start
         if self._plan is not None:
             shifted = np.vstack([self._plan[1:], self._plan[-1:]])
