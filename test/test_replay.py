@@ -174,7 +174,7 @@ def test_the_replay_uses_the_recorded_configuration(tmp_path: Path) -> None:
         return bytes(TS.serialize_cdr(msg, "std_msgs/msg/String"))
 
     _copy_bag(DATA / "wrench", tmp_path / "retuned", edit)
-    report = replay_controller(tmp_path / "retuned", DATA / "model.npz")
+    report = replay_controller(tmp_path / "retuned", DATA / "recorded_model.npz")
     assert not report.ok and report.kinds().get("cost", 0) > 0.5 * report.solves_compared, report.format(3)
     unchanged = replay_controller(DATA / "wrench")
     assert unchanged.ok, unchanged.format()
@@ -190,7 +190,7 @@ def test_mutation_changed_cost_weight_fails() -> None:
 
 
 def test_mutation_changed_model_fails_on_its_numbers_too(tmp_path: Path) -> None:
-    fast = load_model(DATA / "model.npz").fast
+    fast = load_model(DATA / "recorded_model.npz").fast
     weights = [np.array(w) for w in fast.weights]
     weights[-1] = weights[-1] * 1.01  # a 1 % different output layer
     changed = FastMLP(weights, fast.biases, fast.input_mean, fast.input_std, fast.output_scale, fast.output_offset,
@@ -220,7 +220,7 @@ def test_mutation_changed_memory_record_fails(tmp_path: Path) -> None:
         return serialize_message(status)
 
     _copy_bag(DATA / "wrench", tmp_path / "edited", edit)
-    report = replay_controller(tmp_path / "edited", DATA / "model.npz")
+    report = replay_controller(tmp_path / "edited", DATA / "recorded_model.npz")
     memory = [d for d in report.differences if d.kind == "memory"]
     assert not report.ok and memory and memory[0].field == "integral", report.format(5)
 
@@ -235,7 +235,7 @@ def test_a_bag_without_the_recorded_configuration_is_refused_clearly(tmp_path: P
             if msg.topic != CONFIG_TOPIC:
                 writer.write(msg.topic, msg.data, msg.log_time_ns, msg.publish_time_ns)
     with pytest.raises(NotReplayableError, match="configuration is not recorded"):
-        replay_controller(tmp_path / "old", DATA / "model.npz")
+        replay_controller(tmp_path / "old", DATA / "recorded_model.npz")
 
 
 def test_a_missing_model_file_is_a_clear_error(tmp_path: Path) -> None:

@@ -9,7 +9,8 @@
 # .mcap) is copied to test/data/<name>/, with run.json beside it (the demo's options and summary). The bag records
 # the controller's configuration and model checksum (/nnmpc_node/config) and every solve's memory, inputs, plan and
 # cost (/nnmpc_node/status), so the controller replay uses what the run used, also after a retune. The model the
-# controller ran with is copied to test/data/model.npz (the recorded path), kept when the default model is retrained.
+# controller ran with is copied to test/data/recorded_model.npz (the recorded path), kept when the default model is
+# retrained. (test/data/model.npz is another model: the one several closed-loop tests were tuned with.)
 #
 #   unloaded  --payload none
 #   wrench    --payload wrench
@@ -28,14 +29,14 @@ MODEL=${MODEL:-reach_nnmpc/data/default_model.npz}
 work=$(mktemp -d /tmp/make_test_bags.XXXXXX)
 trap 'rm -rf "$work"' EXIT
 mkdir -p test/data
-cp "$MODEL" test/data/model.npz
+cp "$MODEL" test/data/recorded_model.npz
 
 record() {
     local name=$1
     shift
     echo "[make_test_bags] $name: reach-nnmpc demo $* --duration $DURATION" >&2
     rm -rf "${work:?}/$name"
-    "$PY" -m reach_nnmpc.cli demo --model test/data/model.npz --duration "$DURATION" --out "$work/$name" --json "$@" \
+    "$PY" -m reach_nnmpc.cli demo --model test/data/recorded_model.npz --duration "$DURATION" --out "$work/$name" --json "$@" \
         >"$work/$name.summary.json"
     rm -rf "test/data/$name"
     mkdir -p "test/data/$name"
@@ -49,7 +50,7 @@ opts = dict(zip(argv[::2], argv[1::2]))
 payload = opts.get("--payload", "wrench")
 case = CASES[payload if payload in CASES else "none"]
 run = {"name": name, "demo_args": argv, "payload": payload, "start": list(case[0]), "reference": list(case[1]),
-       "controller": "nnmpc", "adaptation": opts.get("--adaptation", "off") == "on", "model": "test/data/model.npz", "summary": summary}
+       "controller": "nnmpc", "adaptation": opts.get("--adaptation", "off") == "on", "model": "test/data/recorded_model.npz", "summary": summary}
 json.dump(run, open(f"test/data/{name}/run.json", "w"), indent=1)
 EOF
 }
@@ -65,7 +66,7 @@ from reach_nnmpc.replay.controller import replay_controller
 from reach_nnmpc.replay.driver import replay_driver
 
 bag = Path("test/data") / sys.argv[1]
-reports = [replay_driver(bag)] + [replay_controller(bag, "test/data/model.npz", mode=m) for m in ("checked", "exact")]
+reports = [replay_driver(bag)] + [replay_controller(bag, "test/data/recorded_model.npz", mode=m) for m in ("checked", "exact")]
 size = sum(p.stat().st_size for p in bag.iterdir())
 for report in reports:
     if not report.ok:
@@ -101,7 +102,7 @@ from reach_nnmpc.replay.controller import replay_controller
 from reach_nnmpc.replay.driver import replay_driver
 
 data = Path("test/data")
-model_sha = hashlib.sha256((data / "model.npz").read_bytes()).hexdigest()
+model_sha = hashlib.sha256((data / "recorded_model.npz").read_bytes()).hexdigest()
 rows = []
 failed = False
 for name in ("unloaded", "wrench", "faults"):
@@ -118,7 +119,7 @@ for name in ("unloaded", "wrench", "faults"):
         print(f"{name}: driver replay differs:\n{report.format()}", file=sys.stderr)
         failed = True
     for mode in ("checked", "exact"):
-        controller = replay_controller(bag, data / "model.npz", mode=mode)
+        controller = replay_controller(bag, data / "recorded_model.npz", mode=mode)
         print(controller.format(5), file=sys.stderr)
         if not controller.ok:
             print(f"{name}: controller replay ({mode}) differs", file=sys.stderr)
@@ -134,7 +135,8 @@ lines = [
     "configuration and the model's sha256 (`/nnmpc_node/config`, latched) and each solve's memory, inputs, plan, cost",
     "and command (`/nnmpc_node/status`): the controller replay uses those, never today's defaults.",
     "",
-    f"Model: `model.npz` (a copy of the model the runs used, sha256 `{model_sha}`).",
+    f"Model: `recorded_model.npz` (a copy of the model the runs used, sha256 `{model_sha}`). `model.npz` beside it is "
+    "not theirs: it is the model several closed-loop tests were tuned with (test/test_closed_loop.py).",
     f"Made at commit {commit or 'unknown'} (the code that recorded them) by `DURATION={os.environ.get('DURATION', '3')} "
     "tools/make_test_bags.sh` (seconds of closed loop after the first command).",
     "",

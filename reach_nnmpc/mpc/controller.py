@@ -1,11 +1,14 @@
 """``NNMPC``: one solve per control period, offset-free by an input-disturbance estimate, with a safe fallback.
 
-Per ``solve(q, dq, r_q, r_dq=None, now=None)``:
+Per ``solve(q, dq, r_q, r_dq=None, now=None, reference_changed=None)`` (a reference constant or one row per period):
 
 1. Inputs are checked (sizes, finite): a NaN/inf state or reference raises ``ValueError`` and changes nothing.
-2. Clock: Δt = now − previous now, clipped to [0, 2·dt] (dt when ``now`` is None). A new reference resets the
-   paper's integral (its sum starts when the reference is set) and the torque offset, never the disturbance
-   estimate (the load is the same load).
+   The reference is constant (n,) or one row per period from now ((1 + d + N) × n, e.g. a trajectory sampled
+   ahead): row 0 sets the errors of this period, rows 1..d the delay steps, the rest the plan's predicted states.
+2. Clock: Δt = now − previous now, clipped to [0, 2·dt] (dt when ``now`` is None). A new reference
+   (``reference_changed``; None: row 0 differs from the previous solve's) resets the paper's integral (its sum
+   starts when the reference is set) and the torque offset, never the disturbance estimate (the load is the same
+   load).
 3. Disturbance estimate (``disturbance_estimate``; mpc/disturbance.py): the Kalman filter compares the measured
    state with the model's one-step prediction from the previous measured state through the command that acted
    over the last period and moves d̂ (n,) [N·m], the torque the model is missing, by the residual. Which command
@@ -59,7 +62,7 @@ from reach_nnmpc.mpc.adaptation import AdaptationInput, WeightAdaptation
 from reach_nnmpc.mpc.config import MPCConfig
 from reach_nnmpc.mpc.disturbance import DisturbanceEstimator
 from reach_nnmpc.mpc.memory import AdaptationState, ControllerMemory
-from reach_nnmpc.mpc.problem import MPCProblem, StepModel, Weights, finite_vector
+from reach_nnmpc.mpc.problem import MPCProblem, StepModel, Weights, finite_vector, reference_rows
 from reach_nnmpc.mpc.solvers import Solver, SolverResult, make_solver
 from reach_nnmpc.mpc.warm_start import best_start
 
@@ -232,10 +235,16 @@ class NNMPC:
 
     # --- the solve -----------------------------------------------------------------------------------------------
     def solve(self, q: npt.ArrayLike, dq: npt.ArrayLike, r_q: npt.ArrayLike, r_dq: npt.ArrayLike | None = None,
-              now: float | None = None) -> MPCResult:
-        """One control period: ``prepare`` the problem, run the solver, ``finish`` (fallback, memory, command)."""
+              now: float | None = None, reference_changed: bool | None = None) -> MPCResult:
+        """One control period: ``prepare`` the problem, run the solver, ``finish`` (fallback, memory, command).
+
+        ``r_q``, ``r_dq``: a constant reference (n,), or one row per period from now, (1 + d + N) × n: row i is the
+        reference at t_k + i·dt (row 0 now, rows 1..d the delay steps, the rest the plan's predicted states), e.g. a
+        trajectory sampled ahead. ``reference_changed``: whether this is a new reference (the integral and the torque
+        offset restart); None compares row 0 with the previous solve's, which suits a constant reference — a caller
+        that follows a trajectory says True once when a new one starts, False while following it."""
         t_start = time.perf_counter()
-        prepared = self.prepare(q, dq, r_q, r_dq, now)
+        prepared = self.prepare(q, dq, r_q, r_dq, now, reference_changed)
         try:
             result = self.solver.solve(self.problem, prepared.v0)
         except Exception as exc:  # a solver or model bug must not stop the arm: fall back
@@ -244,7 +253,7 @@ class NNMPC:
         return self.finish(prepared, result, t_start)
 
     def prepare(self, q: npt.ArrayLike, dq: npt.ArrayLike, r_q: npt.ArrayLike, r_dq: npt.ArrayLike | None = None,
-                now: float | None = None) -> PreparedSolve:
+                now: float | None = None, reference_changed: bool | None = None) -> PreparedSolve:
         """Steps 1–7 of a solve: check the inputs, advance the memory by this measurement (clock, estimate,
         integrals, weights) and pose ``self.problem`` with its warm start. Deterministic and continuous in its
         inputs but for a few thresholds: what a replay recomputes to check a recorded plan (replay/controller.py)."""
@@ -253,8 +262,10 @@ class NNMPC:
         n, horizon = cfg.n_joints, cfg.horizon
         q_arr = finite_vector(q, n, "q")
         dq_arr = finite_vector(dq, n, "dq")
-        r_arr = finite_vector(r_q, n, "r_q")
-        rdq_arr = np.zeros(n) if r_dq is None else finite_vector(r_dq, n, "r_dq")
+        rows = 1 + cfg.delay_steps + horizon
+        r_rows = reference_rows(r_q, rows, n, "r_q")
+        rdq_rows = np.zeros((rows, n)) if r_dq is None else reference_rows(r_dq, rows, n, "r_dq")
+        r_arr = r_rows[0]
         if now is not None and not np.isfinite(now):
             raise ValueError(f"now must be finite, got {now!r}")
         x_meas = np.concatenate([q_arr, dq_arr])
@@ -265,7 +276,10 @@ class NNMPC:
             dt_eff = float(np.clip(now - mem.last_now, 0.0, 2.0 * cfg.dt))
         gap = now is not None and mem.last_now is not None and abs(now - mem.last_now - cfg.dt) > GAP_TOLERANCE * cfg.dt
         mem.last_now = now
-        if mem.last_reference is not None and np.any(np.abs(r_arr - mem.last_reference) > 1e-9):
+        if reference_changed is None:
+            reference_changed = mem.last_reference is not None and bool(
+                np.any(np.abs(r_arr - mem.last_reference) > 1e-9))
+        if reference_changed:
             mem.torque_offset = np.zeros(n)
             if cfg.reset_integral_on_new_reference:
                 mem.integral = np.zeros(n)
@@ -316,13 +330,21 @@ class NNMPC:
             if not np.all(np.isfinite(x)):
                 x = delay_states[i].copy()  # a broken model must not poison the problem; the solver falls back
             delay_states[i + 1] = x
-            integral = integral + share * cfg.dt * (r_arr - x[:n])
+            # the reference where this lag ends: row i + 1 after a whole period, in between after a fraction
+            r_lag = r_rows[i] + share * (r_rows[i + 1] - r_rows[i])
+            integral = integral + share * cfg.dt * (r_lag - x[:n])
         u_prev = (committed[-1] - mem.torque_offset) if cfg.delay_steps else mem.last_u
         problem = self.problem
         problem.u_center, problem.u_half = g * self._u_center, g * self._u_half
         if plan_shift is not None:
             plan_shift = mem.disturbance + g * mem.torque_offset
-        problem.set_state(delay_states[-1], r_arr, rdq_arr, g * u_prev, integral, weights.scaled(r=1.0 / (g * g)),
+        plan_r, plan_rdq = r_rows[1 + cfg.delay_steps:], rdq_rows[1 + cfg.delay_steps:]
+        if fraction > 0:
+            # the plan starts a fraction of a period late, so its steps fall that far between the rows (the last
+            # row, with none after it, held)
+            plan_r = plan_r + fraction * (np.vstack([plan_r[1:], plan_r[-1:]]) - plan_r)
+            plan_rdq = plan_rdq + fraction * (np.vstack([plan_rdq[1:], plan_rdq[-1:]]) - plan_rdq)
+        problem.set_state(delay_states[-1], plan_r, plan_rdq, g * u_prev, integral, weights.scaled(r=1.0 / (g * g)),
                           mem.bias, disturbance=plan_shift)
         # warm start
         if mem.plan is not None:

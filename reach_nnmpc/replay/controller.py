@@ -136,7 +136,7 @@ def _check(controller: Any, solve: RecordedSolve, following: RecordedSolve | Non
         report.differences.append(Difference(kind, solve.index, t, name, expected, got))
 
     controller.restore(solve.memory)
-    prepared = controller.prepare(solve.q, solve.dq, solve.r_q, solve.r_dq, solve.now)
+    prepared = controller.prepare(solve.q, solve.dq, solve.r_q, solve.r_dq, solve.now, solve.reference_changed)
     problem = controller.problem
     plan_w = solve.plan * prepared.gain  # the problem's variables are in the model's input units w = ĝ⊙u
     v = problem.to_v(plan_w)
@@ -183,7 +183,8 @@ def _resolve(controller: Any, solve: RecordedSolve, report: ControllerReplayRepo
     budget = replace(cfg, max_solve_ms=1e9, max_evals=solve.evals if solve.evals > 0 else cfg.max_evals)
     controller.solver = make_solver(budget)
     controller.restore(solve.memory)
-    result = controller.solve(solve.q, solve.dq, solve.r_q, solve.r_dq, now=solve.now)
+    result = controller.solve(solve.q, solve.dq, solve.r_q, solve.r_dq, now=solve.now,
+                              reference_changed=solve.reference_changed)
     report.solves_compared += 1
     _compare_command(result.u, solve, report, solve.now - t0)
 

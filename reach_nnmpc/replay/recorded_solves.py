@@ -44,6 +44,8 @@ class RecordedSolve:
     dq: FloatArray
     r_q: FloatArray
     r_dq: FloatArray | None
+    """The reference as the solve got it: (n,) or one row per period ((1 + d + N) × n, a trajectory)."""
+    reference_changed: bool | None
     now: float
     plan: FloatArray
     """The plan (N × n) in command units [N·m]."""
@@ -133,6 +135,7 @@ def _solve(index: int, msg: RecordedMessage, values: dict[str, str], commands: l
         q=np.asarray(inputs["q"], dtype=np.float64), dq=np.asarray(inputs["dq"], dtype=np.float64),
         r_q=np.asarray(inputs["r_q"], dtype=np.float64),
         r_dq=None if inputs.get("r_dq") is None else np.asarray(inputs["r_dq"], dtype=np.float64),
+        reference_changed=inputs.get("reference_changed"),
         now=float(values["now"]), plan=np.asarray(json.loads(values["plan"]), dtype=np.float64),
         cost=float(values["cost_exact"]), command=command, fallback=values.get("fallback") or None,
         status=values.get("status", ""), evals=int(values.get("evals", "0")),
