@@ -43,7 +43,8 @@ def feedback_plan(problem: MPCProblem, u_hold: FloatArray, lead_s: float, band: 
     x = problem.x0.copy()
     plan = np.empty((horizon, n))
     for k in range(horizon):
-        u = np.clip(u_hold + gain * ((problem.r_q - x[:n]) - lead_s * x[n:]), lo, hi)
+        # the reference row of the state this command leads to (a trajectory moves it; a set point repeats it)
+        u = np.clip(u_hold + gain * ((problem.r_q[k] - x[:n]) + lead_s * (problem.r_dq[k] - x[n:])), lo, hi)
         plan[k] = u
         x = np.asarray(problem.model.step(x, u + problem.disturbance), dtype=np.float64) + problem.bias
         if not np.all(np.isfinite(x)):
