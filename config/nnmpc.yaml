@@ -7,9 +7,9 @@
     model_path: ""                  # "" = the packaged model of `mount` (reach_nnmpc/data/default_model[_inverted].npz)
     mount: upright                  # upright | inverted (base roll π): the packaged model and the PID's feed-forward
     joints: [axis_e, axis_d, axis_c, axis_b]
-    horizon: 16                     # periods of 0.05 s (0.8 s)
+    horizon: 7                      # periods of 0.05 s (0.35 s): the paper's horizon (16 measured: docs/tuning.md)
     dt: 0.05                        # s; must equal the model's dt
-    blocks: [1, 3, 4, 8]            # move blocking (sum = horizon): u_0 free, then blocks of equal commands
+    blocks: [1, 2, 4]               # move blocking (sum = horizon): u_0 free, then blocks of equal commands
     q1: [1940.0, 311.0, 896.0, 578.0]  # position error weight [1/rad²]
     q2: [14.6, 9.62, 9.42, 18.3]    # velocity error weight [s²/rad²]
     r: [1.82, 0.209, 0.783, 1.35]   # command change weight [1/(N·m)²]

@@ -84,11 +84,11 @@ def test_the_delivered_bound_follows_the_plant_map_deadband_and_saturation() -> 
     weak = dataclasses.replace(nominal, torque_per_amp=tuple(0.57 * t for t in nominal.torque_per_amp),
                                current_deadband_ma=(0.0,) * 4)
     up, down = delivered_torque(weak, U_MIN, U_MAX)
-    np.testing.assert_allclose(up[:3], 0.57 * 6.0, rtol=1e-9)  # a 57 % map turns ±6 N·m into 3.4 N·m
+    np.testing.assert_allclose(up[:3], 0.57 * np.array(U_MAX[:3]), rtol=1e-9)  # a 57 % map: 57 % of the bound
     np.testing.assert_allclose(down, up)
     banded = dataclasses.replace(nominal, current_deadband_ma=(43.0,) * 4)
     up, _ = delivered_torque(banded, U_MIN, U_MAX)
-    amps = 6.0 / nominal.torque_per_amp[0]
+    amps = U_MAX[0] / nominal.torque_per_amp[0]
     assert up[0] == pytest.approx(nominal.torque_per_amp[0] * (amps - 0.043))
     saturated = dataclasses.replace(nominal, torque_limit=(2.0, 2.0, 2.0, 0.3))
     np.testing.assert_allclose(delivered_torque(saturated, U_MIN, U_MAX)[0], [2.0, 2.0, 2.0, 0.3])
@@ -98,20 +98,21 @@ def test_the_delivered_bound_follows_the_plant_map_deadband_and_saturation() -> 
 
 
 def test_the_filter_rejects_what_it_must() -> None:
+    lo, hi = (-6.0, -6.0, -6.0, -0.55), (6.0, 6.0, 6.0, 0.55)  # a fixed bound: the figures below are for it
     nominal = ArmParams.nominal()
     extended, pose = (1.7, 1.3, 2.8, 1.6), (1.7, 1.0, 1.2, 1.6)  # shoulder torque 6.8 and 2.4 N·m (2 kg, 1 kg)
     heavy = Payload("lead_2kg", 2.0, 2.0 / 11340.0)
-    ok, figures = static_check(nominal, heavy, [pose, extended], U_MIN, U_MAX)
+    ok, figures = static_check(nominal, heavy, [pose, extended], lo, hi)
     assert figures["worst_static_pos"][1] > TORQUE_FRACTION * figures["delivered_pos"][1] and not ok
     weights = load_payload("weights")
-    assert static_check(nominal, weights, [pose], U_MIN, U_MAX)[0]
+    assert static_check(nominal, weights, [pose], lo, hi)[0]
     weak = dataclasses.replace(nominal, torque_per_amp=(11.0, 11.0, 11.0, 3.9), current_deadband_ma=(43.0,) * 4)
     tau_d = statics.holding_torque(pose, weak, weights)[1]
-    up_d = delivered_torque(weak, U_MIN, U_MAX)[0][1]  # 2.8 N·m of the nominal 6
-    assert tau_d > TORQUE_FRACTION * up_d and not static_check(weak, weights, [pose], U_MIN, U_MAX)[0]
+    up_d = delivered_torque(weak, lo, hi)[0][1]  # 2.8 N·m of the nominal 6
+    assert tau_d > TORQUE_FRACTION * up_d and not static_check(weak, weights, [pose], lo, hi)[0]
     # the inverted mount needs the same torque the other way: the bound's negative side decides
     flipped = nominal.with_mount("inverted")
-    assert static_check(flipped, weights, [pose], U_MIN, U_MAX)[0]
+    assert static_check(flipped, weights, [pose], lo, hi)[0]
     assert not static_check(flipped, weights, [pose], (-1.0, -1.0, -1.0, -0.55), U_MAX)[0]
     foam = Payload("foam", 1.5, 1.5 / 300.0)
     assert net_mass(foam, nominal) < -2.0  # floats up with 3.5 kg: beyond the lift

@@ -7,7 +7,7 @@ from __future__ import annotations
 import cost_oracle
 import numpy as np
 import pytest
-from test_mpc import R1, UNIT_WEIGHTS, X0, make_model
+from test_mpc import R1, UNIT_WEIGHTS, X0, make_model, paper
 
 from reach_nnmpc.model.fast import FastMLP
 from reach_nnmpc.mpc.config import MPCConfig, MPCConfigError
@@ -27,7 +27,7 @@ CASES = [  # (activation, blocks, with a disturbance)
 def _problem(activation: str, blocks: tuple[int, ...] | None, disturbed: bool,
              seed: int = 3) -> tuple[MPCProblem, FastMLP]:
     model = make_model(seed, activation)
-    problem = MPCProblem(model, MPCConfig(blocks=blocks))
+    problem = MPCProblem(model, paper(blocks=blocks))
     rng = np.random.default_rng(seed)
     problem.set_state(X0, R1, [0.1, 0.0, 0.0, -0.1], u_prev=[0.5, 1.0, 0.0, 0.1], integral=[0.1, 0.2, -0.1, 0.05],
                       weights=Weights.from_config(problem.config).scaled(q1=[1, 2, 0.5, 1], r=[1, 2, 3, 4]),
@@ -101,7 +101,7 @@ def test_disturbance_is_added_to_the_command_the_model_sees() -> None:
     is constant, so Δu does not change; zero is the default; derivatives with d match the oracle (the kernel test);
     the torque bounds stay on the command."""
     model = make_model(5)
-    cfg = MPCConfig(blocks=None)
+    cfg = paper(blocks=None)
     d = np.array([0.3, -0.5, 0.2, 0.05])
     u = np.random.default_rng(1).uniform(-0.5, 0.5, (7, 4)) * cfg.array("u_max")  # u + d inside the box
     u_prev = np.array([0.5, 1.0, 0.0, 0.1])
@@ -115,14 +115,14 @@ def test_disturbance_is_added_to_the_command_the_model_sees() -> None:
     np.testing.assert_allclose(a.states[1], model.step(X0, u[0] + d), rtol=1e-12)
     assert np.max(np.abs(plain.evaluate(plain.to_v(u)).states - a.states)) > 1e-4
     np.testing.assert_array_equal(plain.disturbance, np.zeros(4))
-    ctl = NNMPC(model, MPCConfig(solver="sqp", max_solve_ms=1000.0))
+    ctl = NNMPC(model, paper(solver="sqp", max_solve_ms=1000.0))
     ctl.problem.set_state(X0, R1, disturbance=[5.0, 5.0, 5.0, 0.5])
     res = make_solver(ctl.config).solve(ctl.problem, np.zeros(ctl.problem.n_vars))
     assert res.v is not None and np.all(np.abs(res.v) <= 1.0)  # bounds on u, not on u + d
 
 
 def test_bad_disturbance_and_delay_fraction_are_clear_errors() -> None:
-    problem = MPCProblem(make_model(), MPCConfig())
+    problem = MPCProblem(make_model(), paper())
     with pytest.raises(ValueError, match="disturbance: expected 4 values"):
         problem.set_state(X0, R1, disturbance=[1.0, 2.0])
     with pytest.raises(ValueError, match="disturbance: contains NaN"):
@@ -139,7 +139,7 @@ def test_delay_fraction_plans_from_the_state_a_fraction_of_a_period_ahead() -> N
     one-step prediction the model correction compares with the next state is α of the way back along the first
     step; α = 0 plans from the measured state."""
     model = make_model(2)
-    ctl = NNMPC(model, MPCConfig(solver="slsqp", delay_steps=0, delay_fraction=0.4, model_correction=0.0,
+    ctl = NNMPC(model, paper(solver="slsqp", delay_steps=0, delay_fraction=0.4, model_correction=0.0,
                                  max_solve_ms=1000.0))
     ctl.set_last_command([0.5, -0.5, 0.2, 0.1])
     integral_before = ctl.integral.copy()
@@ -149,20 +149,20 @@ def test_delay_fraction_plans_from_the_state_a_fraction_of_a_period_ahead() -> N
     np.testing.assert_allclose(res.predicted[0], ahead, rtol=1e-12)
     assert res.delay_states is not None and res.delay_states.shape == (2, 8)
     np.testing.assert_allclose(res.delay_states[0], X0)
-    measured_integral = np.clip(integral_before + 0.05 * np.where(np.abs(R1 - X0[:4]) < ctl.config.integral_window,
-                                                                  R1 - X0[:4], 0.0), -0.5, 0.5)
+    limit = ctl.config.integral_limit
+    measured_integral = np.clip(integral_before + 0.05 * (R1 - X0[:4]), -limit, limit)
     np.testing.assert_allclose(ctl.problem.integral, measured_integral + 0.4 * 0.05 * (R1 - ahead[:4]), rtol=1e-12)
-    np.testing.assert_allclose(ctl._last_prediction, ahead + 0.6 * (res.predicted[1] - ahead), rtol=1e-12)
-    plain = NNMPC(model, MPCConfig(solver="slsqp", delay_steps=0, max_solve_ms=1000.0))
+    np.testing.assert_allclose(ctl.snapshot().last_prediction, ahead + 0.6 * (res.predicted[1] - ahead), rtol=1e-12)
+    plain = NNMPC(model, paper(solver="slsqp", delay_steps=0, max_solve_ms=1000.0))
     plain.solve(X0[:4], X0[4:], R1)
     np.testing.assert_allclose(plain.problem.x0, X0)
 
 
 def test_every_fast_activation_compiles_and_other_models_are_refused() -> None:
     for activation in ("relu", "tanh", "softplus"):
-        assert MPCProblem(make_model(activation=activation), MPCConfig()).kernel is not None
+        assert MPCProblem(make_model(activation=activation), paper()).kernel is not None
     with pytest.raises(ValueError, match="FastMLP"):
-        MPCProblem(object(), MPCConfig())  # type: ignore[arg-type]
+        MPCProblem(object(), paper())  # type: ignore[arg-type]
     with pytest.raises(ValueError, match="block_of_step"):
         PlanKernel(make_model(), 7, [0, 2, 2, 2, 2, 2, 2])
 
@@ -209,7 +209,7 @@ def test_qp_solution_satisfies_the_kkt_conditions() -> None:
 @pytest.mark.parametrize("solver", ["cobyla", "slsqp", "sqp"])
 def test_never_worse_than_a_feasible_warm_start_and_constraints_hold(solver: str) -> None:
     """Random states near and away from the limits, random feasible warm starts."""
-    cfg = MPCConfig(solver=solver, max_solve_ms=1000.0, **UNIT_WEIGHTS)
+    cfg = paper(solver=solver, max_solve_ms=1000.0, **UNIT_WEIGHTS)
     model = make_model(4)
     problem = MPCProblem(model, cfg)
     rng = np.random.default_rng(5)
@@ -234,7 +234,7 @@ def test_never_worse_than_a_feasible_warm_start_and_constraints_hold(solver: str
 def test_sqp_converges_to_the_reference_on_a_smooth_model(seed: int, blocks: tuple[int, ...] | None) -> None:
     """Cold start, softplus network (smooth: no kinks to stall on), tight tolerances: the SQP reaches the tightly
     converged SLSQP reference to 1e-5 (measured 1e-8..3e-7 on these seeds)."""
-    cfg = MPCConfig(solver="sqp", max_solve_ms=2000.0, blocks=blocks, sqp_ftol=1e-10, sqp_xtol=1e-8,
+    cfg = paper(solver="sqp", max_solve_ms=2000.0, blocks=blocks, sqp_ftol=1e-10, sqp_xtol=1e-8,
                     **UNIT_WEIGHTS)
     problem, _ = _problem("softplus", blocks, False, seed=seed)
     problem.set_state(X0, R1, u_prev=[0.5, 1.0, 0.0, 0.1], weights=Weights.from_config(cfg))
@@ -247,7 +247,9 @@ def test_sqp_converges_to_the_reference_on_a_smooth_model(seed: int, blocks: tup
 
 def test_sqp_with_an_infeasible_start_returns_a_feasible_point_or_none() -> None:
     """A start that violates the lower limit: the elastic QP steps towards feasibility; the answer is feasible."""
-    cfg = MPCConfig(solver="sqp", max_solve_ms=1000.0, **UNIT_WEIGHTS)
+    # the random model's torque inputs are scaled for about ±6 N·m: a bound that keeps full torque informative
+    cfg = paper(solver="sqp", max_solve_ms=1000.0, u_min=(-6.0, -6.0, -6.0, -0.55), u_max=(6.0, 6.0, 6.0, 0.55),
+                **UNIT_WEIGHTS)
     problem = MPCProblem(make_model(4), cfg)
     problem.set_state(np.r_[0.05, 1.0, 1.0, 1.0, -0.3, 0.0, 0.0, 0.0], np.r_[0.0, 1.0, 1.0, 1.0])
     v0 = -np.ones(problem.n_vars)  # full negative torque into the limit
@@ -260,7 +262,7 @@ def test_sqp_with_an_infeasible_start_returns_a_feasible_point_or_none() -> None
 def test_an_active_joint_limit_holds(solver: str) -> None:
     """A reference beyond joint E's upper limit, just below it: the plan stops at the limit (a margin close to 0, so
     the constraint is active) and never past it; the warm start (full negative torque) is feasible."""
-    cfg = MPCConfig(solver=solver, max_solve_ms=1000.0, **UNIT_WEIGHTS)
+    cfg = paper(solver=solver, max_solve_ms=1000.0, **UNIT_WEIGHTS)
     problem = MPCProblem(make_model(4), cfg)
     hi = problem.q_hi[0]
     problem.set_state(np.r_[hi - 0.05, 1.0, 1.0, 1.0, 0.0, 0.0, 0.0, 0.0], np.r_[hi + 0.5, 1.0, 1.0, 1.0])
@@ -278,7 +280,7 @@ def test_an_active_joint_limit_holds(solver: str) -> None:
 def test_sqp_restart_from_zero_keeps_the_better_answer() -> None:
     """With sqp_restart_iters the answer is the better of the warm-started run and the short run from zero torque
     (each reproduced alone here), and it is feasible."""
-    cfg = MPCConfig(solver="sqp", max_solve_ms=1000.0, sqp_restart_iters=0, **UNIT_WEIGHTS)
+    cfg = paper(solver="sqp", max_solve_ms=1000.0, sqp_restart_iters=0, **UNIT_WEIGHTS)
     problem, _ = _problem("relu", (1, 2, 4), True, seed=6)
     problem.set_state(X0, R1, u_prev=[0.5, 1.0, 0.0, 0.1], weights=Weights.from_config(cfg))
     v0 = np.random.default_rng(8).uniform(-0.3, 0.3, problem.n_vars)

@@ -12,13 +12,19 @@ from reach_nnmpc.mpc.controller import NNMPC
 from reach_nnmpc.mpc.metrics import percentiles, step_metrics
 from reach_nnmpc.mpc.pid import JointPID, PIDGains
 from reach_nnmpc.mpc.problem import MPCProblem, Weights
-from reach_nnmpc.mpc.solvers import CobylaSolver, SlsqpSolver, SolverResult, reference_solve
+from reach_nnmpc.mpc.solvers import CobylaSolver, SlsqpSolver, SolverResult, make_solver, reference_solve
 
 JOINTS = ("axis_e", "axis_d", "axis_c", "axis_b")
 X0 = np.array([1.2, 1.3, 1.1, 1.1, 0.1, 0.0, -0.05, 0.1])
 R1 = np.array([1.7, 1.8, 1.6, 1.6])
 UNIT_WEIGHTS = {"q1": (60.0,) * 4, "q2": (1.0,) * 4, "r": (0.05, 0.05, 0.05, 5.0), "p": (40.0,) * 4}
 """Fixed weights for the solver-accuracy checks on the random model (independent of the tuned defaults)."""
+
+
+def paper(**changes: object) -> MPCConfig:
+    """The paper's problem: horizon 7 (0.35 s) with move blocks [1, 2, 4], over the defaults; the shapes below
+    (7 × 4 plans, 28 variables without blocking) are that problem's."""
+    return MPCConfig(**{"horizon": 7, "blocks": (1, 2, 4), **changes})  # type: ignore[arg-type]
 
 
 def make_model(seed: int = 0, activation: str = "relu") -> FastMLP:
@@ -33,7 +39,7 @@ def make_model(seed: int = 0, activation: str = "relu") -> FastMLP:
 
 
 def loaded_problem(model: FastMLP, config: MPCConfig | None = None) -> MPCProblem:
-    problem = MPCProblem(model, config or MPCConfig(blocks=None))
+    problem = MPCProblem(model, config or paper(blocks=None))
     problem.set_state(X0, R1, [0.1, 0.0, 0.0, -0.1], u_prev=[0.5, 1.0, 0.0, 0.1], integral=[0.1, 0.2, -0.1, 0.05])
     return problem
 
@@ -92,7 +98,7 @@ def test_one_rollout_per_point_is_cached() -> None:
 
 
 def test_scaling_round_trip_and_box() -> None:
-    cfg = MPCConfig(u_min=(-2.0, -6.0, -6.0, -0.5), u_max=(4.0, 6.0, 6.0, 0.5), blocks=None)
+    cfg = paper(u_min=(-2.0, -6.0, -6.0, -0.5), u_max=(4.0, 6.0, 6.0, 0.5), blocks=None)
     problem = MPCProblem(make_model(), cfg)
     u = np.tile([1.0, -3.0, 2.0, 0.25], (7, 1))
     np.testing.assert_allclose(problem.to_u(problem.to_v(u)), u)
@@ -101,7 +107,7 @@ def test_scaling_round_trip_and_box() -> None:
 
 
 def test_joint_limit_margins_flag_violation() -> None:
-    problem = MPCProblem(make_model(), MPCConfig())
+    problem = MPCProblem(make_model(), paper())
     problem.set_state(np.r_[0.005, 1.0, 1.0, 1.0, -0.5, 0.0, 0.0, 0.0], R1)  # joint E inside the 0.01 rad margin
     evaluation = problem.evaluate(np.zeros(problem.n_vars))
     assert evaluation.max_violation > 0
@@ -109,8 +115,23 @@ def test_joint_limit_margins_flag_violation() -> None:
 
 # --- solvers and controller -----------------------------------------------------------------------------------------
 @pytest.mark.parametrize("solver", ["cobyla", "slsqp", "sqp"])
+def test_a_wrong_number_of_variables_is_a_value_error_before_the_kernel(solver: str) -> None:
+    """The compiled kernel indexes v without bounds checks: a vector for another horizon or blocking must be refused
+    in Python (it used to abort the interpreter inside problem.derivatives)."""
+    cfg = paper(solver=solver, blocks=None)
+    problem = loaded_problem(make_model(), cfg)
+    wrong = np.zeros(16 * 4)  # a horizon-16 vector for the 28-variable problem
+    for call in (problem.evaluate, problem.derivatives, lambda v: problem.derivatives(v, hessian=True)):
+        with pytest.raises(ValueError, match="expected 28 values"):
+            call(wrong)
+    with pytest.raises(ValueError, match="expected 28 values"):
+        make_solver(cfg).solve(problem, wrong)
+    assert problem.evaluate(np.zeros(28)).cost < np.inf  # the right size still works
+
+
+@pytest.mark.parametrize("solver", ["cobyla", "slsqp", "sqp"])
 def test_solvers_respect_bounds_and_limits_and_improve_on_the_warm_start(solver: str) -> None:
-    cfg = MPCConfig(solver=solver, max_solve_ms=200.0)
+    cfg = paper(solver=solver, max_solve_ms=200.0)
     ctl = NNMPC(make_model(), cfg)
     v0 = ctl.problem.to_v(np.zeros((7, 4)))
     res = ctl.solve(X0[:4], X0[4:], R1)
@@ -124,7 +145,7 @@ def test_solvers_respect_bounds_and_limits_and_improve_on_the_warm_start(solver:
 
 @pytest.mark.parametrize(("scaling", "rhobeg"), [("box", 0.3), ("hessian", 1.5)])
 def test_cobyla_near_the_tight_reference_solution(scaling: str, rhobeg: float) -> None:
-    cfg = MPCConfig(max_evals=1000, max_solve_ms=5000.0, xtol=1e-6, rhobeg=rhobeg, cobyla_scaling=scaling,
+    cfg = paper(max_evals=1000, max_solve_ms=5000.0, xtol=1e-6, rhobeg=rhobeg, cobyla_scaling=scaling,
                     blocks=None, **UNIT_WEIGHTS)
     problem = loaded_problem(make_model(5), cfg)
     v0 = np.zeros(28)
@@ -135,7 +156,7 @@ def test_cobyla_near_the_tight_reference_solution(scaling: str, rhobeg: float) -
 
 
 def test_slsqp_converges_to_the_reference() -> None:
-    cfg = MPCConfig(solver="slsqp", max_solve_ms=2000.0, blocks=None, **UNIT_WEIGHTS)
+    cfg = paper(solver="slsqp", max_solve_ms=2000.0, blocks=None, **UNIT_WEIGHTS)
     problem = loaded_problem(make_model(5), cfg)
     res = SlsqpSolver(cfg).solve(problem, np.zeros(28))
     ref = reference_solve(problem, [np.zeros(28)])
@@ -148,7 +169,7 @@ class _SpySolver:
     def __init__(self, fail_after: int | None = None) -> None:
         self.starts: list[np.ndarray] = []
         self.fail_after = fail_after
-        self.inner = SlsqpSolver(MPCConfig(solver="slsqp", max_solve_ms=500.0))
+        self.inner = SlsqpSolver(paper(solver="slsqp", max_solve_ms=500.0))
 
     def solve(self, problem: MPCProblem, v0: np.ndarray) -> SolverResult:
         self.starts.append(v0.copy())
@@ -159,19 +180,21 @@ class _SpySolver:
 
 def test_warm_start_is_the_shifted_previous_plan() -> None:
     spy = _SpySolver()
-    ctl = NNMPC(make_model(), MPCConfig(warm_start_candidates=False, blocks=None), solver=spy)
+    ctl = NNMPC(make_model(), paper(warm_start_candidates=False, blocks=None), solver=spy)
     ctl.set_last_command([0.5, 1.0, 0.0, 0.1])
     first = ctl.solve(X0[:4], X0[4:], R1)
     np.testing.assert_allclose(ctl.problem.to_u(spy.starts[0]), np.tile([0.5, 1.0, 0.0, 0.1], (7, 1)))
     x1 = first.predicted[1]
-    ctl.solve(x1[:4], x1[4:], R1)
-    shifted = np.vstack([first.plan[1:], first.plan[-1:]])
+    second = ctl.solve(x1[:4], x1[4:], R1)
+    # in the model's input units w = ĝ⊙u (the estimated input gain, mpc/disturbance.py)
+    assert second.disturbance_gain is not None
+    shifted = second.disturbance_gain * np.vstack([first.plan[1:], first.plan[-1:]])
     np.testing.assert_allclose(ctl.problem.to_u(spy.starts[1]), shifted, atol=1e-12)
 
 
 def test_warm_start_candidates_never_worse_than_the_shift() -> None:
     spy = _SpySolver()
-    ctl = NNMPC(make_model(), MPCConfig(), solver=spy)
+    ctl = NNMPC(make_model(), paper(), solver=spy)
     first = ctl.solve(X0[:4], X0[4:], R1)
     x1 = first.predicted[1]
     ctl.solve(x1[:4], x1[4:], R1)
@@ -184,7 +207,7 @@ def test_delay_compensation_plans_from_the_state_after_the_committed_command() -
     """delay_steps = 1: x_0 of the plan = model.step(measured, last command); Δu_0 against that command; the
     integral continued with the predicted error of the delay step; the next one-step prediction is x̂_(k+1)."""
     model = make_model()
-    cfg = MPCConfig(solver="slsqp", model_correction=0.0)
+    cfg = paper(solver="slsqp", model_correction=0.0)
     ctl = NNMPC(model, cfg)
     committed = np.array([0.5, 1.0, 0.0, 0.1])
     ctl.set_last_command(committed)
@@ -200,13 +223,17 @@ def test_delay_compensation_plans_from_the_state_after_the_committed_command() -
     np.testing.assert_allclose(res.predicted[0], x1, atol=1e-12)  # the plan starts where u_0 takes effect
     np.testing.assert_allclose(ctl.snapshot().last_prediction, x1, atol=1e-12)  # compared with the next measurement
     # next period: the command just returned is the committed one
-    ctl.solve(x1[:4], x1[4:], R1, now=0.05)
-    np.testing.assert_allclose(ctl.problem.x0, model.step(x1, res.u), atol=1e-12)
-    np.testing.assert_allclose(ctl.problem.u_prev, res.u)
+    nxt = ctl.solve(x1[:4], x1[4:], R1, now=0.05)
+    # ... rolled through with the estimate of this period's update (input gain ĝ, disturbance d̂)
+    assert nxt.disturbance_gain is not None and nxt.disturbance is not None
+    assert np.any(nxt.disturbance != 0.0)  # the estimator did update: the check below covers it
+    np.testing.assert_allclose(ctl.problem.x0, model.step(x1, nxt.disturbance_gain * res.u + nxt.disturbance),
+                               atol=1e-12)
+    np.testing.assert_allclose(ctl.problem.u_prev, nxt.disturbance_gain * res.u)
 
 
 def test_no_delay_plans_from_the_measured_state() -> None:
-    ctl = NNMPC(make_model(), MPCConfig(solver="slsqp", delay_steps=0))
+    ctl = NNMPC(make_model(), paper(solver="slsqp", delay_steps=0))
     ctl.set_last_command([0.5, 1.0, 0.0, 0.1])
     res = ctl.solve(X0[:4], X0[4:], R1)
     np.testing.assert_allclose(ctl.problem.x0, X0)
@@ -217,7 +244,7 @@ def test_no_delay_plans_from_the_measured_state() -> None:
 
 def test_two_step_delay_rolls_through_both_committed_commands_oldest_first() -> None:
     model = make_model()
-    ctl = NNMPC(model, MPCConfig(solver="slsqp", delay_steps=2, model_correction=0.0))
+    ctl = NNMPC(model, paper(solver="slsqp", delay_steps=2, model_correction=0.0))
     first = ctl.solve(X0[:4], X0[4:], R1)
     assert first.committed is not None and np.all(first.committed == 0.0)  # nothing sent yet: zero held
     x = first.predicted[0]
@@ -233,7 +260,7 @@ def test_two_step_delay_rolls_through_both_committed_commands_oldest_first() -> 
 
 def test_fallback_shifted_plan_then_hold_and_counted() -> None:
     spy = _SpySolver(fail_after=1)
-    ctl = NNMPC(make_model(), MPCConfig(), solver=spy)
+    ctl = NNMPC(make_model(), paper(), solver=spy)
     good = ctl.solve(X0[:4], X0[4:], R1)
     assert good.fallback is None
     x = good.predicted[1]
@@ -251,7 +278,7 @@ def test_fallback_shifted_plan_then_hold_and_counted() -> None:
 
 
 def test_fallback_hold_when_the_first_solve_fails() -> None:
-    ctl = NNMPC(make_model(), MPCConfig(), solver=_SpySolver(fail_after=0))
+    ctl = NNMPC(make_model(), paper(), solver=_SpySolver(fail_after=0))
     ctl.set_last_command([0.1, 0.9, 0.2, 0.0])
     res = ctl.solve(X0[:4], X0[4:], R1)
     assert res.fallback == "hold"
@@ -260,7 +287,7 @@ def test_fallback_hold_when_the_first_solve_fails() -> None:
 
 def test_cobyla_out_of_budget_without_feasible_point_falls_back() -> None:
     """maxeval = 1 from a state outside the joint limits: no feasible point can be seen, so the solve falls back."""
-    ctl = NNMPC(make_model(), MPCConfig(max_evals=1))
+    ctl = NNMPC(make_model(), paper(max_evals=1))
     res = ctl.solve([-0.3, 1.0, 1.0, 1.0], [-0.5, 0.0, 0.0, 0.0], R1)
     assert res.status == "max_evals" and res.fallback == "hold"
     assert ctl.fallbacks["max_evals"] == 1
@@ -271,7 +298,7 @@ def test_cobyla_out_of_budget_without_feasible_point_falls_back() -> None:
     {"q": [1.0, 1.0, 1.0]},
 ])
 def test_bad_state_rejected_and_nothing_changes(bad: dict[str, list[float]]) -> None:
-    ctl = NNMPC(make_model(), MPCConfig(solver="slsqp"))
+    ctl = NNMPC(make_model(), paper(solver="slsqp"))
     args = {"q": X0[:4], "dq": X0[4:], "r_q": R1}
     ctl.solve(**args)
     integral, last_u = ctl.integral.copy(), ctl.last_u.copy()
@@ -282,7 +309,7 @@ def test_bad_state_rejected_and_nothing_changes(bad: dict[str, list[float]]) -> 
 
 
 def test_integral_state_accumulates_resets_and_is_clamped() -> None:
-    cfg = MPCConfig(solver="slsqp", integral_limit=0.05)
+    cfg = paper(solver="slsqp", integral_limit=0.05)
     ctl = NNMPC(make_model(), cfg)
     q, dq = X0[:4], np.zeros(4)
     ctl.solve(q, dq, R1, now=0.0)
@@ -297,7 +324,7 @@ def test_integral_state_accumulates_resets_and_is_clamped() -> None:
 
 
 def test_torque_offset_integrates_only_for_a_joint_resting_near_its_reference() -> None:
-    cfg = MPCConfig(solver="slsqp", torque_integral_gain=(10.0, 20.0, 30.0, 40.0), torque_integral_window=0.1,
+    cfg = paper(solver="slsqp", torque_integral_gain=(10.0, 20.0, 30.0, 40.0), torque_integral_window=0.1,
                     disturbance_estimate=False,
                     torque_integral_deadband=0.005, torque_integral_speed=0.05,
                     torque_integral_limit=(1.0, 1.0, 1.0, 0.03))
@@ -350,15 +377,15 @@ def test_torque_offset_integrates_only_for_a_joint_resting_near_its_reference() 
 
 def test_model_joint_and_dt_mismatch_rejected() -> None:
     with pytest.raises(ValueError, match="joints"):
-        NNMPC(make_model(), MPCConfig(joints=("a", "b", "c", "d")))
+        NNMPC(make_model(), paper(joints=("a", "b", "c", "d")))
     with pytest.raises(ValueError, match="dt"):
-        NNMPC(make_model(), MPCConfig(dt=0.1))
+        NNMPC(make_model(), paper(dt=0.1))
 
 
 # --- adaptation -----------------------------------------------------------------------------------------------------
 def test_adaptation_grows_under_persistent_error_is_bounded_and_decays() -> None:
     law = WeightAdaptation(AdaptationConfig(max_gain=4.0))
-    base = Weights.from_config(MPCConfig())
+    base = Weights.from_config(paper(**UNIT_WEIGHTS))
     q = np.array([1.7, 1.75, 1.6, 1.6])  # joint D sags 0.05 rad at rest
     r = R1
     weights = base
@@ -379,7 +406,7 @@ def test_adaptation_grows_under_persistent_error_is_bounded_and_decays() -> None
 
 def test_adaptation_reacts_to_prediction_error_and_ignores_motion() -> None:
     law = WeightAdaptation()
-    base = Weights.from_config(MPCConfig())
+    base = Weights.from_config(paper(**UNIT_WEIGHTS))
     q = np.array([1.0, 1.0, 1.0, 1.0])
     dq = np.array([0.3, 0.3, 0.3, 0.3])  # moving: the tracking error does not count
     predicted = np.r_[q, dq + np.array([0.0, 0.3, 0.0, 0.0])]  # but the model mispredicts joint D's velocity
@@ -392,7 +419,7 @@ def test_adaptation_ignores_the_start_of_a_step() -> None:
     """At rest a whole step away (the first periods of a step, longer with the command delay) is not a steady
     error: the gains stay at 1."""
     law = WeightAdaptation()
-    base = Weights.from_config(MPCConfig())
+    base = Weights.from_config(paper(**UNIT_WEIGHTS))
     q = R1 - 0.5
     for _ in range(10):
         law.update(base, AdaptationInput(0.05, q, np.zeros(4), R1, np.r_[q, np.zeros(4)]))
@@ -401,7 +428,7 @@ def test_adaptation_ignores_the_start_of_a_step() -> None:
 
 def test_adaptation_averages_out_sign_changing_prediction_errors() -> None:
     law = WeightAdaptation()
-    base = Weights.from_config(MPCConfig())
+    base = Weights.from_config(paper(**UNIT_WEIGHTS))
     q, dq = np.ones(4), np.full(4, 0.3)
     for k in range(40):  # ±0.4 rad/s misprediction alternating, as in a fast transient: no evidence
         wobble = 0.4 * (-1) ** k
@@ -410,7 +437,7 @@ def test_adaptation_averages_out_sign_changing_prediction_errors() -> None:
 
 
 def test_controller_uses_adapted_weights() -> None:
-    ctl = NNMPC(make_model(), MPCConfig(solver="slsqp"), adaptation=WeightAdaptation())
+    ctl = NNMPC(make_model(), paper(solver="slsqp", **UNIT_WEIGHTS), adaptation=WeightAdaptation())
     q = np.array([1.7, 1.75, 1.6, 1.6])  # D sags 0.05 rad at rest, inside the law's steady_window
     res = None
     for k in range(30):
@@ -420,7 +447,7 @@ def test_controller_uses_adapted_weights() -> None:
 
 # --- PID ------------------------------------------------------------------------------------------------------------
 def test_pid_clamps_and_does_not_wind_up() -> None:
-    cfg = MPCConfig()
+    cfg = paper()
     pid = JointPID(PIDGains.default(cfg))
     u = np.zeros(4)
     for _ in range(200):

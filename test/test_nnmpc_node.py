@@ -36,7 +36,9 @@ def model_file(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 
 def make_node(context: object, model_file: Path, **params: object) -> NNMPCNode:
-    values = {"model_path": str(model_file), "solver": "slsqp", "reference": [1.7, 1.8, 1.6, 1.6], **params}
+    # the paper's problem (horizon 7, blocks [1, 2, 4]): the trajectory lengths below are its
+    values = {"model_path": str(model_file), "solver": "slsqp", "reference": [1.7, 1.8, 1.6, 1.6], "horizon": 7,
+              "blocks": [1, 2, 4], **params}
     return NNMPCNode(context=context, parameter_overrides=[Parameter(k, value=v) for k, v in values.items()])
 
 
@@ -87,7 +89,7 @@ def test_node_commands_on_a_state(ros: RosHarness, model_file: Path) -> None:
         assert ros.spin_until(lambda: bool(peer.commands) and bool(peer.status) and bool(peer.predicted), 5.0)
         command = peer.commands[0]
         assert len(command) == 4 and all(np.isfinite(command))
-        assert all(-6.0 <= u <= 6.0 for u in command[:3]) and -0.55 <= command[3] <= 0.55
+        assert all(lo <= u <= hi for u, lo, hi in zip(command, node.config.u_min, node.config.u_max, strict=True))
         keys = {kv.key for kv in peer.status[0].values}
         assert {"solve_ms", "nfev", "cost", "max_violation", "fallbacks", "solver", "now", "evals", "integral",
                 "torque_offset", "bias"} <= keys

@@ -208,9 +208,18 @@ class MPCProblem:
         return v
 
     # --- evaluation ----------------------------------------------------------------------------------------------
+    def check_variables(self, v: npt.ArrayLike) -> FloatArray:
+        """v as a contiguous float64 vector of the problem's ``n_vars`` values, or a ValueError: the compiled kernel
+        indexes it without bounds checks, so a wrong size must never reach it."""
+        v_arr = np.ascontiguousarray(v, dtype=np.float64)
+        if v_arr.shape != (self.n_vars,):
+            raise ValueError(f"MPC variables: expected {self.n_vars} values ({self.n_blocks} blocks × "
+                             f"{self.n_joints} joints, horizon {self.horizon}), got shape {v_arr.shape}")
+        return v_arr
+
     def evaluate(self, v: npt.ArrayLike) -> Evaluation:
         """Rollout, cost and margins at v (cached for the last point)."""
-        v_arr = np.ascontiguousarray(v, dtype=np.float64)
+        v_arr = self.check_variables(v)
         key = v_arr.tobytes()
         if key == self._cache_key and self._cache is not None:
             return self._cache
@@ -229,7 +238,7 @@ class MPCProblem:
     def derivatives(self, v: npt.ArrayLike, hessian: bool = False) -> Derivatives:
         """Evaluation, ∂J/∂v, ∂g/∂v and (if ``hessian``) the Gauss-Newton Hessian at v, by forward sensitivities
         (cached for the last point; a cached point without the Hessian is recomputed when one is asked for)."""
-        v_arr = np.ascontiguousarray(v, dtype=np.float64)
+        v_arr = self.check_variables(v)
         key = v_arr.tobytes()
         cached = self._gcache
         if key == self._gcache_key and cached is not None and (cached.hessian is not None or not hessian):

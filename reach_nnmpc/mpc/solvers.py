@@ -72,7 +72,7 @@ class CobylaSolver:
         cfg = self.config
         n = problem.n_vars
         tracker = Tracker(cfg.constraint_tol, cfg.max_solve_ms / 1000.0)
-        start = np.clip(np.asarray(v0, dtype=np.float64), -1.0, 1.0)
+        start = np.clip(problem.check_variables(v0), -1.0, 1.0)
         if cfg.cobyla_scaling == "hessian":
             hessian = problem.derivatives(start, hessian=True).hessian
             assert hessian is not None
@@ -161,7 +161,7 @@ class SlsqpSolver:
         def cons_jac(v: FloatArray) -> FloatArray:
             return np.nan_to_num(problem.margins_jacobian(v))
 
-        x0 = np.clip(np.asarray(v0, dtype=np.float64), -1.0, 1.0)
+        x0 = np.clip(problem.check_variables(v0), -1.0, 1.0)
         try:
             res = minimize(fun, x0, jac=True, method="SLSQP", bounds=Bounds(-np.ones(n), np.ones(n)),
                            constraints=[{"type": "ineq", "fun": cons, "jac": cons_jac}],

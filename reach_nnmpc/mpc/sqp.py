@@ -101,7 +101,7 @@ class SqpSolver:
         margins = np.empty(n_margins)
         grad, jac, hess = np.empty(n), np.empty((n_margins, n)), np.empty((n, n))
         step = np.empty(n)
-        v = np.clip(np.asarray(v0, dtype=np.float64), -1.0, 1.0)
+        v = np.clip(problem.check_variables(v0), -1.0, 1.0)
         best_v: FloatArray | None = None
         best_cost = np.inf
         nu = damping = 0.0
