@@ -6,7 +6,7 @@ For each requested rate the driver's own cycle runs: ``ArmClient.poll_state`` (f
 in one write, then the 15 replies), paced to the rate; a cycle that overruns its period starts the next at once
 (no catch-up burst). Latency is request write → last of the 15 replies, complete polls only.
 
-Theory (bpl-protocol.md §3.4, 115200 baud 8N1 = 11,520 B/s): per cycle 5 × 9 B of requests and 15 × 10 B of
+Theory (docs/protocol.md §3.4, 115200 baud 8N1 = 11,520 B/s): per cycle 5 × 9 B of requests and 15 × 10 B of
 replies. Full duplex the reply stream bounds the rate (150 B → 76.8 Hz); half duplex (RS-485) requests and replies
 share the wire (195 B → 59.1 Hz). The shortest possible latency is the first request (9 B) plus all replies
 (159 B → 13.8 ms), and since a poll waits for its replies before the next request, cycles do not overlap: at

@@ -1,5 +1,5 @@
 # driver_node parameters (the defaults of reach_nnmpc/interfaces.py; test/test_interfaces.py checks they agree).
-# `/**/driver_node:` matches the node in any namespace (ros2-conventions.md §1.1).
+# `/**/driver_node:` matches the node in any namespace (docs/ros2.md §1.1).
 /**/driver_node:
   ros__parameters:
     port: /dev/ttyUSB0

@@ -1,5 +1,5 @@
 # logger_node parameters: the defaults of reach_nnmpc/interfaces.py, but for exclude_topics (test/test_interfaces.py
-# checks both). `/**/logger_node:` matches the node in any namespace (ros2-conventions.md §1.1).
+# checks both). `/**/logger_node:` matches the node in any namespace (docs/ros2.md §1.1).
 /**/logger_node:
   ros__parameters:
     output_dir: ""               # bag directory to create; "" = ./bags/reach_nnmpc_<YYYYmmdd-HHMMSS>

@@ -2,7 +2,7 @@
 
 The peer (`PtyArm`) decodes what the client writes with the project's StreamDecoder and answers REQUESTs with
 frames from encode_packet, like a device would; it can drop replies, echo every frame back (an RS-485 adapter,
-bpl-protocol.md §5.11), send unsolicited HARDWARE_STATUS (§5.7), and be unplugged. Nothing in the driver is mocked.
+docs/protocol.md §5.11), send unsolicited HARDWARE_STATUS (§5.7), and be unplugged. Nothing in the driver is mocked.
 """
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""driver_node with the real rclpy against the emulator on a real pty (design.md testing tier 3)."""
+"""driver_node with the real rclpy against the emulator on a real pty (docs/design.md, testing tier 3)."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""The BPL codec and stream decoder against bpl-protocol.md (§1.2 worked example, §7 vectors) and as properties.
+"""The BPL codec and stream decoder against docs/protocol.md (§1.2 worked example, §7 vectors) and as properties.
 
 About the corruption properties: CRC-8 cannot make false accepts impossible. A corrupted chunk that happens to have
 a matching length byte passes its CRC with p = 1/256, and the decoder may check up to three candidates per chunk

@@ -103,7 +103,7 @@ class ArmCommands:
         """The safe action: VELOCITY 0 to every (or each named) joint, so the arm's velocity loop holds it.
 
         Why not MODE POSITION_HOLD (0x1D): D1 lists 0x1D as "position hold", but the older vendor SDK (C4) uses 0x1D
-        for DIRECT_CONTROL (bpl-protocol.md §2.3), and no source says what current firmware does with it. A zero
+        for DIRECT_CONTROL (docs/protocol.md §2.3), and no source says what current firmware does with it. A zero
         VELOCITY setpoint means the same thing in every document revision, switches the mode by itself (D1), and is
         what libreach and the RKinDLab driver send to stop the arm (§4). It holds against drift only as well as the
         velocity loop does; the driver keeps polling the position.
@@ -128,7 +128,7 @@ class ArmCommands:
 
     def configure_heartbeat(self, packet_ids: Sequence[int], frequency_hz: int) -> None:
         """Ask every joint to stream ``packet_ids`` at ``frequency_hz`` (0 = off). Optional; the client never
-        relies on heartbeats. HEARTBEAT_SET then HEARTBEAT_FREQUENCY per device, 50 ms apart (bpl-protocol.md §3.2).
+        relies on heartbeats. HEARTBEAT_SET then HEARTBEAT_FREQUENCY per device, 50 ms apart (docs/protocol.md §3.2).
         """
         if not 1 <= len(packet_ids) <= 10 or not 0 <= frequency_hz <= 255:
             raise ValueError("1-10 packet ids and a frequency of 0-255 Hz")

@@ -9,7 +9,7 @@ SI units (rad, m, N·m) with the JointSpec constants. No ROS here: driver_node w
 
 Every received packet goes through one dispatcher, whatever asked for it: requested replies, unsolicited
 HARDWARE_STATUS (1 Hz while a fault is set), heartbeats, and our own frames echoed by an RS-485 adapter
-(bpl-protocol.md §5.7, §5.11). The protocol carries no sequence number, so each state reply is given to the request
+(docs/protocol.md §5.7, §5.11). The protocol carries no sequence number, so each state reply is given to the request
 it answers by order (reply_matcher.py) and stamped with the time that request was written: a state is as old as the
 question it answers, however late the answer came.
 
@@ -261,7 +261,7 @@ class ArmClient(ArmCommands, ArmInfoQueries):
     # --- receiving and dispatch ----------------------------------------------------------------------------------
 
     def _check_stream_restart(self) -> None:
-        """Receive side: after a reopen the stream restarts mid-frame (bpl-protocol.md §5.4); drop the partial one."""
+        """Receive side: after a reopen the stream restarts mid-frame (docs/protocol.md §5.4); drop the partial one."""
         if self.link.epoch != self._rx_epoch:
             self._rx_epoch = self.link.epoch
             self.decoder.reset()

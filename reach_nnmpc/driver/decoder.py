@@ -3,7 +3,7 @@
 Frames end at 0x00 (COBS guarantees no other zero byte). Garbage, truncated frames and bit flips only ever cost the
 frames they touch: the decoder splits on the delimiter, keeps the unfinished tail for the next read, and, when a
 chunk fails, retries on its last ``L + 1`` bytes, where ``L`` is the length byte two places before the delimiter —
-the trick the vendor library uses to trim stray prefix bytes (bpl-protocol.md §1.3).
+the trick the vendor library uses to trim stray prefix bytes (docs/protocol.md §1.3).
 """
 
 from __future__ import annotations

@@ -12,7 +12,7 @@ class DeviceInfo:
     """What one device reported to an info() request; None where no reply came.
 
     ``current_limits_ma`` is the two floats in the order received: D1/D2 document [max, min], D3 and libreach
-    [min, max] (bpl-protocol.md §2.1), so no order is assumed here.
+    [min, max] (docs/protocol.md §2.1), so no order is assumed here.
     """
 
     device_id: int

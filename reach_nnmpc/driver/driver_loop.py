@@ -31,7 +31,7 @@ from reach_nnmpc.driver.client import ArmClient
 
 
 class SafeAction(enum.Enum):
-    """What the driver does when commands stop (design.md: position hold by default)."""
+    """What the driver does when commands stop (docs/design.md §Safe actions: position hold by default)."""
 
     HOLD = "hold"  # VELOCITY 0 to every controlled joint: the arm's velocity loop holds the pose (client.py)
     DISABLE = "disable"  # motors off: the arm sinks or floats, use only on a bench

@@ -3,7 +3,7 @@
 This module moves bytes and nothing else; framing and meaning live in protocol.py / decoder.py, requests and replies
 in client.py (the split pyserial's URL handlers and nmea_navsat_driver use: the transport knows no protocol).
 
-Link settings are fixed by the arm: 115200 baud, 8N1, no flow control (bpl-protocol.md §3.3). The port is opened with
+Link settings are fixed by the arm: 115200 baud, 8N1, no flow control (docs/protocol.md §3.3). The port is opened with
 ``serial.serial_for_url`` so ``loop://``, ``socket://`` and any URL handler registered with pyserial work unchanged.
 This module registers none and imports nothing above it: the project's ``replay://BAG`` handler is named in pyserial's
 ``protocol_handler_packages`` by ``reach_nnmpc/__init__.py``, and pyserial imports it when such a URL is opened.
@@ -11,7 +11,7 @@ This module registers none and imports nothing above it: the project's ``replay:
 Failure model: any OSError / SerialException (pyserial's is an OSError) on read or write marks the link down and
 closes the port. It is reopened by path, at most once per ``reconnect_interval``, from ``ensure_open()``, which
 ``read_available()`` and ``write()`` call by themselves. ``epoch`` counts successful opens, so a reader can tell that
-the byte stream restarted (mid-frame: bpl-protocol.md §5.4) and reset its decoder.
+the byte stream restarted (mid-frame: docs/protocol.md §5.4) and reset its decoder.
 """
 
 from __future__ import annotations
@@ -36,7 +36,7 @@ except ImportError:  # pragma: no cover - Windows
     _PORT_ERRORS = (OSError, serial.SerialException)
 
 BAUD_RATE = 115200
-BITS_PER_BYTE_8N1 = 10  # start + 8 data + stop: 115200 baud carries 11,520 byte/s (bpl-protocol.md §3.4)
+BITS_PER_BYTE_8N1 = 10  # start + 8 data + stop: 115200 baud carries 11,520 byte/s (docs/protocol.md §3.4)
 WRITE_PAUSE_S = 1e-4  # the vendor library sleeps 0.1 ms after each write: "back-to-back writes fail" (§5.10)
 
 
@@ -265,7 +265,7 @@ class SerialLink:
 
         Pacing: wait until the previous write has left at the baud rate, so the OS buffer never holds more than one
         write's worth (a pty or USB adapter would otherwise accept bytes faster than the wire carries them), then
-        pause ``write_pause`` after the write as the vendor library does (bpl-protocol.md §5.10).
+        pause ``write_pause`` after the write as the vendor library does (docs/protocol.md §5.10).
         """
         if not data:
             return 0

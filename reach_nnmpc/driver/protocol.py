@@ -1,6 +1,6 @@
 """The Reach (Blueprint Lab, "BPL") serial protocol: ids, CRC-8, COBS framing, packet encode/decode.
 
-Wire format of one packet (bpl-protocol.md §1.1):
+Wire format of one packet (docs/protocol.md §1.1):
 
     raw   = DATA | PACKET_ID | DEVICE_ID | LENGTH | CRC8      LENGTH = len(DATA) + 4
     frame = COBS(raw) + b"\\x00"
@@ -23,7 +23,7 @@ FRAME_DELIMITER = 0x00
 
 
 class PacketID(enum.IntEnum):
-    """Packet ids used by the Alpha 5 (bpl-protocol.md §2.1)."""
+    """Packet ids used by the Alpha 5 (docs/protocol.md §2.1)."""
 
     MODE = 0x01
     VELOCITY = 0x02
@@ -47,11 +47,11 @@ class PacketID(enum.IntEnum):
 
 
 FORBIDDEN_PACKET_IDS: frozenset[int] = frozenset({PacketID.BOOTLOADER, PacketID.DEVICE_ID})
-"""Packet ids the encoder refuses to build, whatever the caller asks (bpl-protocol.md §5.9)."""
+"""Packet ids the encoder refuses to build, whatever the caller asks (docs/protocol.md §5.9)."""
 
 
 class DeviceID(enum.IntEnum):
-    """Alpha 5 device ids (bpl-protocol.md §2.2). The axes are lettered from the jaws."""
+    """Alpha 5 device ids (docs/protocol.md §2.2). The axes are lettered from the jaws."""
 
     JAWS = 0x01  # axis A
     WRIST = 0x02  # axis B, wrist rotate
@@ -65,7 +65,7 @@ ALPHA5_DEVICE_IDS: tuple[int, ...] = (0x01, 0x02, 0x03, 0x04, 0x05)
 
 
 class Mode(enum.IntEnum):
-    """MODE (0x01) values (bpl-protocol.md §2.3)."""
+    """MODE (0x01) values (docs/protocol.md §2.3)."""
 
     STANDBY = 0x00
     DISABLE = 0x01
@@ -143,7 +143,7 @@ def crc8(data: bytes | bytearray | memoryview) -> int:
     """CRC-8 of the BPL protocol: poly 0x4D reflected, register init 0x00, final xor 0xFF (check 0x7B).
 
     The documents' "initial value 0xFF" is crcmod's convention (init already xored with xorOut); a literal register
-    init of 0xFF gives check value 0xD8, which the arm rejects (bpl-protocol.md §1.2).
+    init of 0xFF gives check value 0xD8, which the arm rejects (docs/protocol.md §1.2).
     """
     crc = 0x00
     for byte in data:
@@ -248,7 +248,7 @@ def decode_frame(frame: bytes) -> Packet:
         raise DecodeError("framing", str(exc)) from exc
     if len(raw) < 4:
         raise DecodeError("length", f"frame of {len(raw)} bytes is shorter than the 4-byte footer")
-    # Mask the MSB: the undocumented "protocol V2" sets it (bpl-protocol.md §1.3); V1 lengths are < 128.
+    # Mask the MSB: the undocumented "protocol V2" sets it (docs/protocol.md §1.3); V1 lengths are < 128.
     length = raw[-2] & 0x7F
     if length != len(raw):
         raise DecodeError("length", f"length byte says {length}, frame holds {len(raw)}")

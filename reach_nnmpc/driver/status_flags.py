@@ -4,7 +4,7 @@ from __future__ import annotations
 
 __all__ = ["STATUS_FLAG_NAMES", "decode_status_flags"]
 
-# HARDWARE_STATUS bytes A..D (bpl-protocol.md §2.4, D1 Table 42; names marked E2 are from libreach only).
+# HARDWARE_STATUS bytes A..D (docs/protocol.md §2.4, D1 Table 42; names marked E2 are from libreach only).
 STATUS_FLAG_NAMES: tuple[dict[int, str], ...] = (
     {
         0x80: "flash_read_failed",

@@ -1,4 +1,5 @@
-"""A ROS-free closed loop (design.md testing tier 2): a ``Plant`` + a controller stepping at dt in one Python loop.
+"""A ROS-free closed loop (docs/design.md, testing tier 2): a ``Plant`` + a controller stepping at dt in one Python
+loop.
 
 Each period: read [q, q̇] of the controlled joints from the plant (device ids from ``reach_nnmpc.arm``), ask the
 policy for a torque, convert N·m → mA with ``JointSpec.command_current_ma`` exactly as the driver does (clamped to

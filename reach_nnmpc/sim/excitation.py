@@ -22,7 +22,8 @@ resting on their lower guard; a payload still biases them, as it would on the ar
 On top, a **soft joint-limit guard** (per joint, within ``guard_margin`` of a limit): the part of the random command
 that pushes further into the limit is faded out with depth, a restoring torque grows with depth (the full torque
 limit from half depth on, enough to hold any payload the joint can hold), and motion towards the limit is braked
-with a damping that can stop full speed (the torque limit at the back-EMF no-load speed ≈ 0.74 rad/s, ref §1.5).
+with a damping that can stop full speed (the torque limit at the back-EMF no-load speed ≈ 0.74 rad/s,
+docs/physics.md §1.5).
 At that speed the arm moves 0.037 rad per 50 ms period, against a margin of 0.25–0.30 rad, so it stays off the
 stops, unless the joint cannot hold its load at all (e.g. a randomised wrist with a weak current→torque map and the
 wrench: then it rests on the stop, and the collect summary counts it).
@@ -62,7 +63,7 @@ class ExcitationConfig:
     amplitude_fraction: Vec4 = (0.6, 0.6, 0.6, 0.9)
     guard_margin: Vec4 = (0.30, 0.25, 0.25, 0.25)  # rad: the guard acts this close to a limit
     guard_push: float = 2.0  # restoring torque = torque limit × guard_push × depth (full torque at half depth)
-    brake_speed: float = 0.74  # rad/s at which the guard's damping reaches the torque limit (ref §1.5 ω_max)
+    brake_speed: float = 0.74  # rad/s where the guard's damping reaches the torque limit (docs/physics.md §1.5 ω_max)
     segment_weights: tuple[float, float, float, float] = (0.15, 0.10, 0.30, 0.45)  # step, chirp, seek, burst
     step_duration: tuple[float, float] = (0.3, 1.5)  # s
     chirp_duration: tuple[float, float] = (2.0, 5.0)  # s

@@ -4,7 +4,7 @@ Every fault is applied to whole reply frames (``COBS(raw) + 0x00``) as the emula
 so a failing test replays. Each kind is counted, so a test can check that the driver counted the same.
 
 - garbage:   1-8 random bytes (0x00 allowed) before the frame: stray bytes the vendor library trims
-             (bpl-protocol.md §1.3, §5.4).
+             (docs/protocol.md §1.3, §5.4).
 - drop:      the frame is not sent at all.
 - corrupt:   one bit flipped in a data, id or CRC byte of the *raw* packet, then re-stuffed, so the frame still
              frames and has the right length but its CRC fails (the length byte is left alone so the error is a
@@ -12,7 +12,7 @@ so a failing test replays. Each kind is counted, so a test can check that the dr
 - truncate:  the frame's tail (at least its last byte and the terminator) is lost; the next frame's bytes follow.
 - latency:   ``latency_s`` + uniform(0, ``latency_jitter_s``) before each reply batch.
 - stuck_encoder, hardware_status: device-level faults the emulator applies (frozen POSITION, unsolicited
-             HARDWARE_STATUS at 1 Hz, bpl-protocol.md §2.4, §5.7).
+             HARDWARE_STATUS at 1 Hz, docs/protocol.md §2.4, §5.7).
 """
 
 from __future__ import annotations

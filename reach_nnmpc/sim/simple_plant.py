@@ -2,8 +2,8 @@
 
 Each device is one inertia with viscous friction, driven by the torque its quadrature current makes:
 
-    τ = I[mA] · Kt · Gr · η / 1000            (bpl-protocol.md §4; constants from arm.ALPHA5_JOINTS)
-    J · q̈ = τ − b · q̇                          (J: armature, b: viscous Fv, reach-alpha5-physics.md §5.1)
+    τ = I[mA] · Kt · Gr · η / 1000            (docs/protocol.md §4; constants from arm.ALPHA5_JOINTS)
+    J · q̈ = τ − b · q̇                          (J: armature, b: viscous Fv, docs/physics.md §5.1)
 
 The arm's inner loops are not published, so velocity and position modes are approximations built on the same
 current-driven dynamics: velocity mode is a first-order velocity loop (feed-forward b·v plus a proportional term,
@@ -29,7 +29,7 @@ from reach_nnmpc.arm import ALPHA5_JOINTS, CONTROLLED_JOINTS, JointSpec
 from reach_nnmpc.driver.protocol import Mode
 from reach_nnmpc.sim.plant import DeviceReading
 
-# reach-alpha5-physics.md §5.1 (armature, Fv) by device id; the jaws get B's values in mm units (see module doc).
+# docs/physics.md §5.1 (armature, Fv) by device id; the jaws get B's values in mm units (see module doc).
 DEFAULT_INERTIA: dict[int, float] = {0x05: 0.15, 0x04: 0.15, 0x03: 0.15, 0x02: 0.005, 0x01: 0.005}
 DEFAULT_VISCOUS: dict[int, float] = {0x05: 2.4, 0x04: 2.2, 0x03: 0.8, 0x02: 0.36, 0x01: 0.36}
 
