@@ -1,6 +1,7 @@
 """The step cases the controller is checked on: the seed paper's two payload cases ("Controller evaluation"; the
 start poses are the ones this project first tuned on) and the same step as the wrench case without payload.
-Payload name → (start, reference) in rad, joints E, D, C, B. One definition for the demo, the solver bench and the tuning search."""
+Payload name → (start, reference) in rad, joints E, D, C, B. One definition for the demo, the solver bench and
+the tuning search."""
 
 from __future__ import annotations
 

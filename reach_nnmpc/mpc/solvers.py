@@ -1,8 +1,8 @@
 """Solvers for ``MPCProblem`` behind one interface: ``solve(problem, v0) -> SolverResult``.
 
 - ``CobylaSolver``: NLopt's compiled LN_COBYLA (the paper's algorithm; scipy ≥ 1.16's COBYLA is pure Python and
-  ~8× slower per evaluation, docs/benchmarks.md §Solvers). Scaled variables v ∈ [−1, 1] as native bounds, the joint limits
-  as one vectorised inequality function, ``rhobeg`` via ``set_initial_step``, ``xtol_rel``/``xtol_abs``, an
+  ~8× slower per evaluation, docs/benchmarks.md §Solvers). Scaled variables v ∈ [−1, 1] as native bounds, the joint
+  limits as one vectorised inequality function, ``rhobeg`` via ``set_initial_step``, ``xtol_rel``/``xtol_abs``, an
   evaluation budget (``set_maxeval``) and a wall-time budget (``set_maxtime``).
 - ``SlsqpSolver``: scipy SLSQP with the exact cost gradient and constraint Jacobian (forward sensitivities); the
   wall-time budget is enforced inside the objective.
