@@ -27,3 +27,16 @@ def ros() -> Iterator[RosHarness]:
     pytest.importorskip("rclpy")
     with ros_session() as harness:
         yield harness
+
+
+@pytest.fixture(scope="session")
+def packaged_model() -> object:
+    """The shipped default model (reach_nnmpc/data/default_model.npz) as a FastMLP."""
+    from pathlib import Path
+
+    from reach_nnmpc.model.modelfile import load_model
+
+    path = Path(__file__).resolve().parent.parent / "reach_nnmpc" / "data" / "default_model.npz"
+    if not path.exists():
+        pytest.skip(f"no shipped default model at {path}")
+    return load_model(path).fast

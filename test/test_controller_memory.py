@@ -24,13 +24,8 @@ D_TRUE = np.array([0.5, -1.0, 0.4, -0.05])
 
 
 @pytest.fixture(scope="module")
-def model() -> FastMLP:
-    path = DATA / "default_model.npz"
-    if not path.exists():
-        pytest.skip(f"no shipped default model at {path}")
-    from reach_nnmpc.model.modelfile import load_model
-
-    return load_model(path).fast
+def model(packaged_model: FastMLP) -> FastMLP:
+    return packaged_model
 
 
 def run(ctl: NNMPC, model: FastMLP, steps: int, x: np.ndarray, k0: int = 0) -> np.ndarray:

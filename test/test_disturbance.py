@@ -24,13 +24,8 @@ NOISE_Q, NOISE_DQ = 2e-4, 0.01  # rad, rad/s: the measurement noise the syntheti
 
 
 @pytest.fixture(scope="module")
-def model() -> FastMLP:
-    path = DATA / "default_model.npz"
-    if not path.exists():
-        pytest.skip(f"no shipped default model at {path}")
-    from reach_nnmpc.model.modelfile import load_model
-
-    return load_model(path).fast
+def model(packaged_model: FastMLP) -> FastMLP:
+    return packaged_model
 
 
 D_ONLY = {"disturbance_gain_initial_std": (0.0,) * 4, "disturbance_gain_process_std": (0.0,) * 4,
