@@ -8,7 +8,6 @@ costs, not bits).
 from __future__ import annotations
 
 import json
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -19,7 +18,6 @@ from reach_nnmpc.mpc.config import MPCConfig
 from reach_nnmpc.mpc.controller import NNMPC
 from reach_nnmpc.mpc.memory import ControllerMemory
 
-DATA = Path(__file__).resolve().parent.parent / "reach_nnmpc" / "data"
 D_TRUE = np.array([0.5, -1.0, 0.4, -0.05])
 
 

@@ -6,7 +6,6 @@ The "plant" here is the shipped model itself with a constant torque d added to i
 
 from __future__ import annotations
 
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -17,7 +16,6 @@ from reach_nnmpc.mpc.config import MPCConfig
 from reach_nnmpc.mpc.controller import NNMPC
 from reach_nnmpc.mpc.disturbance import DisturbanceEstimator, DisturbanceSettings
 
-DATA = Path(__file__).resolve().parent.parent / "reach_nnmpc" / "data"
 D_TRUE = np.array([0.8, -1.5, 0.6, -0.08])
 """[N·m] E, D, C, B: the size of an unknown payload's holding torque (docs/physics.md §5.3)."""
 NOISE_Q, NOISE_DQ = 2e-4, 0.01  # rad, rad/s: the measurement noise the synthetic plant adds
