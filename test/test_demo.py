@@ -100,3 +100,15 @@ def test_demo_bag_counts_match_what_was_published(demo_run: tuple[dict, Path]) -
     for times, key in ((state_times, "states_published"), (applied_times, "commands_applied")):
         logged = sum(t_first < t <= t_last for t in times)
         assert abs(logged - (last[key] - first[key])) <= 1, (key, logged, last[key] - first[key])
+
+
+def test_demo_bag_replays_through_the_driver_exactly(demo_run: tuple[dict, Path]) -> None:
+    """The driver replay (tier 4) of a fresh recording, whenever the logger began: when its capture overlaps
+    driver_node's start-up (configure's info request, activate's hold and the jaws' current limits), the replayed
+    driver makes those writes too."""
+    from reach_nnmpc.replay.driver import replay_driver
+
+    summary, _ = demo_run
+    report = replay_driver(summary["bag"])
+    assert report.ok, report.format()
+    assert report.states_compared > 40 and report.port_mismatches == 0

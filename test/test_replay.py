@@ -25,7 +25,7 @@ from rosbags.typesys import Stores, get_typestore
 
 import reach_nnmpc.driver.decoder as decoder_module
 from reach_nnmpc.arm import JointSpec
-from reach_nnmpc.driver.protocol import Packet, PacketID
+from reach_nnmpc.driver.protocol import Packet, PacketID, encode_float_packet, encode_packet
 from reach_nnmpc.model.fast import FastMLP
 from reach_nnmpc.model.modelfile import load_model, save_model
 from reach_nnmpc.recording.reader import BagReader
@@ -257,3 +257,72 @@ def test_a_truncated_bag_says_so_and_fails_the_check_unless_allowed(tmp_path: Pa
     capsys.readouterr()
     assert main(["replay", str(source), "--check"]) == 0  # the whole bag: no such line
     assert "truncated" not in capsys.readouterr().out
+
+
+# --- the driver's start-up -----------------------------------------------------------------------------------------
+
+
+def _uint8_array(data: bytes) -> bytes:
+    msg = TS.types["std_msgs/msg/UInt8MultiArray"](
+        layout=TS.types["std_msgs/msg/MultiArrayLayout"](dim=[], data_offset=0),
+        data=np.frombuffer(data, dtype=np.uint8).copy())
+    return bytes(TS.serialize_cdr(msg, "std_msgs/msg/UInt8MultiArray"))
+
+
+def _with_startup_writes(src: Path, dst: Path, writes: list[bytes]) -> None:
+    """A copy of ``src`` whose serial capture begins with ``writes`` (1 ms apart, just before its first write)."""
+    reader = BagReader(src)
+    first_tx = min(m.publish_time_ns for m in reader.messages(["/driver_node/serial/tx"]))
+    with BagWriter(dst) as writer:
+        for topic, msgtype in reader.topics.items():
+            writer.add_topic(topic, msgtype, reader.qos_profiles.get(topic, ""))
+        for k, data in enumerate(writes):
+            t = first_tx - (len(writes) - k) * 1_000_000
+            writer.write("/driver_node/serial/tx", _uint8_array(data), t, t)
+        for msg in reader.messages():
+            writer.write(msg.topic, msg.data, msg.log_time_ns, msg.publish_time_ns)
+    shutil.copy(src / "run.json", dst / "run.json")
+
+
+JAWS_CURRENT_LIMITS = bytes.fromhex("01 01 03 c8 42 01 07 c8 c2 12 01 0c 9f 00")
+"""What driver_node's activation sends the jaws (device 1): CURRENT_LIMITS [+400, -400] mA."""
+
+
+def _startup_writes(controlled_devices: list[int]) -> list[bytes]:
+    """driver_node's start-up: configure's info request to every device, activate's VELOCITY 0 hold of the
+    controlled joints, the jaws' current limits."""
+    info_ids = (PacketID.SERIAL_NUMBER, PacketID.MODEL_NUMBER, PacketID.SOFTWARE_VERSION,
+                PacketID.INTERNAL_TEMPERATURE, PacketID.VOLTAGE, PacketID.CURRENT_LIMITS, PacketID.HARDWARE_STATUS)
+    info = b"".join(encode_packet(d, PacketID.REQUEST, info_ids) for d in [*controlled_devices, 0x01])
+    hold = b"".join(encode_float_packet(d, PacketID.VELOCITY, 0.0) for d in controlled_devices)
+    return [info, hold, JAWS_CURRENT_LIMITS]
+
+
+@pytest.mark.parametrize("first", [0, 1, 2], ids=["from_configure", "from_activate", "from_the_jaws_limits"])
+def test_a_capture_that_begins_in_the_start_up_replays_exactly(tmp_path: Path, first: int) -> None:
+    """A capture that begins before (or during) driver_node's start-up: the replayed driver makes the start-up writes
+    the recording shows, then everything else exactly as recorded."""
+    base = driver_report("wrench")
+    assert base.ok and not any("capture starts after" in n for n in base.notes)  # a capture from the first poll
+    controlled = [0x05, 0x04, 0x03, 0x02]  # axis_e .. axis_b, the order of driver_node's `joints`
+    bag = tmp_path / "startup"
+    _with_startup_writes(DATA / "wrench", bag, _startup_writes(controlled)[first:])
+    report = replay_driver(bag)
+    print(report.format())
+    assert report.ok
+    assert report.writes_made == report.writes_recorded == base.writes_recorded + 3 - first
+    assert (report.polls, report.states_compared, report.applied_compared) == (
+        base.polls, base.states_compared, base.applied_compared)
+    assert not any("not reproduced" in n for n in report.notes)
+
+
+def test_a_start_up_write_the_driver_does_not_make_is_skipped_and_said(tmp_path: Path) -> None:
+    """A write before the first cycle that driver_node's start-up never makes (a HEARTBEAT_FREQUENCY): the replay
+    starts after it (the jaws' limits that follow are made), and the report says so."""
+    unknown = encode_packet(0x05, PacketID.HEARTBEAT_FREQUENCY, (0,))
+    bag = tmp_path / "startup"
+    _with_startup_writes(DATA / "wrench", bag, [unknown, JAWS_CURRENT_LIMITS])
+    report = replay_driver(bag)
+    print(report.format())
+    assert report.ok
+    assert any("cannot be reproduced" in n and "starts at write #1" in n for n in report.notes)

@@ -8,8 +8,11 @@ driver_node uses (SerialLink + ArmClient + DriverLoop) are stepped through the r
   DDS source timestamps, ``publish_time``: all from the driver's one executor thread), say what the driver did: a
   write of REQUEST frames is one poll cycle (``DriverLoop.cycle``; the safe-action write of the watchdog, VELOCITY 0
   or MODE DISABLE, belongs to that cycle), a write of CURRENT frames is one applied command
-  (``DriverLoop.apply_command``). The replay makes the same calls in the same order. A command's input is the
-  ``/effort_controller/commands`` message the driver got for that write (the newest valid one published since the
+  (``DriverLoop.apply_command``); the writes before the first cycle are the driver's start-up (driver_node's
+  configure and activate): the info request (``ArmClient.info``), the hold (``ArmClient.hold_position``) and the
+  jaws' current limits (``DriverLoop.limit_gripper_current``). The replay makes the same calls in the same order;
+  when the capture begins with start-up writes it cannot make, it starts after them and says so. A command's input
+  is the ``/effort_controller/commands`` message the driver got for that write (the newest valid one published since the
   previous command write; rejected ones are fed too, and must write nothing); when the logger had not recorded it
   (it subscribes late), the ``/driver_node/applied_effort`` that the driver published after the write. ``now`` of
   each call = the recorded write time, so the watchdog decides as it did (to the sub-millisecond jitter between
@@ -63,6 +66,7 @@ from reach_nnmpc.replay.driver_schedule import (
     read_recording,
     recorded_joints,
     schedule,
+    skip_unreproducible_start,
     trim_to_the_capture,
 )
 from reach_nnmpc.replay.recorded import RecordedMessage, floats
@@ -100,6 +104,7 @@ def replay_driver(
         joints = recorded_joints(recording)
         report.notes.append("driver parameters are not recorded: driver_node defaults assumed (command_timeout "
                             f"{command_timeout} s, safe_action {safe_action}, datasheet joint constants)")
+    skip_unreproducible_start(recording, joints, report)
     steps = schedule(recording, report)
     trim_to_the_capture(recording, report)
     session = _DriverSession(bag, port_traffic(recording, recorded_reply_timeout), list(joints), command_timeout,
@@ -123,6 +128,8 @@ class _DriverSession:
                  command_timeout: float, safe_action: str, reply_timeout: float) -> None:
         self.written: list[bytes] = []
         self.controlled = [j for j in reported if not j.prismatic]
+        self.jaws = next((j for j in reported if j.prismatic), None)  # driver_node's publish_jaws
+        self.reply_timeout = reply_timeout
         url = "replay://" + urllib.parse.quote(str(bag.resolve())) + "?pace=tx"
         self.link = SerialLink(url, on_tx=self.written.append)
         self.link.open()
@@ -203,9 +210,11 @@ class _Drive:
                 snapshots.append(Snapshot(values, self.session.counters(), t))
             if step.kind == "poll":
                 self._poll(step)
-            else:
+            elif step.kind == "command":
                 self._command(commands, step)
                 commands += 1
+            else:
+                self._startup(step)
         for t, values in diags[len(snapshots):]:
             snapshots.append(Snapshot(values, self.session.counters(), t))
         self.report.port_mismatches = len(self.session.port.mismatches)
@@ -226,6 +235,19 @@ class _Drive:
                       self.recording.prefix_missing, self.session.seen, self.recording.rel)
         self.polls += 1
         self.report.polls += 1
+
+    def _startup(self, step: Step) -> None:
+        """A write of the driver's start-up, made as driver_node makes it (on_configure, on_activate)."""
+        session = self.session
+        if step.kind == "info":
+            # the recorded driver waited up to 0.5 s for the replies; in lockstep everything due has been released
+            session.client.info(timeout=session.reply_timeout)
+        elif step.kind == "hold":  # activate: VELOCITY 0 until the first effort command
+            session.client.hold_position(session.loop.names)
+        elif step.kind == "safe_action":  # the capture began between a poll's request and its safe action
+            session.loop.take_safe_action()
+        elif session.jaws is not None:  # limits: activate, with the jaws reported
+            session.loop.limit_gripper_current(session.jaws)
 
     def _command(self, c: int, step: Step) -> None:
         now = step.t / 1e9

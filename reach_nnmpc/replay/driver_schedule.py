@@ -2,7 +2,9 @@
 
 - ``read_recording``: the driver's topics of a bag (serial capture, states, commands, applied torques, its
   /diagnostics) in the driver's own order;
-- ``schedule``: one step per recorded poll write and per command write;
+- ``schedule``: one step per recorded poll write and per command write, and one per write of the driver's start-up
+  (configure's info request, activate's hold and the jaws' current limits: driver_node.on_configure / on_activate);
+- ``skip_unreproducible_start``: a capture that begins with start-up writes the replay cannot make starts after them;
 - ``trim_to_the_capture``: when the logger subscribed after the driver's first writes, what the capture misses;
 - ``port_traffic``: the capture re-timed for the replay port in lockstep (``pace=tx``): recorded rx message *i* is
   released when the driver has made the number of writes made before it was read, bytes read by the next cycle's
@@ -20,6 +22,7 @@ from typing import Any
 from reach_nnmpc.arm import ALPHA5_JOINTS, JointSpec, joint_by_name
 from reach_nnmpc.driver.client import HEALTH_PACKETS
 from reach_nnmpc.driver.decoder import StreamDecoder
+from reach_nnmpc.driver.info_queries import INFO_PACKETS
 from reach_nnmpc.driver.protocol import PacketID
 from reach_nnmpc.interfaces import (
     APPLIED_EFFORT_TOPIC,
@@ -55,6 +58,7 @@ class DriverRecording:
     diagnostics: list[tuple[int, dict[str, str]]]  # (publish time, driver_node's status values)
     t0: int  # the first serial message of the capture
     prefix_missing: bool = False  # the capture began after the driver's first writes
+    start_skipped: int = 0  # leading recorded writes left out (skip_unreproducible_start)
 
     def rel(self, t: int) -> float:
         """Seconds since the first serial message of the capture."""
@@ -108,9 +112,15 @@ def recorded_joints(recording: DriverRecording) -> list[JointSpec]:
 # --- the schedule --------------------------------------------------------------------------------------------------
 
 
+STARTUP_KINDS = ("info", "hold", "limits")
+"""The writes of the driver's start-up, made before its first cycle: configure's info request
+(``ArmClient.info``), activate's hold of the controlled joints (``ArmClient.hold_position``) and, with the jaws
+reported, their current limits (``DriverLoop.limit_gripper_current``)."""
+
+
 @dataclass
 class Step:
-    kind: str  # poll | command
+    kind: str  # poll | command | info | hold | limits (the start-up writes, STARTUP_KINDS) | safe_action (see schedule)
     tx_index: int
     t: int
     safe_follows: bool = False  # poll: the recorded cycle ended with the watchdog's safe-action write
@@ -118,13 +128,19 @@ class Step:
 
 
 def classify(frames: bytes) -> str:
-    ids = {p.packet_id for p in StreamDecoder().feed(frames)}
+    """poll | command | safe (a safe action, or activate's hold) | info | limits | other."""
+    packets = StreamDecoder().feed(frames)
+    ids = {p.packet_id for p in packets}
+    if ids == {PacketID.REQUEST} and all(tuple(p.data) == INFO_PACKETS for p in packets):
+        return "info"
     if PacketID.REQUEST in ids:
         return "poll"
     if PacketID.CURRENT in ids:
         return "command"
     if ids and ids <= {PacketID.VELOCITY, PacketID.MODE}:
         return "safe"
+    if ids == {PacketID.CURRENT_LIMITS}:
+        return "limits"
     return "other"
 
 
@@ -137,7 +153,12 @@ def _health_device(frames: bytes) -> int | None:
 
 
 def schedule(recording: DriverRecording, report: DriverReplayReport) -> list[Step]:
-    """One step per poll and per command write, in the recorded order."""
+    """One step per poll, per command write and per start-up write, in the recorded order.
+
+    A safe-action write belongs to the poll before it; one before the first poll and command is activate's hold
+    (VELOCITY 0 to the controlled joints: ``hold``) — or, if the capture began between a poll's request and its safe
+    action, that safe action (the same bytes with safe_action hold; ``safe_action`` when they are not: MODE DISABLE).
+    """
     steps: list[Step] = []
     tx_bytes = recording.tx_bytes
     kinds = [classify(b) for b in tx_bytes]
@@ -146,13 +167,42 @@ def schedule(recording: DriverRecording, report: DriverReplayReport) -> list[Ste
             steps.append(Step(kind, i, msg.t, kind == "poll" and i + 1 < len(kinds) and kinds[i + 1] == "safe",
                                _health_device(tx_bytes[i]) if kind == "poll" else None))
         elif kind == "safe":
-            if not steps or steps[-1].kind != "poll":
+            if steps and steps[-1].kind == "poll":
+                continue
+            if any(s.kind in ("poll", "command") for s in steps):
                 report.differences.append(Difference("schedule", i, recording.rel(msg.t), "write", "a poll before a "
                                                      "safe action", "none"))
+            else:
+                velocity = {p.packet_id for p in StreamDecoder().feed(tx_bytes[i])} == {PacketID.VELOCITY}
+                steps.append(Step("hold" if velocity else "safe_action", i, msg.t))
+        elif kind in ("info", "limits"):
+            steps.append(Step(kind, i, msg.t))
         else:
             report.notes.append(f"write #{i} ({tx_bytes[i].hex(' ')}) is neither a poll nor a command: not "
                                 "reproduced")
     return steps
+
+
+def skip_unreproducible_start(recording: DriverRecording, joints: Sequence[JointSpec],
+                              report: DriverReplayReport) -> None:
+    """Writes before the driver's first cycle that the replay cannot make (not a start-up write it knows, the jaws'
+    limits without the jaws reported): the replay starts after the last of them, as a capture that began there
+    (``trim_to_the_capture`` then drops the rx bytes before it), and says so."""
+    kinds = [classify(b) for b in recording.tx_bytes]
+    first_cycle = next((i for i, k in enumerate(kinds) if k in ("poll", "command")), len(kinds))
+    jaws = any(j.prismatic for j in joints)
+    unreproducible = [i for i in range(first_cycle)
+                      if kinds[i] not in ("info", "safe", "limits") or (kinds[i] == "limits" and not jaws)]
+    if not unreproducible:
+        return
+    skip = unreproducible[-1] + 1
+    report.notes.append(f"the capture's first {skip} writes (the driver's start-up) cannot be reproduced "
+                        f"(write #{unreproducible[-1]}: {recording.tx_bytes[unreproducible[-1]].hex(' ')}): the "
+                        f"replay starts at write #{skip}")
+    recording.tx, recording.tx_bytes = recording.tx[skip:], recording.tx_bytes[skip:]
+    if not recording.tx:
+        raise ValueError(f"{report.bag}: no reproducible write in the serial capture")
+    recording.start_skipped = skip
 
 
 def trim_to_the_capture(recording: DriverRecording, report: DriverReplayReport) -> None:
@@ -161,7 +211,8 @@ def trim_to_the_capture(recording: DriverRecording, report: DriverReplayReport) 
     tx, rx = recording.tx, recording.rx
     tx_t = [m.t for m in tx]
     all_diags = recording.diagnostics
-    recording.prefix_missing = any(int(v.get("link_writes", "0")) > bisect.bisect_left(tx_t, t) for t, v in all_diags)
+    recording.prefix_missing = recording.start_skipped > 0 or any(
+        int(v.get("link_writes", "0")) > bisect.bisect_left(tx_t, t) for t, v in all_diags)
     if not all_diags:
         report.notes.append("no driver /diagnostics recorded: counters not compared; the capture is assumed to "
                             "begin with the driver's first write")
