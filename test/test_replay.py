@@ -326,3 +326,23 @@ def test_a_start_up_write_the_driver_does_not_make_is_skipped_and_said(tmp_path:
     print(report.format())
     assert report.ok
     assert any("cannot be reproduced" in n and "starts at write #1" in n for n in report.notes)
+
+
+def test_cycles_that_wrote_no_request_are_placed_from_the_diagnostics() -> None:
+    """A client that drains (late replies) polls without writing a request: those cycles are only in the driver's
+    /diagnostics. One in the cycle of a command write that no poll write follows, one in a gap of the polls; each the
+    last of its run (the owed requests are given up)."""
+    from reach_nnmpc.replay.driver_schedule import DriverRecording, Step, add_drain_cycles
+
+    ms = 1_000_000
+    polls = [Step("poll", i, t * ms) for i, t in enumerate([0, 50, 100, 200, 250, 300, 350])]  # 150 missing
+    command = Step("command", 7, 400 * ms)  # a command write, no poll after it: its cycle drained
+    steps = [*polls, command, Step("poll", 8, 450 * ms)]
+    diags = [(-ms, {"cycles": "0", "command_sync": "cycle"}), (500 * ms, {"cycles": "10", "command_sync": "cycle"})]
+    recording = DriverRecording([], [], [], [], [], [], diags, 0, prefix_missing=True)
+    report = DriverReplayReport("synthetic")
+    merged = add_drain_cycles(recording, steps, report, 0.05)
+    drains = [s for s in merged if s.kind == "drain"]
+    assert [s.t // ms for s in drains] == [150, 400] and all(s.resync for s in drains)
+    assert [s.kind for s in merged].index("drain") == 3 and merged[-2].kind == "drain"  # after the command write
+    assert not report.differences and any("2 cycles wrote no request" in n for n in report.notes)

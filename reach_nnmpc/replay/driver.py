@@ -62,6 +62,8 @@ from reach_nnmpc.replay.driver_checks import (
 from reach_nnmpc.replay.driver_schedule import (
     DriverRecording,
     Step,
+    add_drain_cycles,
+    note_capture_losses,
     port_traffic,
     read_recording,
     recorded_joints,
@@ -107,6 +109,8 @@ def replay_driver(
     skip_unreproducible_start(recording, joints, report)
     steps = schedule(recording, report)
     trim_to_the_capture(recording, report)
+    steps = add_drain_cycles(recording, steps, report, 1.0 / DRIVER_PARAMETERS["rate_hz"])
+    note_capture_losses(recording, report)
     session = _DriverSession(bag, port_traffic(recording, recorded_reply_timeout), list(joints), command_timeout,
                              safe_action, replay_reply_timeout)
     try:
@@ -139,7 +143,9 @@ class _DriverSession:
             raise TypeError(f"{url} did not open a replay port")
         port.load(traffic)
         self.port = port
-        self.client = ArmClient(self.link, joints=reported)
+        # max_state_age: whether the client drains depends on the wall clock; the replay drains where the recording
+        # shows it did (drain steps, _Drive._drain), never by itself
+        self.client = ArmClient(self.link, joints=reported, max_state_age=math.inf)
         self.loop = DriverLoop(self.client, self.controlled, command_timeout=command_timeout,
                                safe_action=SafeAction.parse(safe_action), reply_timeout=reply_timeout)
         self.seen: set[tuple[int, int]] = set()  # (device, packet id) of every reply decoded
@@ -213,6 +219,8 @@ class _Drive:
             elif step.kind == "command":
                 self._command(commands, step)
                 commands += 1
+            elif step.kind == "drain":
+                self._drain(step)
             else:
                 self._startup(step)
         for t, values in diags[len(snapshots):]:
@@ -235,6 +243,16 @@ class _Drive:
                       self.recording.prefix_missing, self.session.seen, self.recording.rel)
         self.polls += 1
         self.report.polls += 1
+
+    def _drain(self, step: Step) -> None:
+        """A cycle in which the recorded client drained (no request written; see driver_schedule.add_drain_cycles):
+        the client is put in the state its wall-clock decisions had it in — draining, and at the last cycle of the
+        run the line quiet for long enough (the owed requests are given up)."""
+        sync = self.session.client._sync  # the clock-driven decision, as recorded
+        sync.phase = "draining"
+        sync.heard_at = -math.inf if step.resync else math.inf
+        now = _cycle_now(step.t / 1e9, self.last_command_now, self.command_timeout, False, self.report)
+        self.session.loop.cycle(now, health=None)
 
     def _startup(self, step: Step) -> None:
         """A write of the driver's start-up, made as driver_node makes it (on_configure, on_activate)."""

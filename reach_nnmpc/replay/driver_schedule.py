@@ -4,6 +4,8 @@
   /diagnostics) in the driver's own order;
 - ``schedule``: one step per recorded poll write and per command write, and one per write of the driver's start-up
   (configure's info request, activate's hold and the jaws' current limits: driver_node.on_configure / on_activate);
+- ``add_drain_cycles``: the cycles that wrote no request (the client draining, see ``client._Sync``), from the
+  driver's /diagnostics;
 - ``skip_unreproducible_start``: a capture that begins with start-up writes the replay cannot make starts after them;
 - ``trim_to_the_capture``: when the logger subscribed after the driver's first writes, what the capture misses;
 - ``port_traffic``: the capture re-timed for the replay port in lockstep (``pace=tx``): recorded rx message *i* is
@@ -14,6 +16,7 @@
 from __future__ import annotations
 
 import bisect
+import itertools
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -120,11 +123,12 @@ reported, their current limits (``DriverLoop.limit_gripper_current``)."""
 
 @dataclass
 class Step:
-    kind: str  # poll | command | info | hold | limits (the start-up writes, STARTUP_KINDS) | safe_action (see schedule)
+    kind: str  # poll | command | info | hold | limits (STARTUP_KINDS) | safe_action (see schedule) | drain
     tx_index: int
     t: int
     safe_follows: bool = False  # poll: the recorded cycle ended with the watchdog's safe-action write
     health_device: int | None = None  # poll: the device asked for temperature/voltage on this cycle's write
+    resync: bool = False  # drain: the last of its run (the owed requests given up, requesting resumes)
 
 
 def classify(frames: bytes) -> str:
@@ -183,6 +187,61 @@ def schedule(recording: DriverRecording, report: DriverReplayReport) -> list[Ste
     return steps
 
 
+def add_drain_cycles(recording: DriverRecording, steps: list[Step], report: DriverReplayReport,
+                     period: float) -> list[Step]:
+    """``steps`` with the cycles that wrote no request: a client *draining* (``client._Sync``: replies so late that
+    the matching is in doubt) polls without requesting until the line has been quiet, then gives up the owed
+    requests and requests again. Whether it drains depends on the wall clock (the age of the replies), so it is
+    taken from the recording, like the health requests: between two recorded /diagnostics, ``Δcycles`` minus the
+    poll writes is the number of such cycles. Each sits in the cycle of a command write that no poll write follows
+    (command_sync cycle: the cycle sent the command, then drained), the others in the longest gaps between the
+    cycles' writes (one per ``period`` of room). The last of each run gives up the owed requests (``resync``)."""
+    diags = recording.diagnostics
+    if len(diags) < 2 and recording.prefix_missing:
+        return steps
+    cycle_sync = all(v.get("command_sync", "cycle") == "cycle" for _, v in diags)
+    bounds = [(t, int(v["cycles"])) for t, v in diags if "cycles" in v]
+    if not recording.prefix_missing:
+        bounds.insert(0, (-1, 0))  # the capture holds every cycle since the start
+    drains: list[Step] = []
+    for (t0, c0), (t1, c1) in itertools.pairwise(bounds):
+        inside = [k for k, s in enumerate(steps) if t0 <= s.t < t1]
+        missing = c1 - c0 - sum(steps[k].kind == "poll" for k in inside)
+        if missing <= 0:
+            continue
+        chosen: list[Step] = []
+        if cycle_sync:  # a command write without its poll write
+            for k in inside:
+                if steps[k].kind == "command" and (k + 1 >= len(steps) or steps[k + 1].kind != "poll") \
+                        and len(chosen) < missing:
+                    chosen.append(Step("drain", steps[k].tx_index, steps[k].t + 1))
+        cycle_t = [steps[k].t for k in inside if steps[k].kind == "poll"] + [s.t for s in chosen]
+        cycle_t.sort()
+        room = {i: (b - a) / 1e9 / period - 1 for i, (a, b) in enumerate(itertools.pairwise(cycle_t))}
+        placed = dict.fromkeys(room, 0)
+        while len(chosen) < missing and room:
+            i = max(room, key=lambda g: room[g] - placed[g])
+            if room[i] - placed[i] < 0.5:
+                break
+            placed[i] += 1
+            tx_index = next(s.tx_index for s in steps if s.t >= cycle_t[i])
+            chosen.append(Step("drain", tx_index, cycle_t[i] + int(placed[i] * period * 1e9)))
+        if len(chosen) < missing:
+            report.differences.append(Difference("schedule", 0, recording.rel(t1), "cycles without a request",
+                                                 missing, len(chosen)))
+        drains += chosen
+    if not drains:
+        return steps
+    report.notes.append(f"{len(drains)} cycles wrote no request (the client drained after late replies; "
+                        "placed from the recorded /diagnostics)")
+    merged = sorted(steps + drains, key=lambda s: s.t)
+    for k, step in enumerate(merged):
+        if step.kind == "drain":  # a run of drain cycles ends at the next poll
+            following = next((s.kind for s in merged[k + 1:] if s.kind in ("poll", "drain")), "poll")
+            step.resync = following == "poll"
+    return merged
+
+
 def skip_unreproducible_start(recording: DriverRecording, joints: Sequence[JointSpec],
                               report: DriverReplayReport) -> None:
     """Writes before the driver's first cycle that the replay cannot make (not a start-up write it knows, the jaws'
@@ -230,6 +289,25 @@ def trim_to_the_capture(recording: DriverRecording, report: DriverReplayReport) 
     if len(missing_writes) > 1:
         report.differences.append(Difference("schedule", 0, 0.0, "link_writes - recorded writes",
                                              "constant (no write lost from the capture)", sorted(missing_writes)))
+
+
+def note_capture_losses(recording: DriverRecording, report: DriverReplayReport) -> None:
+    """Bytes the driver read or wrote (its /diagnostics: ``link_bytes_in`` / ``link_bytes_out``) that are not in the
+    capture between two diagnostics: serial messages the logger lost. What depends on them cannot be reproduced;
+    the note says where, so the differences there are read as the recording's, not the driver's."""
+    diags = recording.diagnostics
+    for k, ((t0, v0), (t1, v1)) in enumerate(itertools.pairwise(diags), start=1):
+        for key, messages, data in (("link_bytes_in", recording.rx, [array_bytes(m.value) for m in recording.rx]),
+                                    ("link_bytes_out", recording.tx, recording.tx_bytes)):
+            if key not in v0 or key not in v1:
+                continue
+            expected = int(v1[key]) - int(v0[key])
+            captured = sum(len(b) for m, b in zip(messages, data, strict=True) if t0 <= m.t < t1)
+            if captured < expected:
+                topic = SERIAL_RX_TOPIC if key == "link_bytes_in" else SERIAL_TX_TOPIC
+                report.notes.append(f"{topic} lost {expected - captured} of {expected} bytes between /diagnostics "
+                                    f"#{k - 1} and #{k} (t={recording.rel(t0):.3f}-{recording.rel(t1):.3f} s; the "
+                                    "logger dropped messages): the replay cannot reproduce what depends on them")
 
 
 def _release_counts(rx: Sequence[RecordedMessage], tx: Sequence[RecordedMessage], states: Sequence[RecordedMessage],
