@@ -346,3 +346,24 @@ def test_cycles_that_wrote_no_request_are_placed_from_the_diagnostics() -> None:
     assert [s.t // ms for s in drains] == [150, 400] and all(s.resync for s in drains)
     assert [s.kind for s in merged].index("drain") == 3 and merged[-2].kind == "drain"  # after the command write
     assert not report.differences and any("2 cycles wrote no request" in n for n in report.notes)
+
+
+def test_a_command_the_bag_does_not_hold_is_taken_from_the_applied_effort(tmp_path: Path) -> None:
+    """A command write whose /effort_controller/commands message the logger lost (here: replaced by another) is
+    replayed from the /driver_node/applied_effort it produced, and the report says so; the writes stay exact."""
+
+    def edit(topic: str, index: int, data: bytes) -> bytes:
+        if topic != "/effort_controller/commands" or index != 20:
+            return data
+        msg: Any = TS.deserialize_cdr(data, "std_msgs/msg/Float64MultiArray")
+        msg.data = msg.data * 0.5 + 0.01
+        return bytes(TS.serialize_cdr(msg, "std_msgs/msg/Float64MultiArray"))
+
+    bag = tmp_path / "lost_command"
+    _copy_bag(DATA / "wrench", bag, edit)
+    report = replay_driver(bag)
+    print(report.format())
+    assert report.ok
+    assert any(n.startswith("1 command writes came from") for n in report.notes)
+    before = driver_report("wrench").command_sources.get("/driver_node/applied_effort", 0)
+    assert report.command_sources["/driver_node/applied_effort"] == before + 1

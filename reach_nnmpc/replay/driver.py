@@ -37,14 +37,16 @@ from __future__ import annotations
 
 import bisect
 import math
+import time
 import urllib.parse
 from collections.abc import Sequence
 from pathlib import Path
 
 from reach_nnmpc.arm import JointSpec
-from reach_nnmpc.driver.client import ArmClient
+from reach_nnmpc.driver.client import STATE_PACKETS, ArmClient
 from reach_nnmpc.driver.driver_loop import CommandRejectedError, DriverLoop, SafeAction
 from reach_nnmpc.driver.link import SerialLink
+from reach_nnmpc.driver.reply_matcher import Request
 from reach_nnmpc.interfaces import (
     APPLIED_EFFORT_TOPIC,
     DRIVER_PARAMETERS,
@@ -52,6 +54,7 @@ from reach_nnmpc.interfaces import (
 )
 from reach_nnmpc.replay import protocol_replay
 from reach_nnmpc.replay.driver_checks import (
+    APPLIED_ATOL,
     DECODER_KEYS,
     Snapshot,
     compare_applied,
@@ -149,6 +152,25 @@ class _DriverSession:
         self.loop = DriverLoop(self.client, self.controlled, command_timeout=command_timeout,
                                safe_action=SafeAction.parse(safe_action), reply_timeout=reply_timeout)
         self.seen: set[tuple[int, int]] = set()  # (device, packet id) of every reply decoded
+        # Replies to requests made before the capture began: the recorded driver's matcher still owed them, the
+        # replay's never saw them (see _Drive.run). Up to this many per (device, packet id) are taken as answering
+        # such a request (a late reply, as the driver took it) instead of being dropped as answering nothing.
+        self.owed_before_capture: dict[tuple[int, int], int] = {}
+        self.answered_before_capture = 0
+        matcher = self.matcher = self.client._matcher
+        match = matcher.match
+
+        def match_or_before_capture(device_id: int, packet_id: int) -> Request | None:
+            request = match(device_id, packet_id)
+            key = (device_id, packet_id)
+            if request is None and self.owed_before_capture.get(key, 0) > 0:
+                self.owed_before_capture[key] -= 1
+                self.answered_before_capture += 1
+                matcher.unmatched -= 1
+                return Request(0, time.time(), time.monotonic())
+            return request
+
+        matcher.match = match_or_before_capture  # type: ignore[method-assign]
         self.client.on_packet = lambda packet: self.seen.add((int(packet.device_id), int(packet.packet_id)))
 
     def counters(self) -> dict[str, int]:
@@ -177,6 +199,7 @@ class _Drive:
         self.carried: list[list[float]] = []  # commands that reached the driver after the write they preceded
         self.last_command_now: float | None = None
         self.polls = 0
+        self.lost_commands = 0  # command writes whose /effort_controller/commands the logger lost
 
     def _states_per_poll(self) -> dict[int, tuple[int, RecordedMessage]]:
         """Recorded states per poll step: the last poll whose request precedes the state."""
@@ -210,7 +233,14 @@ class _Drive:
         diags = self.recording.diagnostics
         snapshots: list[Snapshot] = []
         commands = 0
+        session, rec = self.session, self.recording
+        if rec.prefix_missing and rec.missing_writes > 0:  # at most one per request the capture missed
+            session.owed_before_capture = {(j.device_id, pid): rec.missing_writes for j in session.client.joints
+                                           for pid in STATE_PACKETS}
+        horizon = rec.tx[0].t + int(session.matcher.horizon_s * 1e9)
         for step in self.steps:
+            if step.t > horizon or step.kind == "drain":  # given up by the recorded driver, or resynchronised
+                session.owed_before_capture.clear()
             while len(snapshots) < len(diags) and diags[len(snapshots)][0] < step.t:
                 t, values = diags[len(snapshots)]
                 snapshots.append(Snapshot(values, self.session.counters(), t))
@@ -225,6 +255,17 @@ class _Drive:
                 self._startup(step)
         for t, values in diags[len(snapshots):]:
             snapshots.append(Snapshot(values, self.session.counters(), t))
+        if self.lost_commands > max(2, self.report.commands // 50):  # a driver applying what it was not sent
+            self.report.differences.append(Difference("applied", 0, 0.0, "command writes given by no recorded command",
+                                                      f"at most {max(2, self.report.commands // 50)} (commands the "
+                                                      "logger lost)", self.lost_commands))
+        if self.lost_commands:
+            self.report.notes.append(f"{self.lost_commands} command writes came from /effort_controller/commands "
+                                     f"messages the bag does not hold (the logger lost them): their recorded "
+                                     f"{APPLIED_EFFORT_TOPIC} taken as the input")
+        if session.answered_before_capture:
+            self.report.notes.append(f"{session.answered_before_capture} replies at the start of the capture answered "
+                                     "requests made before it (taken as the driver took them: late replies)")
         self.report.port_mismatches = len(self.session.port.mismatches)
         self.report.decoder_totals = {k: int(self.session.client.stats[k]) for k in DECODER_KEYS}
         return snapshots
@@ -282,6 +323,20 @@ class _Drive:
         if applied_msg is not None:
             compare_applied(self.report, c, applied_msg, applied, self.session.controlled, self.recording.rel)
 
+    def _lost_command(self, torques: list[float], recorded: list[float]) -> bool:
+        """The recorded applied torques come from none of the recorded commands but from a command the logger lost:
+        ``torques`` do not give them, and they give themselves (as a command the driver applied does: a torque
+        that went through the float32 current on the wire comes back through it unchanged)."""
+        joints = self.session.controlled
+        if len(torques) != len(joints) or len(recorded) != len(joints):
+            return False
+
+        def gives(command: list[float]) -> bool:
+            return all(abs(j.applied_torque(t) - r) <= APPLIED_ATOL for j, t, r in zip(joints, command, recorded,
+                                                                                     strict=True))
+
+        return not gives(torques) and gives(recorded)
+
     def _command_input(self, c: int, step: Step, applied_msg: RecordedMessage | None,
                        now: float) -> tuple[list[float] | None, str]:
         """The torques the driver got for command write ``c`` and the topic they are taken from.
@@ -314,6 +369,10 @@ class _Drive:
                 chosen = min(range(len(candidates)), key=lambda i: (max(  # ties: the newest, as the driver
                     abs(a - b) for a, b in zip(candidates[i], recorded, strict=False)), -i))
                 torques, self.carried = candidates[chosen], candidates[chosen + 1:]
+            if applied_msg is not None and self._lost_command(torques, floats(applied_msg.value.data)):
+                self.carried = []  # the lost command replaced them all (a newer command replaces a pending one)
+                self.lost_commands += 1
+                return floats(applied_msg.value.data), APPLIED_EFFORT_TOPIC
             return torques, EFFORT_COMMANDS_TOPIC
         if applied_msg is not None:
             return floats(applied_msg.value.data), APPLIED_EFFORT_TOPIC

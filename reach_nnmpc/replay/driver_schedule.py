@@ -62,6 +62,7 @@ class DriverRecording:
     t0: int  # the first serial message of the capture
     prefix_missing: bool = False  # the capture began after the driver's first writes
     start_skipped: int = 0  # leading recorded writes left out (skip_unreproducible_start)
+    missing_writes: int = 0  # writes the driver made before the capture began (its /diagnostics' link_writes)
 
     def rel(self, t: int) -> float:
         """Seconds since the first serial message of the capture."""
@@ -283,6 +284,7 @@ def trim_to_the_capture(recording: DriverRecording, report: DriverReplayReport) 
     kept = [m for m in rx if m.t >= tx[0].t - DRAIN_WINDOW_NS]  # the first cycle's drain read is kept
     dropped, recording.rx = len(rx) - len(kept), kept
     missing_writes = {int(v["link_writes"]) - bisect.bisect_left(tx_t, t) for t, v in diags if "link_writes" in v}
+    recording.missing_writes = min(missing_writes, default=recording.start_skipped)
     report.notes.append(f"the capture starts after the driver's first {min(missing_writes, default='?')} writes "
                         f"(the logger subscribed late; {dropped} rx messages before the first recorded write "
                         "dropped): counters are compared as changes, values never seen are not verifiable")
