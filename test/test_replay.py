@@ -367,3 +367,23 @@ def test_a_command_the_bag_does_not_hold_is_taken_from_the_applied_effort(tmp_pa
     assert any(n.startswith("1 command writes came from") for n in report.notes)
     before = driver_report("wrench").command_sources.get("/driver_node/applied_effort", 0)
     assert report.command_sources["/driver_node/applied_effort"] == before + 1
+
+
+def test_a_safe_action_after_the_polls_state_is_a_later_cycle_that_wrote_no_request() -> None:
+    """The watchdog's safe action is written before the cycle publishes its state: one written after the state of
+    the poll before it came from a later cycle, one that drained (no request), and is replayed as that cycle."""
+    from reach_nnmpc.replay.driver_schedule import DriverRecording, schedule
+    from reach_nnmpc.replay.recorded import RecordedMessage
+
+    ms = 1_000_000
+    poll = b"".join(encode_packet(d, PacketID.REQUEST, (PacketID.POSITION, PacketID.VELOCITY, PacketID.CURRENT))
+                    for d in (5, 4, 3, 2, 1))
+    hold = b"".join(encode_float_packet(d, PacketID.VELOCITY, 0.0) for d in (5, 4, 3, 2))
+    tx = [RecordedMessage("tx", t * ms, k, None) for k, t in enumerate((0, 30, 100, 300))]
+    # the first poll's state comes after its safe action; the second's before the next safe action
+    states = [RecordedMessage("js", t * ms, k, None) for k, t in enumerate((40, 140))]
+    recording = DriverRecording([], tx, [poll, hold, poll, hold], states, [], [], [], 0)
+    report = DriverReplayReport("synthetic")
+    steps = schedule(recording, report)
+    assert [(s.kind, s.safe_follows) for s in steps] == [("poll", True), ("poll", False), ("drain", True)]
+    assert not report.differences

@@ -292,7 +292,7 @@ class _Drive:
         sync = self.session.client._sync  # the clock-driven decision, as recorded
         sync.phase = "draining"
         sync.heard_at = -math.inf if step.resync else math.inf
-        now = _cycle_now(step.t / 1e9, self.last_command_now, self.command_timeout, False, self.report)
+        now = _cycle_now(step.t / 1e9, self.last_command_now, self.command_timeout, step.safe_follows, self.report)
         self.session.loop.cycle(now, health=None)
 
     def _startup(self, step: Step) -> None:

@@ -41,6 +41,9 @@ from reach_nnmpc.replay import protocol_replay
 from reach_nnmpc.replay.recorded import RecordedMessage, array_bytes, key_values, read_messages
 from reach_nnmpc.replay.report import Difference, DriverReplayReport
 
+SAME_CYCLE_S = 0.05
+"""A safe-action write more than this after a poll's request is not that cycle's: a cycle waits reply_timeout
+(35 ms) for the replies and then decides; one period (20 Hz) later the next cycle is due."""
 DRAIN_WINDOW_NS = 2_000_000
 """A read this close before a request write is that cycle's drain of late bytes."""
 
@@ -173,6 +176,13 @@ def schedule(recording: DriverRecording, report: DriverReplayReport) -> list[Ste
                                _health_device(tx_bytes[i]) if kind == "poll" else None))
         elif kind == "safe":
             if steps and steps[-1].kind == "poll":
+                poll = steps[-1]
+                # the cycle's safe action precedes the state it publishes: after that state (or a period after the
+                # request) it was a later cycle's, one that wrote no request (the client draining)
+                published = any(poll.t < m.t < msg.t for m in recording.states)
+                if published or msg.t - poll.t > SAME_CYCLE_S * 1e9:
+                    poll.safe_follows = False
+                    steps.append(Step("drain", i, msg.t, safe_follows=True))
                 continue
             if any(s.kind in ("poll", "command") for s in steps):
                 report.differences.append(Difference("schedule", i, recording.rel(msg.t), "write", "a poll before a "
@@ -199,7 +209,7 @@ def add_drain_cycles(recording: DriverRecording, steps: list[Step], report: Driv
     cycles' writes (one per ``period`` of room). The last of each run gives up the owed requests (``resync``)."""
     diags = recording.diagnostics
     if len(diags) < 2 and recording.prefix_missing:
-        return steps
+        return _mark_resyncs(steps)
     cycle_sync = all(v.get("command_sync", "cycle") == "cycle" for _, v in diags)
     bounds = [(t, int(v["cycles"])) for t, v in diags if "cycles" in v]
     if not recording.prefix_missing:
@@ -207,7 +217,7 @@ def add_drain_cycles(recording: DriverRecording, steps: list[Step], report: Driv
     drains: list[Step] = []
     for (t0, c0), (t1, c1) in itertools.pairwise(bounds):
         inside = [k for k, s in enumerate(steps) if t0 <= s.t < t1]
-        missing = c1 - c0 - sum(steps[k].kind == "poll" for k in inside)
+        missing = c1 - c0 - sum(steps[k].kind in ("poll", "drain") for k in inside)  # drain: one with a safe action
         if missing <= 0:
             continue
         chosen: list[Step] = []
@@ -216,7 +226,7 @@ def add_drain_cycles(recording: DriverRecording, steps: list[Step], report: Driv
                 if steps[k].kind == "command" and (k + 1 >= len(steps) or steps[k + 1].kind != "poll") \
                         and len(chosen) < missing:
                     chosen.append(Step("drain", steps[k].tx_index, steps[k].t + 1))
-        cycle_t = [steps[k].t for k in inside if steps[k].kind == "poll"] + [s.t for s in chosen]
+        cycle_t = [steps[k].t for k in inside if steps[k].kind in ("poll", "drain")] + [s.t for s in chosen]
         cycle_t.sort()
         room = {i: (b - a) / 1e9 / period - 1 for i, (a, b) in enumerate(itertools.pairwise(cycle_t))}
         placed = dict.fromkeys(room, 0)
@@ -231,11 +241,15 @@ def add_drain_cycles(recording: DriverRecording, steps: list[Step], report: Driv
             report.differences.append(Difference("schedule", 0, recording.rel(t1), "cycles without a request",
                                                  missing, len(chosen)))
         drains += chosen
+    drains += [s for s in steps if s.kind == "drain"]
     if not drains:
         return steps
     report.notes.append(f"{len(drains)} cycles wrote no request (the client drained after late replies; "
                         "placed from the recorded /diagnostics)")
-    merged = sorted(steps + drains, key=lambda s: s.t)
+    return _mark_resyncs(sorted({id(s): s for s in steps + drains}.values(), key=lambda s: s.t))
+
+
+def _mark_resyncs(merged: list[Step]) -> list[Step]:
     for k, step in enumerate(merged):
         if step.kind == "drain":  # a run of drain cycles ends at the next poll
             following = next((s.kind for s in merged[k + 1:] if s.kind in ("poll", "drain")), "poll")
