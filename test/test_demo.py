@@ -166,3 +166,15 @@ def test_the_demo_bag_replays_exactly_on_the_machine_that_recorded_it(demo_run: 
     assert exact.solves_compared >= 0.8 * exact.solves_recorded >= 40, exact.format()
     checked = replay_controller(summary["bag"])
     assert checked.ok and checked.solves_compared == checked.solves_recorded, checked.format()
+
+
+def test_demo_bag_replays_through_the_driver_exactly(demo_run: tuple[dict, Path]) -> None:
+    """The driver replay (tier 4) of a fresh recording, whenever the logger began: when its capture overlaps
+    driver_node's start-up (configure's info request, activate's hold and the jaws' current limits), the replayed
+    driver makes those writes too."""
+    from reach_nnmpc.replay.driver import replay_driver
+
+    summary, _ = demo_run
+    report = replay_driver(summary["bag"])
+    assert report.ok, report.format()
+    assert report.states_compared > 40 and report.port_mismatches == 0

@@ -28,7 +28,7 @@ from rosbags.typesys import Stores, get_typestore
 
 import reach_nnmpc.driver.decoder as decoder_module
 from reach_nnmpc.arm import JointSpec
-from reach_nnmpc.driver.protocol import Packet, PacketID
+from reach_nnmpc.driver.protocol import Packet, PacketID, encode_float_packet, encode_packet
 from reach_nnmpc.interfaces import CONFIG_TOPIC, STATUS_TOPIC
 from reach_nnmpc.model.fast import FastMLP
 from reach_nnmpc.model.modelfile import load_model, save_model
@@ -312,3 +312,133 @@ def test_a_truncated_bag_says_so_and_fails_the_check_unless_allowed(tmp_path: Pa
     capsys.readouterr()
     assert main(["replay", str(source), "--check"]) == 0  # the whole bag: no such line
     assert "truncated" not in capsys.readouterr().out
+
+
+# --- the driver's start-up -----------------------------------------------------------------------------------------
+
+
+def _uint8_array(data: bytes) -> bytes:
+    msg = TS.types["std_msgs/msg/UInt8MultiArray"](
+        layout=TS.types["std_msgs/msg/MultiArrayLayout"](dim=[], data_offset=0),
+        data=np.frombuffer(data, dtype=np.uint8).copy())
+    return bytes(TS.serialize_cdr(msg, "std_msgs/msg/UInt8MultiArray"))
+
+
+def _with_startup_writes(src: Path, dst: Path, writes: list[bytes]) -> None:
+    """A copy of ``src`` whose serial capture begins with ``writes`` (1 ms apart, just before its first write)."""
+    reader = BagReader(src)
+    first_tx = min(m.publish_time_ns for m in reader.messages(["/driver_node/serial/tx"]))
+    with BagWriter(dst) as writer:
+        for topic, msgtype in reader.topics.items():
+            writer.add_topic(topic, msgtype, reader.qos_profiles.get(topic, ""))
+        for k, data in enumerate(writes):
+            t = first_tx - (len(writes) - k) * 1_000_000
+            writer.write("/driver_node/serial/tx", _uint8_array(data), t, t)
+        for msg in reader.messages():
+            writer.write(msg.topic, msg.data, msg.log_time_ns, msg.publish_time_ns)
+    shutil.copy(src / "run.json", dst / "run.json")
+
+
+JAWS_CURRENT_LIMITS = bytes.fromhex("01 01 03 c8 42 01 07 c8 c2 12 01 0c 9f 00")
+"""What driver_node's activation sends the jaws (device 1): CURRENT_LIMITS [+400, -400] mA."""
+
+
+def _startup_writes(controlled_devices: list[int]) -> list[bytes]:
+    """driver_node's start-up: configure's info request to every device, activate's VELOCITY 0 hold of the
+    controlled joints, the jaws' current limits."""
+    info_ids = (PacketID.SERIAL_NUMBER, PacketID.MODEL_NUMBER, PacketID.SOFTWARE_VERSION,
+                PacketID.INTERNAL_TEMPERATURE, PacketID.VOLTAGE, PacketID.CURRENT_LIMITS, PacketID.HARDWARE_STATUS)
+    info = b"".join(encode_packet(d, PacketID.REQUEST, info_ids) for d in [*controlled_devices, 0x01])
+    hold = b"".join(encode_float_packet(d, PacketID.VELOCITY, 0.0) for d in controlled_devices)
+    return [info, hold, JAWS_CURRENT_LIMITS]
+
+
+@pytest.mark.parametrize("first", [0, 1, 2], ids=["from_configure", "from_activate", "from_the_jaws_limits"])
+def test_a_capture_that_begins_in_the_start_up_replays_exactly(tmp_path: Path, first: int) -> None:
+    """A capture that begins before (or during) driver_node's start-up: the replayed driver makes the start-up writes
+    the recording shows, then everything else exactly as recorded."""
+    base = driver_report("wrench")
+    assert base.ok and not any("capture starts after" in n for n in base.notes)  # a capture from the first poll
+    controlled = [0x05, 0x04, 0x03, 0x02]  # axis_e .. axis_b, the order of driver_node's `joints`
+    bag = tmp_path / "startup"
+    _with_startup_writes(DATA / "wrench", bag, _startup_writes(controlled)[first:])
+    report = replay_driver(bag)
+    print(report.format())
+    assert report.ok
+    assert report.writes_made == report.writes_recorded == base.writes_recorded + 3 - first
+    assert (report.polls, report.states_compared, report.applied_compared) == (
+        base.polls, base.states_compared, base.applied_compared)
+    assert not any("not reproduced" in n for n in report.notes)
+
+
+def test_a_start_up_write_the_driver_does_not_make_is_skipped_and_said(tmp_path: Path) -> None:
+    """A write before the first cycle that driver_node's start-up never makes (a HEARTBEAT_FREQUENCY): the replay
+    starts after it (the jaws' limits that follow are made), and the report says so."""
+    unknown = encode_packet(0x05, PacketID.HEARTBEAT_FREQUENCY, (0,))
+    bag = tmp_path / "startup"
+    _with_startup_writes(DATA / "wrench", bag, [unknown, JAWS_CURRENT_LIMITS])
+    report = replay_driver(bag)
+    print(report.format())
+    assert report.ok
+    assert any("cannot be reproduced" in n and "starts at write #1" in n for n in report.notes)
+
+
+def test_cycles_that_wrote_no_request_are_placed_from_the_diagnostics() -> None:
+    """A client that drains (late replies) polls without writing a request: those cycles are only in the driver's
+    /diagnostics. One in the cycle of a command write that no poll write follows, one in a gap of the polls; each the
+    last of its run (the owed requests are given up)."""
+    from reach_nnmpc.replay.driver_schedule import DriverRecording, Step, add_drain_cycles
+
+    ms = 1_000_000
+    polls = [Step("poll", i, t * ms) for i, t in enumerate([0, 50, 100, 200, 250, 300, 350])]  # 150 missing
+    command = Step("command", 7, 400 * ms)  # a command write, no poll after it: its cycle drained
+    steps = [*polls, command, Step("poll", 8, 450 * ms)]
+    diags = [(-ms, {"cycles": "0", "command_sync": "cycle"}), (500 * ms, {"cycles": "10", "command_sync": "cycle"})]
+    recording = DriverRecording([], [], [], [], [], [], diags, 0, prefix_missing=True)
+    report = DriverReplayReport("synthetic")
+    merged = add_drain_cycles(recording, steps, report, 0.05)
+    drains = [s for s in merged if s.kind == "drain"]
+    assert [s.t // ms for s in drains] == [150, 400] and all(s.resync for s in drains)
+    assert [s.kind for s in merged].index("drain") == 3 and merged[-2].kind == "drain"  # after the command write
+    assert not report.differences and any("2 cycles wrote no request" in n for n in report.notes)
+
+
+def test_a_command_the_bag_does_not_hold_is_taken_from_the_applied_effort(tmp_path: Path) -> None:
+    """A command write whose /effort_controller/commands message the logger lost (here: replaced by another) is
+    replayed from the /driver_node/applied_effort it produced, and the report says so; the writes stay exact."""
+
+    def edit(topic: str, index: int, data: bytes) -> bytes:
+        if topic != "/effort_controller/commands" or index != 20:
+            return data
+        msg: Any = TS.deserialize_cdr(data, "std_msgs/msg/Float64MultiArray")
+        msg.data = msg.data * 0.5 + 0.01
+        return bytes(TS.serialize_cdr(msg, "std_msgs/msg/Float64MultiArray"))
+
+    bag = tmp_path / "lost_command"
+    _copy_bag(DATA / "wrench", bag, edit)
+    report = replay_driver(bag)
+    print(report.format())
+    assert report.ok
+    assert any(n.startswith("1 command writes came from") for n in report.notes)
+    before = driver_report("wrench").command_sources.get("/driver_node/applied_effort", 0)
+    assert report.command_sources["/driver_node/applied_effort"] == before + 1
+
+
+def test_a_safe_action_after_the_polls_state_is_a_later_cycle_that_wrote_no_request() -> None:
+    """The watchdog's safe action is written before the cycle publishes its state: one written after the state of
+    the poll before it came from a later cycle, one that drained (no request), and is replayed as that cycle."""
+    from reach_nnmpc.replay.driver_schedule import DriverRecording, schedule
+    from reach_nnmpc.replay.recorded import RecordedMessage
+
+    ms = 1_000_000
+    poll = b"".join(encode_packet(d, PacketID.REQUEST, (PacketID.POSITION, PacketID.VELOCITY, PacketID.CURRENT))
+                    for d in (5, 4, 3, 2, 1))
+    hold = b"".join(encode_float_packet(d, PacketID.VELOCITY, 0.0) for d in (5, 4, 3, 2))
+    tx = [RecordedMessage("tx", t * ms, k, None) for k, t in enumerate((0, 30, 100, 300))]
+    # the first poll's state comes after its safe action; the second's before the next safe action
+    states = [RecordedMessage("js", t * ms, k, None) for k, t in enumerate((40, 140))]
+    recording = DriverRecording([], tx, [poll, hold, poll, hold], states, [], [], [], 0)
+    report = DriverReplayReport("synthetic")
+    steps = schedule(recording, report)
+    assert [(s.kind, s.safe_follows) for s in steps] == [("poll", True), ("poll", False), ("drain", True)]
+    assert not report.differences

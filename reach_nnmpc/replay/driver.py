@@ -8,8 +8,11 @@ driver_node uses (SerialLink + ArmClient + DriverLoop) are stepped through the r
   DDS source timestamps, ``publish_time``: all from the driver's one executor thread), say what the driver did: a
   write of REQUEST frames is one poll cycle (``DriverLoop.cycle``; the safe-action write of the watchdog, VELOCITY 0
   or MODE DISABLE, belongs to that cycle), a write of CURRENT frames is one applied command
-  (``DriverLoop.apply_command``). The replay makes the same calls in the same order. A command's input is the
-  ``/effort_controller/commands`` message the driver got for that write (the newest valid one published since the
+  (``DriverLoop.apply_command``); the writes before the first cycle are the driver's start-up (driver_node's
+  configure and activate): the info request (``ArmClient.info``), the hold (``ArmClient.hold_position``) and the
+  jaws' current limits (``DriverLoop.limit_gripper_current``). The replay makes the same calls in the same order;
+  when the capture begins with start-up writes it cannot make, it starts after them and says so. A command's input
+  is the ``/effort_controller/commands`` message the driver got for that write (the newest valid one published since the
   previous command write; rejected ones are fed too, and must write nothing); when the logger had not recorded it
   (it subscribes late), the ``/driver_node/applied_effort`` that the driver published after the write. ``now`` of
   each call = the recorded write time, so the watchdog decides as it did (to the sub-millisecond jitter between
@@ -34,14 +37,16 @@ from __future__ import annotations
 
 import bisect
 import math
+import time
 import urllib.parse
 from collections.abc import Sequence
 from pathlib import Path
 
 from reach_nnmpc.arm import JointSpec
-from reach_nnmpc.driver.client import ArmClient
+from reach_nnmpc.driver.client import STATE_PACKETS, ArmClient
 from reach_nnmpc.driver.driver_loop import CommandRejectedError, DriverLoop, SafeAction
 from reach_nnmpc.driver.link import SerialLink
+from reach_nnmpc.driver.reply_matcher import Request
 from reach_nnmpc.interfaces import (
     APPLIED_EFFORT_TOPIC,
     DRIVER_PARAMETERS,
@@ -49,6 +54,7 @@ from reach_nnmpc.interfaces import (
 )
 from reach_nnmpc.replay import protocol_replay
 from reach_nnmpc.replay.driver_checks import (
+    APPLIED_ATOL,
     DECODER_KEYS,
     Snapshot,
     compare_applied,
@@ -59,10 +65,13 @@ from reach_nnmpc.replay.driver_checks import (
 from reach_nnmpc.replay.driver_schedule import (
     DriverRecording,
     Step,
+    add_drain_cycles,
+    note_capture_losses,
     port_traffic,
     read_recording,
     recorded_joints,
     schedule,
+    skip_unreproducible_start,
     trim_to_the_capture,
 )
 from reach_nnmpc.replay.recorded import RecordedMessage, floats
@@ -100,8 +109,11 @@ def replay_driver(
         joints = recorded_joints(recording)
         report.notes.append("driver parameters are not recorded: driver_node defaults assumed (command_timeout "
                             f"{command_timeout} s, safe_action {safe_action}, datasheet joint constants)")
+    skip_unreproducible_start(recording, joints, report)
     steps = schedule(recording, report)
     trim_to_the_capture(recording, report)
+    steps = add_drain_cycles(recording, steps, report, 1.0 / DRIVER_PARAMETERS["rate_hz"])
+    note_capture_losses(recording, report)
     session = _DriverSession(bag, port_traffic(recording, recorded_reply_timeout), list(joints), command_timeout,
                              safe_action, replay_reply_timeout)
     try:
@@ -123,6 +135,8 @@ class _DriverSession:
                  command_timeout: float, safe_action: str, reply_timeout: float) -> None:
         self.written: list[bytes] = []
         self.controlled = [j for j in reported if not j.prismatic]
+        self.jaws = next((j for j in reported if j.prismatic), None)  # driver_node's publish_jaws
+        self.reply_timeout = reply_timeout
         url = "replay://" + urllib.parse.quote(str(bag.resolve())) + "?pace=tx"
         self.link = SerialLink(url, on_tx=self.written.append)
         self.link.open()
@@ -132,10 +146,31 @@ class _DriverSession:
             raise TypeError(f"{url} did not open a replay port")
         port.load(traffic)
         self.port = port
-        self.client = ArmClient(self.link, joints=reported)
+        # max_state_age: whether the client drains depends on the wall clock; the replay drains where the recording
+        # shows it did (drain steps, _Drive._drain), never by itself
+        self.client = ArmClient(self.link, joints=reported, max_state_age=math.inf)
         self.loop = DriverLoop(self.client, self.controlled, command_timeout=command_timeout,
                                safe_action=SafeAction.parse(safe_action), reply_timeout=reply_timeout)
         self.seen: set[tuple[int, int]] = set()  # (device, packet id) of every reply decoded
+        # Replies to requests made before the capture began: the recorded driver's matcher still owed them, the
+        # replay's never saw them (see _Drive.run). Up to this many per (device, packet id) are taken as answering
+        # such a request (a late reply, as the driver took it) instead of being dropped as answering nothing.
+        self.owed_before_capture: dict[tuple[int, int], int] = {}
+        self.answered_before_capture = 0
+        matcher = self.matcher = self.client._matcher
+        match = matcher.match
+
+        def match_or_before_capture(device_id: int, packet_id: int) -> Request | None:
+            request = match(device_id, packet_id)
+            key = (device_id, packet_id)
+            if request is None and self.owed_before_capture.get(key, 0) > 0:
+                self.owed_before_capture[key] -= 1
+                self.answered_before_capture += 1
+                matcher.unmatched -= 1
+                return Request(0, time.time(), time.monotonic())
+            return request
+
+        matcher.match = match_or_before_capture  # type: ignore[method-assign]
         self.client.on_packet = lambda packet: self.seen.add((int(packet.device_id), int(packet.packet_id)))
 
     def counters(self) -> dict[str, int]:
@@ -164,6 +199,7 @@ class _Drive:
         self.carried: list[list[float]] = []  # commands that reached the driver after the write they preceded
         self.last_command_now: float | None = None
         self.polls = 0
+        self.lost_commands = 0  # command writes whose /effort_controller/commands the logger lost
 
     def _states_per_poll(self) -> dict[int, tuple[int, RecordedMessage]]:
         """Recorded states per poll step: the last poll whose request precedes the state."""
@@ -197,17 +233,39 @@ class _Drive:
         diags = self.recording.diagnostics
         snapshots: list[Snapshot] = []
         commands = 0
+        session, rec = self.session, self.recording
+        if rec.prefix_missing and rec.missing_writes > 0:  # at most one per request the capture missed
+            session.owed_before_capture = {(j.device_id, pid): rec.missing_writes for j in session.client.joints
+                                           for pid in STATE_PACKETS}
+        horizon = rec.tx[0].t + int(session.matcher.horizon_s * 1e9)
         for step in self.steps:
+            if step.t > horizon or step.kind == "drain":  # given up by the recorded driver, or resynchronised
+                session.owed_before_capture.clear()
             while len(snapshots) < len(diags) and diags[len(snapshots)][0] < step.t:
                 t, values = diags[len(snapshots)]
                 snapshots.append(Snapshot(values, self.session.counters(), t))
             if step.kind == "poll":
                 self._poll(step)
-            else:
+            elif step.kind == "command":
                 self._command(commands, step)
                 commands += 1
+            elif step.kind == "drain":
+                self._drain(step)
+            else:
+                self._startup(step)
         for t, values in diags[len(snapshots):]:
             snapshots.append(Snapshot(values, self.session.counters(), t))
+        if self.lost_commands > max(2, self.report.commands // 50):  # a driver applying what it was not sent
+            self.report.differences.append(Difference("applied", 0, 0.0, "command writes given by no recorded command",
+                                                      f"at most {max(2, self.report.commands // 50)} (commands the "
+                                                      "logger lost)", self.lost_commands))
+        if self.lost_commands:
+            self.report.notes.append(f"{self.lost_commands} command writes came from /effort_controller/commands "
+                                     f"messages the bag does not hold (the logger lost them): their recorded "
+                                     f"{APPLIED_EFFORT_TOPIC} taken as the input")
+        if session.answered_before_capture:
+            self.report.notes.append(f"{session.answered_before_capture} replies at the start of the capture answered "
+                                     "requests made before it (taken as the driver took them: late replies)")
         self.report.port_mismatches = len(self.session.port.mismatches)
         self.report.decoder_totals = {k: int(self.session.client.stats[k]) for k in DECODER_KEYS}
         return snapshots
@@ -227,6 +285,29 @@ class _Drive:
         self.polls += 1
         self.report.polls += 1
 
+    def _drain(self, step: Step) -> None:
+        """A cycle in which the recorded client drained (no request written; see driver_schedule.add_drain_cycles):
+        the client is put in the state its wall-clock decisions had it in — draining, and at the last cycle of the
+        run the line quiet for long enough (the owed requests are given up)."""
+        sync = self.session.client._sync  # the clock-driven decision, as recorded
+        sync.phase = "draining"
+        sync.heard_at = -math.inf if step.resync else math.inf
+        now = _cycle_now(step.t / 1e9, self.last_command_now, self.command_timeout, step.safe_follows, self.report)
+        self.session.loop.cycle(now, health=None)
+
+    def _startup(self, step: Step) -> None:
+        """A write of the driver's start-up, made as driver_node makes it (on_configure, on_activate)."""
+        session = self.session
+        if step.kind == "info":
+            # the recorded driver waited up to 0.5 s for the replies; in lockstep everything due has been released
+            session.client.info(timeout=session.reply_timeout)
+        elif step.kind == "hold":  # activate: VELOCITY 0 until the first effort command
+            session.client.hold_position(session.loop.names)
+        elif step.kind == "safe_action":  # the capture began between a poll's request and its safe action
+            session.loop.take_safe_action()
+        elif session.jaws is not None:  # limits: activate, with the jaws reported
+            session.loop.limit_gripper_current(session.jaws)
+
     def _command(self, c: int, step: Step) -> None:
         now = step.t / 1e9
         applied_msg = self.applied_of.get(c)
@@ -241,6 +322,20 @@ class _Drive:
         self.last_command_now = now
         if applied_msg is not None:
             compare_applied(self.report, c, applied_msg, applied, self.session.controlled, self.recording.rel)
+
+    def _lost_command(self, torques: list[float], recorded: list[float]) -> bool:
+        """The recorded applied torques come from none of the recorded commands but from a command the logger lost:
+        ``torques`` do not give them, and they give themselves (as a command the driver applied does: a torque
+        that went through the float32 current on the wire comes back through it unchanged)."""
+        joints = self.session.controlled
+        if len(torques) != len(joints) or len(recorded) != len(joints):
+            return False
+
+        def gives(command: list[float]) -> bool:
+            return all(abs(j.applied_torque(t) - r) <= APPLIED_ATOL for j, t, r in zip(joints, command, recorded,
+                                                                                     strict=True))
+
+        return not gives(torques) and gives(recorded)
 
     def _command_input(self, c: int, step: Step, applied_msg: RecordedMessage | None,
                        now: float) -> tuple[list[float] | None, str]:
@@ -274,6 +369,10 @@ class _Drive:
                 chosen = min(range(len(candidates)), key=lambda i: (max(  # ties: the newest, as the driver
                     abs(a - b) for a, b in zip(candidates[i], recorded, strict=False)), -i))
                 torques, self.carried = candidates[chosen], candidates[chosen + 1:]
+            if applied_msg is not None and self._lost_command(torques, floats(applied_msg.value.data)):
+                self.carried = []  # the lost command replaced them all (a newer command replaces a pending one)
+                self.lost_commands += 1
+                return floats(applied_msg.value.data), APPLIED_EFFORT_TOPIC
             return torques, EFFORT_COMMANDS_TOPIC
         if applied_msg is not None:
             return floats(applied_msg.value.data), APPLIED_EFFORT_TOPIC
