@@ -273,8 +273,9 @@ def test_late_replies_are_stamped_with_the_request_they_answer(arm: PtyArm, clie
     # max_state_age: the client stops requesting until the line is quiet, gives the owed requests up, and from the
     # next request on the stamps are right again.
     assert state.stamp < third_request
+    drains = client.stats["drain_polls"]
     assert client.poll_state(timeout=0.05) is None  # the drain: no request, nothing heard
-    assert client.stats["reply_resyncs"] == 1
+    assert client.stats["reply_resyncs"] == 1 and client.stats["drain_polls"] == drains + 1
     fifth_request = time.time()
     state = client.poll_state(timeout=0.5)
     assert state is not None and state.all_fresh and state.stamp >= fifth_request

@@ -94,7 +94,7 @@ def settle(client: ArmClient, emulator: ArmEmulator) -> None:
     """Wait until the emulator has read every request and sent every reply and the client has read every byte sent,
     so both sides' counts cover the same traffic. Asked twice in a row, since the emulator counts a reply as sent
     just before it writes the reply's last bytes."""
-    polls = client.stats["polls"]
+    polls = client.stats["polls"] - client.stats["drain_polls"]  # a poll during a drain writes no request
     deadline = time.monotonic() + 5.0
     held = False
     while time.monotonic() < deadline:
@@ -152,8 +152,10 @@ def test_clean_link_20_hz_then_50_hz(emulator_and_client: tuple[ArmEmulator, Arm
     assert stats["resyncs"] == stats["overflow_bytes"] == 0
     assert emulated.bytes_lost == 0 and emulated.decode_errors == 0
     assert stats["bytes_in"] == emulated.bytes_sent
-    assert stats["packets"] == emulated.replies_sent == REPLIES_PER_POLL * stats["polls"]
-    assert emulated.frames_received == 5 * stats["polls"]  # one REQUEST per device per cycle
+    # a poll during a drain (the client resynchronising after late replies, on a stalled machine) writes no request
+    requested = stats["polls"] - stats["drain_polls"]
+    assert stats["packets"] == emulated.replies_sent == REPLIES_PER_POLL * requested
+    assert emulated.frames_received == 5 * requested  # one REQUEST per device per cycle
 
 
 FAULTS_5_PERCENT = FaultConfig(garbage_rate=0.05, corrupt_rate=0.05)

@@ -63,6 +63,7 @@ class _ClientCounters:
     polls: int = 0
     complete_polls: int = 0
     empty_polls: int = 0  # nothing arrived: poll_state returned None
+    drain_polls: int = 0  # polls during a drain: no request written (see _Sync)
     link_down_polls: int = 0
     echoes_ignored: int = 0
     status_packets: int = 0
@@ -154,6 +155,8 @@ class ArmClient(ArmCommands, ArmInfoQueries):
             self._receive(wait=False)  # replies to earlier requests: used, with their own (older) stamps
             self._take_matched(got, pending, -1)
             draining = self._sync.phase == "draining"
+            if draining:
+                self._counters.drain_polls += 1
             seq = -1
             if not draining:
                 frames = self._request_frames
