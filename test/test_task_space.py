@@ -1,12 +1,10 @@
 """Task-space goals in the tier-2 closed loop (no ROS): a point → inverse kinematics → the joint reference → the
 NNMPC against the MuJoCo arm; the simulator's own TCP ends within 5 mm of the point.
 
-The model is the one the controller's defaults were tuned with, ``test/data/model.npz``, as in test_closed_loop.py
-(with the retrained packaged default and these weights the elbow hunts: 2–17 mm on the same goals); point ``MODEL``
-back at the packaged default when the controller is retuned for it.
+The model is the packaged default (reach_nnmpc/data/default_model.npz), with the controller's tuned defaults.
 
-Bound: 12 random goals 6–18 cm from the start (seed 1, 5 s each) ended 0.17–1.4 mm from the point (median 0.55 mm);
-5 mm leaves a margin of over 3× on the worst of them. The goals here are drawn the same way with other seeds.
+Bound: 12 random goals drawn as here (seed 1, 5 s each) ended 0.29–1.19 mm from the point (median 0.38 mm); 5 mm
+leaves a margin of over 4× on the worst of them. The goals here are drawn the same way with other seeds.
 """
 
 from __future__ import annotations
@@ -25,7 +23,7 @@ from reach_nnmpc.loop.closed_loop import MPCPolicy, mujoco_plant, run_closed_loo
 from reach_nnmpc.mpc.config import MPCConfig
 from reach_nnmpc.mpc.controller import NNMPC
 
-MODEL = Path(__file__).resolve().parent / "data" / "model.npz"
+MODEL = Path(__file__).resolve().parent.parent / "reach_nnmpc" / "data" / "default_model.npz"
 START = np.array([1.2, 1.3, 1.1, 1.1])
 INSIDE_LO, INSIDE_HI = np.full(4, 0.2), np.array([5.9, 3.29, 3.02, 3.02])  # 0.2 rad inside the limits
 

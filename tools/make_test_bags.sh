@@ -10,7 +10,7 @@
 # the controller's configuration and model checksum (/nnmpc_node/config) and every solve's memory, inputs, plan and
 # cost (/nnmpc_node/status), so the controller replay uses what the run used, also after a retune. The model the
 # controller ran with is copied to test/data/recorded_model.npz (the recorded path), kept when the default model is
-# retrained. (test/data/model.npz is another model: the one several closed-loop tests were tuned with.)
+# retrained. (test/data/model.npz is another model: the previous default, named by older benchmark commands.)
 #
 #   unloaded  --payload none
 #   wrench    --payload wrench
@@ -136,7 +136,7 @@ lines = [
     "and command (`/nnmpc_node/status`): the controller replay uses those, never today's defaults.",
     "",
     f"Model: `recorded_model.npz` (a copy of the model the runs used, sha256 `{model_sha}`). `model.npz` beside it is "
-    "not theirs: it is the model several closed-loop tests were tuned with (test/test_closed_loop.py).",
+    "not theirs: it is the previous default model, which older benchmark commands in docs/benchmarks.md name.",
     f"Made at commit {commit or 'unknown'} (the code that recorded them) by `DURATION={os.environ.get('DURATION', '3')} "
     "tools/make_test_bags.sh` (seconds of closed loop after the first command).",
     "",
