@@ -8,6 +8,7 @@ import math
 import threading
 import time
 from collections.abc import Sequence
+from typing import TYPE_CHECKING
 
 from reach_nnmpc.arm import JointSpec
 from reach_nnmpc.driver.protocol import FORBIDDEN_PACKET_IDS, Mode, PacketID, encode_float_packet, encode_packet
@@ -24,14 +25,13 @@ class ArmCommands:
     _tx_lock: threading.RLock
     _commanded_mode: dict[int, Mode]
 
-    def _joint(self, device: int | str) -> JointSpec:
-        raise NotImplementedError
+    if TYPE_CHECKING:  # provided by ArmClient, which mixes this class in (no placeholder at run time)
 
-    def _prepare_tx(self) -> None:
-        raise NotImplementedError
+        def _joint(self, device: int | str) -> JointSpec: ...
 
-    def _write_frames(self, frames: bytes, record: bool = True) -> None:
-        raise NotImplementedError
+        def _prepare_tx(self) -> None: ...
+
+        def _write_frames(self, frames: bytes, record: bool = True) -> None: ...
 
     def set_mode(self, device: int | str, mode: Mode) -> None:
         joint = self._joint(device)

@@ -11,6 +11,7 @@ from __future__ import annotations
 import math
 import threading
 import time
+from typing import TYPE_CHECKING
 
 from reach_nnmpc.arm import JointSpec
 from reach_nnmpc.driver.device_info import ArmInfo, DeviceInfo
@@ -36,14 +37,13 @@ class ArmInfoQueries:
     _info: dict[tuple[int, int], Packet]
     _status: dict[int, tuple[float, bytes]]
 
-    def _joint(self, device: int | str) -> JointSpec:
-        raise NotImplementedError
+    if TYPE_CHECKING:  # provided by ArmClient, which mixes this class in (no placeholder at run time)
 
-    def _receive(self, wait: bool) -> list[Packet]:
-        raise NotImplementedError
+        def _joint(self, device: int | str) -> JointSpec: ...
 
-    def _write_frames(self, frames: bytes, record: bool = True) -> None:
-        raise NotImplementedError
+        def _receive(self, wait: bool) -> list[Packet]: ...
+
+        def _write_frames(self, frames: bytes, record: bool = True) -> None: ...
 
     def info(self, timeout: float = 0.5) -> ArmInfo:
         """Serial and model numbers, firmware, temperature, voltage, current limits and status flags per device.
