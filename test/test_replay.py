@@ -28,6 +28,7 @@ from rosbags.typesys import Stores, get_typestore
 
 import reach_nnmpc.driver.decoder as decoder_module
 from reach_nnmpc.arm import JointSpec
+from reach_nnmpc.driver.info_queries import INFO_PACKETS
 from reach_nnmpc.driver.protocol import Packet, PacketID, encode_float_packet, encode_packet
 from reach_nnmpc.interfaces import CONFIG_TOPIC, STATUS_TOPIC
 from reach_nnmpc.model.fast import FastMLP
@@ -346,9 +347,7 @@ JAWS_CURRENT_LIMITS = bytes.fromhex("01 01 03 c8 42 01 07 c8 c2 12 01 0c 9f 00")
 def _startup_writes(controlled_devices: list[int]) -> list[bytes]:
     """driver_node's start-up: configure's info request to every device, activate's VELOCITY 0 hold of the
     controlled joints, the jaws' current limits."""
-    info_ids = (PacketID.SERIAL_NUMBER, PacketID.MODEL_NUMBER, PacketID.SOFTWARE_VERSION,
-                PacketID.INTERNAL_TEMPERATURE, PacketID.VOLTAGE, PacketID.CURRENT_LIMITS, PacketID.HARDWARE_STATUS)
-    info = b"".join(encode_packet(d, PacketID.REQUEST, info_ids) for d in [*controlled_devices, 0x01])
+    info = b"".join(encode_packet(d, PacketID.REQUEST, INFO_PACKETS) for d in [*controlled_devices, 0x01])
     hold = b"".join(encode_float_packet(d, PacketID.VELOCITY, 0.0) for d in controlled_devices)
     return [info, hold, JAWS_CURRENT_LIMITS]
 

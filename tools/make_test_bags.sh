@@ -95,35 +95,21 @@ record_checked wrench --payload wrench
 record_checked faults --payload none --garbage 0.05 --corrupt 0.05
 
 DURATION=$DURATION "$PY" - <<'EOF'
-import hashlib, json, os, subprocess, sys
+import hashlib, json, os, subprocess
 from pathlib import Path
 from reach_nnmpc.recording.reader import BagReader
-from reach_nnmpc.replay.controller import replay_controller
 from reach_nnmpc.replay.driver import replay_driver
 
+# every bag passed check() above (size, driver and both controller replays); the driver report gives the table's
+# decoder counts
 data = Path("test/data")
 model_sha = hashlib.sha256((data / "recorded_model.npz").read_bytes()).hexdigest()
 rows = []
-failed = False
 for name in ("unloaded", "wrench", "faults"):
     bag = data / name
     size = sum(p.stat().st_size for p in bag.iterdir())
-    counts = BagReader(bag).message_counts
-    report = replay_driver(bag)
-    run = json.loads((bag / "run.json").read_text())
-    rows.append((name, size, counts, report, run))
-    if size > 2_000_000:
-        print(f"{name}: {size} bytes > 2 MB", file=sys.stderr)
-        failed = True
-    if not report.ok:
-        print(f"{name}: driver replay differs:\n{report.format()}", file=sys.stderr)
-        failed = True
-    for mode in ("checked", "exact"):
-        controller = replay_controller(bag, data / "recorded_model.npz", mode=mode)
-        print(controller.format(5), file=sys.stderr)
-        if not controller.ok:
-            print(f"{name}: controller replay ({mode}) differs", file=sys.stderr)
-            failed = True
+    rows.append((name, size, BagReader(bag).message_counts, replay_driver(bag),
+                 json.loads((bag / "run.json").read_text())))
 commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True).stdout.strip()
 lines = [
     "# test/data: recorded bags for the replay tests",
@@ -163,5 +149,4 @@ lines += [
 ]
 (data / "README.md").write_text("\n".join(lines) + "\n")
 print("\n".join(lines))
-sys.exit(1 if failed else 0)
 EOF

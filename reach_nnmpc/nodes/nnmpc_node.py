@@ -158,7 +158,6 @@ class NNMPCNode(Node):
         self._rejected = 0
         self._window: list[MPCResult] = []
         self.last_result: MPCResult | None = None
-        self._solve_inputs: dict[str, Any] | None = None
 
         self.cmd_pub = self.create_publisher(Float64MultiArray, EFFORT_COMMANDS,
                                              QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE))
@@ -231,7 +230,7 @@ class NNMPCNode(Node):
             self._set_reference(*self.task.trajectory.sample(self.task.clock_s()))
         memory = self.controller.snapshot() if self.pid is None else None
         try:
-            result = self._solve(q, dq, rx)
+            result, inputs = self._solve(q, dq, rx)
         except ValueError as exc:
             self._rejected += 1
             self.get_logger().warning(f"state rejected: {exc}", throttle_duration_sec=1.0)
@@ -240,24 +239,24 @@ class NNMPCNode(Node):
             layout=_layout(len(self.joints)), data=[float(x) for x in result.u]))
         self.last_result = result
         self._window.append(result)
-        self._publish_status(result, rx, memory, self._solve_inputs)
+        self._publish_status(result, rx, memory, inputs)
         if self.pid is None:
             self._publish_predicted(result, msg)
         self.task.publish(q, self.reference, self.reference_velocity, result, msg.header.stamp,
                           planned=self.pid is None)
 
-    def _solve(self, q: np.ndarray, dq: np.ndarray, now: float) -> MPCResult:
+    def _solve(self, q: np.ndarray, dq: np.ndarray, now: float) -> tuple[MPCResult, dict[str, Any] | None]:
+        """The command, and the inputs the NNMPC's solve was a function of besides its memory (None for the PID):
+        recorded in ~/status (replay/controller.py)."""
         assert self.reference is not None
         if self.pid is None:
             r_q: np.ndarray = self.reference
             r_dq, changed = self.reference_velocity, None
             if self.task.trajectory is not None:  # the trajectory over the horizon: tracked, not chased
                 r_q, r_dq, changed = self.task.reference_rows()
-            # what the solve is a function of, besides the memory: recorded in ~/status (replay/controller.py)
-            self._solve_inputs = {"q": q.tolist(), "dq": dq.tolist(), "r_q": np.asarray(r_q).tolist(),
-                                  "r_dq": None if r_dq is None else np.asarray(r_dq).tolist(),
-                                  "reference_changed": changed}
-            return self.controller.solve(q, dq, r_q, r_dq, now=now, reference_changed=changed)
+            inputs = {"q": q.tolist(), "dq": dq.tolist(), "r_q": np.asarray(r_q).tolist(),
+                      "r_dq": None if r_dq is None else np.asarray(r_dq).tolist(), "reference_changed": changed}
+            return self.controller.solve(q, dq, r_q, r_dq, now=now, reference_changed=changed), inputs
         start = time.perf_counter()
         last = self._pid_last_now
         dt = self.config.dt if last is None else float(np.clip(now - last, 1e-3, 2 * self.config.dt))
@@ -265,7 +264,7 @@ class NNMPCNode(Node):
         u = self.pid.step(q, dq, self.reference, dt)
         x = np.concatenate([q, dq])[None, :]
         return MPCResult(u=u, plan=u[None, :], predicted=x, cost=float("nan"), nfev=0,
-                         solve_ms=(time.perf_counter() - start) * 1000.0, max_violation=0.0, status="pid")
+                         solve_ms=(time.perf_counter() - start) * 1000.0, max_violation=0.0, status="pid"), None
 
     # --- outputs -------------------------------------------------------------------------------------------------
     def _publish_status(self, res: MPCResult, now: float, memory: ControllerMemory | None = None,

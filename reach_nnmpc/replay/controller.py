@@ -167,10 +167,10 @@ def _check(controller: Any, solve: RecordedSolve, following: RecordedSolve | Non
     if (result.fallback or None) != solve.fallback:
         differ("fallback", "fallback", solve.fallback, result.fallback)
     if following is not None and following.memory.last_now is not None:  # None: the node reset the controller
-        for name, expected, got, worst in _memory_differences(following.memory, controller.snapshot()):
+        for name, worst, mismatch in _memory_differences(following.memory, controller.snapshot()):
             report.max_memory_rel_diff = max(report.max_memory_rel_diff, worst)
-            if expected is not None or got is not None:
-                differ("memory", name, expected, got)
+            if mismatch is not None:
+                differ("memory", name, *mismatch)
 
 
 def _resolve(controller: Any, solve: RecordedSolve, report: ControllerReplayReport, t0: float) -> None:
@@ -203,31 +203,26 @@ def _compare_command(u: np.ndarray, solve: RecordedSolve, report: ControllerRepl
                                              solve.command.tolist(), solve.published.tolist()))
 
 
-def _memory_differences(expected: Any, got: Any) -> list[tuple[str, Any, Any, float]]:
-    """(field, expected, got, worst relative error) per field; expected/got None when the field agrees."""
-    out: list[tuple[str, Any, Any, float]] = []
+def _memory_differences(expected: Any, got: Any) -> list[tuple[str, float, tuple[Any, Any] | None]]:
+    """Per memory field: (name, worst relative error, (expected, got) where it is beyond tolerance, else None)."""
     want, have = expected.as_dict(), got.as_dict()
-    for name in want:
-        a, b = want[name], have[name]
-        if name == "adaptation":
-            for key in a:
-                out += _field_difference(f"adaptation.{key}", a[key], b.get(key))
-        else:
-            out += _field_difference(name, a, b)
-    return out
+    pairs = [(f"adaptation.{key}", value, have[name].get(key)) for name in want if name == "adaptation"
+             for key, value in want[name].items()]
+    pairs += [(name, want[name], have[name]) for name in want if name != "adaptation"]
+    return [(name, *_field_difference(a, b)) for name, a, b in pairs]
 
 
-def _field_difference(name: str, a: Any, b: Any) -> list[tuple[str, Any, Any, float]]:
+def _field_difference(a: Any, b: Any) -> tuple[float, tuple[Any, Any] | None]:
     if a is None or b is None:
-        return [] if a is None and b is None else [(name, a, b, float("inf"))]
+        return (0.0, None) if a is None and b is None else (float("inf"), (a, b))
     x, y = np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64)
     if x.shape != y.shape:
-        return [(name, f"shape {x.shape}", f"shape {y.shape}", float("inf"))]
+        return float("inf"), (f"shape {x.shape}", f"shape {y.shape}")
     if x.size == 0:
-        return []
+        return 0.0, None
     err = np.abs(y - x)
     worst = float(np.max(err / np.maximum(np.abs(x), MEMORY_ATOL / MEMORY_RTOL)))
     if np.all(err <= MEMORY_ATOL + MEMORY_RTOL * np.abs(x)):
-        return [(name, None, None, worst)]
+        return worst, None
     k = int(np.argmax(err - MEMORY_RTOL * np.abs(x)))
-    return [(name, float(x.flat[k]), float(y.flat[k]), worst)]
+    return worst, (float(x.flat[k]), float(y.flat[k]))
