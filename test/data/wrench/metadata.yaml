@@ -2,10 +2,10 @@ rosbag2_bagfile_information:
   version: 9
   storage_identifier: mcap
   duration:
-    nanoseconds: 7517610020
+    nanoseconds: 7396972597
   starting_time:
-    nanoseconds_since_epoch: 1797572555539567591
-  message_count: 4436
+    nanoseconds_since_epoch: 1797575707601202877
+  message_count: 4654
   topics_with_message_count:
   - topic_metadata:
       name: /diagnostics
@@ -34,6 +34,21 @@ rosbag2_bagfile_information:
       type: rcl_interfaces/msg/ParameterEvent
       serialization_format: cdr
       offered_qos_profiles:
+      - history: unknown
+        depth: 0
+        reliability: reliable
+        durability: volatile
+        deadline:
+          sec: 9223372036
+          nsec: 854775807
+        lifespan:
+          sec: 9223372036
+          nsec: 854775807
+        liveliness: automatic
+        liveliness_lease_duration:
+          sec: 9223372036
+          nsec: 854775807
+        avoid_ros_namespace_conventions: false
       - history: unknown
         depth: 0
         reliability: reliable
@@ -123,6 +138,21 @@ rosbag2_bagfile_information:
           sec: 9223372036
           nsec: 854775807
         avoid_ros_namespace_conventions: false
+      - history: unknown
+        depth: 0
+        reliability: reliable
+        durability: transient_local
+        deadline:
+          sec: 9223372036
+          nsec: 854775807
+        lifespan:
+          sec: 10
+          nsec: 0
+        liveliness: automatic
+        liveliness_lease_duration:
+          sec: 9223372036
+          nsec: 854775807
+        avoid_ros_namespace_conventions: false
       type_description_hash: RIHS01_e28ce254ca8abc06abf92773b74602cdbf116ed34fbaf294fb9f81da9f318eac
     message_count: 24
   - topic_metadata:
@@ -168,7 +198,7 @@ rosbag2_bagfile_information:
           nsec: 854775807
         avoid_ros_namespace_conventions: false
       type_description_hash: RIHS01_5687e861b8d307a5e48b7515467ae7a5fc2daf805bd0ce6d8e9e604bade9f385
-    message_count: 3633
+    message_count: 3850
   - topic_metadata:
       name: /driver_node/serial/tx
       type: std_msgs/msg/UInt8MultiArray
@@ -190,7 +220,7 @@ rosbag2_bagfile_information:
           nsec: 854775807
         avoid_ros_namespace_conventions: false
       type_description_hash: RIHS01_5687e861b8d307a5e48b7515467ae7a5fc2daf805bd0ce6d8e9e604bade9f385
-    message_count: 210
+    message_count: 211
   - topic_metadata:
       name: /driver_node/transition_event
       type: lifecycle_msgs/msg/TransitionEvent
@@ -396,9 +426,9 @@ rosbag2_bagfile_information:
   files:
   - path: bag_0.mcap
     starting_time:
-      nanoseconds_since_epoch: 1797572555539567591
+      nanoseconds_since_epoch: 1797575707601202877
     duration:
-      nanoseconds: 7517610020
-    message_count: 4436
+      nanoseconds: 7396972597
+    message_count: 4654
   custom_data: null
   ros_distro: jazzy
