@@ -20,9 +20,9 @@
     solver: sqp                     # sqp (Gauss-Newton SQP) | cobyla (NLopt LN_COBYLA) | slsqp (exact gradients)
     sqp_maxiter: 6                  # Gauss-Newton SQP iterations per solve (warm-started)
     sqp_restart_iters: 3            # SQP iterations of a second run from zero torque (0 = none)
-    max_evals: 110                  # COBYLA's evaluation budget
+    max_evals: 160                  # COBYLA's evaluation budget
     max_solve_ms: 18.0              # wall-time cut-off per solve
-    rhobeg: 1.5                     # COBYLA initial step, in the cobyla_scaling variables
+    rhobeg: 0.7                     # COBYLA initial step, in the cobyla_scaling variables
     cobyla_scaling: hessian         # COBYLA variables: hessian (Gauss-Newton curvature) | box (v = u/u_max)
     xtol: 0.001
     disturbance_estimate: true      # offset-free: input-disturbance Kalman filter (mpc/disturbance.py)
@@ -37,6 +37,10 @@
     disturbance_gain_initial_std: [0.5, 0.5, 0.5, 0.5]        # prior σ of g (0 and 0 above: g not estimated)
     disturbance_integral_gain: [62.8, 91.0, 39.9, 35.8]       # N·m/(rad·s), integral push of d̂ at rest
     disturbance_integral_speed: 0.05                          # rad/s, v0 of the push's stillness 1/(1+(q̇/v0)²)
+    reference_shaping: true         # a step of the position reference → accelerate, cruise, exponential approach
+    shaping_speed: [0.7, 0.7, 0.7, 0.8]   # rad/s, cruise speed (about the arm's no-load speed at 15 V)
+    shaping_accel: [2.0, 2.0, 2.0, 3.0]   # rad/s², acceleration from rest
+    shaping_rate: [2.0, 2.0, 2.0, 2.0]    # 1/s, exponential rate of the approach (speed = rate · distance left)
     model_correction: 0.0           # optional velocity-bias correction, 0 = off (not in the paper)
     torque_integral_gain: [0.0, 0.0, 0.0, 0.0]  # N·m/(rad·s): optional torque-offset integrator (0 = off)
     torque_integral_limit: [2.0, 2.0, 2.0, 0.4]   # N·m

@@ -128,7 +128,16 @@ def test_status_records_what_reproduces_each_solve(ros: RosHarness, model_file: 
         assert memory.last_state is not None and len(memory.sent) == 2  # two solves before this one
         replica = NNMPC(load_model(model_file).fast, node.config)
         replica.restore(memory)
-        result = replica.solve(positions[-1][:4], [0.0] * 4, [1.7, 1.8, 1.6, 1.6], now=float(values["now"]))
+        inputs = json.loads(values["inputs"])
+        assert inputs["q"] == positions[-1][:4]
+        # the reference it was given: the shaped move's rows towards the reference (reference_shaping), which
+        # started from the first measured position
+        assert node.config.reference_shaping and np.shape(inputs["r_q"]) == (node.config.reference_rows, 4)
+        start, target = np.asarray(positions[0][:4]), np.array([1.7, 1.8, 1.6, 1.6])
+        progress = (np.asarray(inputs["r_q"]) - start) / (target - start)
+        assert np.all(progress[0] > 0) and np.all(progress[-1] < 1) and np.all(np.diff(progress, axis=0) > 0)
+        result = replica.solve(inputs["q"], inputs["dq"], inputs["r_q"], inputs["r_dq"], now=float(values["now"]),
+                               reference_changed=inputs["reference_changed"])
         np.testing.assert_array_equal(result.plan, np.asarray(json.loads(values["plan"])))
         assert result.cost == float(values["cost_exact"])
         np.testing.assert_array_equal(result.u, json.loads(values["command"]))

@@ -14,6 +14,7 @@ Bags: ``tools/make_test_bags.sh`` (see test/data/README.md).
 from __future__ import annotations
 
 import json
+import re
 import shutil
 import struct
 import subprocess
@@ -307,7 +308,10 @@ def test_a_truncated_bag_says_so_and_fails_the_check_unless_allowed(tmp_path: Pa
     captured = capsys.readouterr()
     kept = len(list(BagReader(cut).messages(["/joint_states"])))
     assert 0 < kept < listed
-    assert f"truncated: {kept} states of {listed}" in captured.out
+    # the states it compared: those it holds, less the last period's (their capture may be lost with the tail)
+    match = re.search(rf"truncated: (\d+) states of {listed}", captured.out)
+    assert match is not None, captured.out
+    assert kept - 3 <= int(match.group(1)) <= kept
     assert "truncated" in captured.err
     assert main(["replay", str(cut), "--check", "--allow-truncated"]) == 0
     capsys.readouterr()

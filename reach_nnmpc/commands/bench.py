@@ -35,6 +35,8 @@ def register(subparsers: Any, name: str) -> None:
     mpc.add_argument("--model", default="", help="model file (default: the packaged default model)")
     mpc.add_argument("--plot", default="bench-mpc-solve-ms.png", help="PNG of the solve-time distribution ('' = none)")
     mpc.add_argument("--json", action="store_true", help="print JSON only")
+    mpc.add_argument("--shaped", action="store_true",
+                     help="record the closed loop with reference shaping (the controller's default) instead of steps")
     mpc.set_defaults(func=run)
     register_control(sub)
     parser.set_defaults(func=run)
@@ -51,8 +53,9 @@ def run(args: argparse.Namespace) -> int:
     model = load_model(args.model or packaged_model_path()).fast
     names = list(SOLVER_NAMES) if args.solver == "all" else [args.solver]
     if not args.json:
-        print(f"recording {args.steps} closed-loop problems (MuJoCo arm, wrench + weights cases) ...", flush=True)
-    recorded = record_states(model, args.steps)
+        print(f"recording {args.steps} closed-loop problems (MuJoCo arm, wrench + weights cases"
+              f"{', shaped reference' if args.shaped else ', step reference'}) ...", flush=True)
+    recorded = record_states(model, args.steps, shaped=args.shaped)
     results = bench_solvers(model, names, recorded, None if args.json else lambda m: print(m, flush=True))
     if args.plot:
         plot(results, args.plot)

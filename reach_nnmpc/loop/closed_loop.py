@@ -38,6 +38,7 @@ from reach_nnmpc.driver.protocol import Mode
 from reach_nnmpc.mpc.controller import NNMPC
 from reach_nnmpc.mpc.metrics import StepMetrics, percentiles, step_metrics
 from reach_nnmpc.mpc.pid import JointPID
+from reach_nnmpc.mpc.reference_shaping import StepShaper
 from reach_nnmpc.sim.plant import Plant
 
 FloatArray = npt.NDArray[np.float64]
@@ -62,17 +63,26 @@ class Policy(Protocol):
 
 
 class MPCPolicy:
-    """The NNMPC as a closed-loop policy."""
+    """The NNMPC as a closed-loop policy; with the configuration's ``reference_shaping`` the constant reference is
+    shaped as nnmpc_node shapes it (``mpc/reference_shaping.py``)."""
 
     def __init__(self, controller: NNMPC, name: str = "nnmpc") -> None:
         self.controller = controller
         self.name = name
+        cfg = controller.config
+        self.shaper = StepShaper(cfg.shaping_settings(), cfg.dt, cfg.reference_rows) if cfg.reference_shaping else None
 
     def reset(self) -> None:
         self.controller.reset()
+        if self.shaper is not None:
+            self.shaper.reset()
 
     def __call__(self, t: float, q: FloatArray, dq: FloatArray, r: FloatArray) -> tuple[FloatArray, StepInfo]:
-        res = self.controller.solve(q, dq, r, now=t)
+        if self.shaper is not None:
+            r_q, r_dq, started = self.shaper.reference_rows(t, q, r)
+            res = self.controller.solve(q, dq, r_q, r_dq, now=t, reference_changed=started)
+        else:
+            res = self.controller.solve(q, dq, r, now=t)
         adaptation = self.controller.adaptation
         gain = adaptation.gain.copy() if adaptation is not None and adaptation.gain.size else None
         return res.u, StepInfo(res.solve_ms, res.nfev, res.cost, res.max_violation, res.fallback, gain)

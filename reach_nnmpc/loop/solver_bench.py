@@ -6,7 +6,8 @@ one reference cost per problem), ``plot(results, png)``.
 1. Record states: the MuJoCo arm (the paper's two payload cases, wrench then weights, ``steps`` periods in
    total) is driven by the NNMPC with a tightly converged, untimed SLSQP through the ROS loop's one-period command
    delay, and every period's problem is kept as the controller posed it (the state after the delay step, the
-   committed command, the continued integral, the model correction, the weights).
+   committed command, the continued integral, the model correction, the weights) — towards the step of each case,
+   or (``--shaped``) along the shaped move the controller tracks by default (mpc/reference_shaping.py).
 2. Per solver, the recorded problems are solved in order with that solver's own warm start (its previous solution
    shifted, as in the controller, through the controller's warm-start candidates) and its default budget; the
    solve (warm-start choice included) is timed (wall clock).
@@ -52,10 +53,15 @@ class Recorded:
     disturbance: np.ndarray
     u_center: np.ndarray
     u_half: np.ndarray
+    r_dq: np.ndarray
+    target: np.ndarray
+    """the case's constant reference (a new one = a new case: no warm start across it)"""
 
 
-def record_states(model: Any, steps: int) -> list[Recorded]:
-    """Closed-loop problems along the paper's two cases, driven by a converged untimed SLSQP NNMPC."""
+def record_states(model: Any, steps: int, shaped: bool = False) -> list[Recorded]:
+    """Closed-loop problems along the paper's two cases, driven by a converged untimed SLSQP NNMPC, towards the
+    step reference (the problems this benchmark has always posed) or, ``shaped``, the shaped move the controller
+    tracks by default (mpc/reference_shaping.py; a close tracking makes J* small, so relative gaps grow)."""
     from reach_nnmpc.loop.closed_loop import MPCPolicy, mujoco_plant, run_closed_loop
     from reach_nnmpc.mpc.config import MPCConfig
     from reach_nnmpc.mpc.controller import NNMPC
@@ -63,7 +69,8 @@ def record_states(model: Any, steps: int) -> list[Recorded]:
     out: list[Recorded] = []
     per_case = max(1, steps // len(CASES))
     for payload, start, target in CASES:
-        ctl = NNMPC(model, MPCConfig(solver="slsqp", max_solve_ms=5000.0, slsqp_maxiter=200))
+        ctl = NNMPC(model, MPCConfig(solver="slsqp", max_solve_ms=5000.0, slsqp_maxiter=200,
+                                     reference_shaping=shaped))
 
         class _Recorder(MPCPolicy):
             def __call__(self, t: float, q: np.ndarray, dq: np.ndarray, r: np.ndarray) -> Any:
@@ -73,9 +80,11 @@ def record_states(model: Any, steps: int) -> list[Recorded]:
                 assert res is not None and res.weights is not None
                 gain = 1.0 if res.disturbance_gain is None else res.disturbance_gain
                 # the plan in the problem's units (w = ĝ⊙u, controller.py)
-                out.append(Recorded(problem.x0.copy(), r.copy(), problem.u_prev.copy(), problem.integral.copy(),
-                                    problem.weights, res.plan * gain, problem.bias.copy(),
-                                    problem.disturbance.copy(), problem.u_center.copy(), problem.u_half.copy()))
+                # the reference as posed over the horizon (the shaped move's rows, or the step)
+                out.append(Recorded(problem.x0.copy(), problem.r_q.copy(), problem.u_prev.copy(),
+                                    problem.integral.copy(), problem.weights, res.plan * gain, problem.bias.copy(),
+                                    problem.disturbance.copy(), problem.u_center.copy(), problem.u_half.copy(),
+                                    problem.r_dq.copy(), r.copy()))
                 return result
 
         run_closed_loop(mujoco_plant(payload, start), _Recorder(ctl), target, (per_case - 1) * 0.05)
@@ -107,15 +116,24 @@ def solve_along(model: Any, name: str, recorded: list[Recorded]) -> SolverRun:
     ctl = NNMPC(model, cfg)  # for its problem and warm-start logic
     solver = make_solver(cfg)
     problem = ctl.problem
+    if recorded:
+        # one untimed solve first: the first call pays one-time costs (compiled kernels' dispatch, the solver
+        # library's set-up) that would otherwise cut it at the wall-time budget, and every later warm start
+        # follows from where that cut left it (COBYLA's gaps then moved between runs, 1.3–6.4 % p95)
+        first = recorded[0]
+        problem.u_center, problem.u_half = first.u_center, first.u_half
+        problem.set_state(first.x0, first.r_q, first.r_dq, first.u_prev, first.integral, first.weights, first.bias,
+                          disturbance=first.disturbance)
+        solver.solve(problem, problem.to_v(np.tile(first.u_prev, (cfg.horizon, 1))))
     run = SolverRun(name, [], [], [], [], cfg)
     prev_plan: np.ndarray | None = None
     prev_case_ref: np.ndarray | None = None
     for rec in recorded:
-        if prev_case_ref is not None and np.any(np.abs(rec.r_q - prev_case_ref) > 1e-9):
+        if prev_case_ref is not None and np.any(np.abs(rec.target - prev_case_ref) > 1e-9):
             prev_plan = None  # a new case: no warm start across it
-        prev_case_ref = rec.r_q
+        prev_case_ref = rec.target
         problem.u_center, problem.u_half = rec.u_center, rec.u_half
-        problem.set_state(rec.x0, rec.r_q, None, rec.u_prev, rec.integral, rec.weights, rec.bias,
+        problem.set_state(rec.x0, rec.r_q, rec.r_dq, rec.u_prev, rec.integral, rec.weights, rec.bias,
                           disturbance=rec.disturbance)
         start = time.perf_counter()
         shifted = (np.vstack([prev_plan[1:], prev_plan[-1:]]) if prev_plan is not None
@@ -146,7 +164,7 @@ def reference_along(model: Any, recorded: list[Recorded], runs: list[SolverRun])
     best: list[float] = []
     for i, rec in enumerate(recorded):
         problem.u_center, problem.u_half = rec.u_center, rec.u_half
-        problem.set_state(rec.x0, rec.r_q, None, rec.u_prev, rec.integral, rec.weights, rec.bias,
+        problem.set_state(rec.x0, rec.r_q, rec.r_dq, rec.u_prev, rec.integral, rec.weights, rec.bias,
                           disturbance=rec.disturbance)
         zero, plan = problem.to_v(np.zeros((cfg.horizon, cfg.n_joints))), problem.to_v(rec.plan)
         problem.nfev = 0

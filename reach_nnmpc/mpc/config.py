@@ -49,6 +49,7 @@ from reach_nnmpc.mpc.config_file import (
     packaged_values,
 )
 from reach_nnmpc.mpc.disturbance import DisturbanceSettings
+from reach_nnmpc.mpc.reference_shaping import ShapingSettings
 
 SOLVERS: tuple[str, ...] = ("cobyla", "slsqp", "sqp")
 COBYLA_SCALINGS: tuple[str, ...] = ("box", "hessian")
@@ -61,6 +62,8 @@ DISTURBANCE_FIELDS: tuple[str, ...] = ("disturbance_process_std", "disturbance_n
                                        "disturbance_noise_per_speed", "disturbance_noise_per_torque",
                                        "disturbance_initial_std", "disturbance_limit", "disturbance_integral_gain",
                                        "disturbance_gain_process_std", "disturbance_gain_initial_std")
+
+SHAPING_FIELDS: tuple[str, ...] = ("shaping_speed", "shaping_accel", "shaping_rate")
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -101,6 +104,10 @@ TUNED_FIELDS: tuple[str, ...] = (
     "disturbance_gain_process_std",
     "disturbance_gain_initial_std",
     "disturbance_integral_speed",
+    "reference_shaping",
+    "shaping_speed",
+    "shaping_accel",
+    "shaping_rate",
     "delay_steps",
     "solver",
     "max_evals",
@@ -198,6 +205,15 @@ class MPCConfig:
     filter, which sees what it does. At rest φ = 1 whatever the size of the error (no window)."""
     disturbance_integral_speed: float = _tuned("disturbance_integral_speed")
     """v₀ [rad/s] of the push's stillness weight φ (about the velocity measurement's resolution)."""
+    reference_shaping: bool = _tuned("reference_shaping")
+    """Shape a step of a constant position reference into an accelerate–cruise–exponential-approach motion that
+    the controller tracks over its horizon (``reference_shaping.py``; the node and the closed-loop policy do it)."""
+    shaping_speed: tuple[float, ...] = _tuned("shaping_speed")
+    """The shaped move's cruise speed per joint [rad/s]."""
+    shaping_accel: tuple[float, ...] = _tuned("shaping_accel")
+    """... its acceleration from rest [rad/s²]."""
+    shaping_rate: tuple[float, ...] = _tuned("shaping_rate")
+    """... and the exponential rate of its approach to the target [1/s]."""
     delay_steps: int = _tuned("delay_steps")
     """Command delay in control periods that the controller compensates (controller.py). 1 = the driver's default
     ``command_sync: cycle``: the command computed from the state of cycle k is sent at the start of cycle k+1 and
@@ -239,7 +255,7 @@ class MPCConfig:
             raise MPCConfigError(f"horizon must be an integer in 1..50, got {self.horizon!r}")
         _positive("dt", self.dt)
         for name in ("q1", "q2", "r", "p", "u_min", "u_max", "q_min", "q_max", "torque_integral_gain",
-                     "torque_integral_limit", *DISTURBANCE_FIELDS):
+                     "torque_integral_limit", *DISTURBANCE_FIELDS, *SHAPING_FIELDS):
             values = getattr(self, name)
             if isinstance(values, str | bytes) or not isinstance(values, Sequence):
                 raise MPCConfigError(f"{name} must be a list of {n} numbers, got {values!r}")
@@ -262,6 +278,11 @@ class MPCConfig:
         _positive("integral_limit", self.integral_limit)
         _positive("torque_integral_window", self.torque_integral_window)
         _positive("disturbance_integral_speed", self.disturbance_integral_speed)
+        for name in SHAPING_FIELDS:
+            if any(v <= 0 for v in getattr(self, name)):
+                raise MPCConfigError(f"{name} must be > 0: {getattr(self, name)}")
+        if not isinstance(self.reference_shaping, bool):
+            raise MPCConfigError(f"reference_shaping must be true or false, got {self.reference_shaping!r}")
         for name in ("disturbance_noise_q", "disturbance_noise_dq", "disturbance_initial_std", "disturbance_limit"):
             if any(v <= 0 for v in getattr(self, name)):
                 raise MPCConfigError(f"{name} must be > 0: {getattr(self, name)}")
@@ -333,6 +354,15 @@ class MPCConfig:
                                    self.disturbance_initial_std, self.disturbance_limit, self.dt,
                                    self.disturbance_noise_per_speed, self.disturbance_noise_per_torque,
                                    self.disturbance_gain_process_std, self.disturbance_gain_initial_std)
+
+    @property
+    def reference_rows(self) -> int:
+        """Rows of a reference over the horizon that ``NNMPC.solve`` takes: now, the delay steps, the plan's steps."""
+        return 1 + self.delay_steps + self.horizon
+
+    def shaping_settings(self) -> ShapingSettings:
+        """The reference shaping's limits (``reference_shaping.py``)."""
+        return ShapingSettings(self.shaping_speed, self.shaping_accel, self.shaping_rate)
 
     def array(self, name: str) -> FloatArray:
         """A per-joint field as a float64 array."""

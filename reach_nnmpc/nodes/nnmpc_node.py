@@ -15,6 +15,11 @@ own; config/nnmpc.yaml repeats both)
                   disturbance_noise_per_torque, disturbance_initial_std, disturbance_limit, disturbance_integral_gain,
                   disturbance_gain_process_std, disturbance_gain_initial_std; disturbance_integral_speed [rad/s];
                   integral_limit [rad·s]
+  reference_shaping   a new position reference (from ~/reference without velocities, a goal point or the
+                  ``reference`` parameter) becomes a move from the measured position — accelerate, cruise, approach
+                  exponentially (mpc/reference_shaping.py) — tracked over the horizon; per-joint shaping_speed
+                  [rad/s], shaping_accel [rad/s²], shaping_rate [1/s]. A reference with velocities and a
+                  ~/joint_trajectory are tracked as given.
   delay_steps     command delay compensated, in periods: 1 = the driver's ``command_sync: cycle`` (its default),
                   0 = ``command_sync: immediate``
   delay_fraction  with delay_steps 0: the lag of a command sent in the same cycle, in periods (0 ≤ α < 1)
@@ -101,6 +106,7 @@ from reach_nnmpc.mpc.controller import NNMPC, MPCResult
 from reach_nnmpc.mpc.memory import ControllerMemory
 from reach_nnmpc.mpc.pid import JointPID
 from reach_nnmpc.mpc.problem import StepModel
+from reach_nnmpc.mpc.reference_shaping import StepShaper
 from reach_nnmpc.nodes.nnmpc_setup import (
     build_config,
     effective_config,
@@ -150,6 +156,8 @@ class NNMPCNode(Node):
             except ModelFileError as exc:
                 raise ParameterError(f"model_path: {exc}") from None
         self.controller = NNMPC(model, self.config, WeightAdaptation() if p["adaptation"] else None)
+        cfg = self.config
+        self.shaper = StepShaper(cfg.shaping_settings(), cfg.dt, cfg.reference_rows) if cfg.reference_shaping else None
         self.state_timeout = float(p["state_timeout"])
         self._last_stamp: tuple[int, int] | None = None
         self._last_rx: float | None = None
@@ -220,6 +228,8 @@ class NNMPCNode(Node):
             return
         if gap is not None and gap > self.state_timeout:
             self.controller.reset()  # resuming after a stale period: integral and warm start are out of date
+            if self.shaper is not None:
+                self.shaper.reset()  # ... and so is the move: it restarts from where the arm is now
             if self.pid is not None:
                 self.pid.reset()
                 self._pid_last_now = None
@@ -254,6 +264,10 @@ class NNMPCNode(Node):
             r_dq, changed = self.reference_velocity, None
             if self.task.trajectory is not None:  # the trajectory over the horizon: tracked, not chased
                 r_q, r_dq, changed = self.task.reference_rows()
+                if self.shaper is not None:
+                    self.shaper.reset()  # the reference after the trajectory is a new move
+            elif self.shaper is not None and r_dq is None:  # a position step: shaped into a move
+                r_q, r_dq, changed = self.shaper.reference_rows(now, q, self.reference)
             inputs = {"q": q.tolist(), "dq": dq.tolist(), "r_q": np.asarray(r_q).tolist(),
                       "r_dq": None if r_dq is None else np.asarray(r_dq).tolist(), "reference_changed": changed}
             return self.controller.solve(q, dq, r_q, r_dq, now=now, reference_changed=changed), inputs

@@ -15,17 +15,18 @@ import numpy as np
 from reach_nnmpc.interfaces import NNMPC_NODE_PARAMETERS, EmptyList
 from reach_nnmpc.model.fast import FastMLP
 from reach_nnmpc.mpc.adaptation import WeightAdaptation
-from reach_nnmpc.mpc.config import DISTURBANCE_FIELDS, MPCConfig, MPCConfigError
+from reach_nnmpc.mpc.config import DISTURBANCE_FIELDS, SHAPING_FIELDS, MPCConfig, MPCConfigError
 from reach_nnmpc.mpc.memory import ControllerMemory
 from reach_nnmpc.mpc.pid import JointPID, load_pid_config
 from reach_nnmpc.mpc.solve_result import MPCResult
 from reach_nnmpc.nodes.params import ParameterError
 
 PER_JOINT = ("q1", "q2", "r", "p", "u_min", "u_max", "torque_integral_gain", "torque_integral_limit",
-             *DISTURBANCE_FIELDS)
+             *DISTURBANCE_FIELDS, *SHAPING_FIELDS)
 SCALARS = ("horizon", "dt", "solver", "max_evals", "max_solve_ms", "rhobeg", "xtol", "cobyla_scaling",
            "model_correction", "delay_steps", "delay_fraction", "torque_integral_deadband", "torque_integral_speed",
-           "disturbance_estimate", "integral_limit", "disturbance_integral_speed", "sqp_maxiter", "sqp_restart_iters")
+           "disturbance_estimate", "integral_limit", "disturbance_integral_speed", "sqp_maxiter", "sqp_restart_iters",
+           "reference_shaping")
 """MPCConfig fields that are node parameters as they are; the per-joint lists and ``blocks`` default to empty
 (= MPCConfig's value, which depends on the number of joints)."""
 

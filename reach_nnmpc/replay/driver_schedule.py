@@ -72,6 +72,11 @@ class DriverRecording:
         return (t - self.t0) / 1e9
 
 
+TRUNCATION_MARGIN_NS = 50_000_000
+"""In a bag cut short, recorded states later than this before the last capture chunk kept are not compared (one
+control period: far more than the logger's arrival-order skew between topics, ~1–10 ms)."""
+
+
 def read_recording(bag: Path, report: DriverReplayReport) -> DriverRecording:
     reader = BagReader(bag)
     for topic in (SERIAL_RX_TOPIC, SERIAL_TX_TOPIC):
@@ -85,6 +90,11 @@ def read_recording(bag: Path, report: DriverReplayReport) -> DriverRecording:
         raise ValueError(f"{bag}: the serial capture holds no writes")
     diagnostics = [(m.t, v) for m in msgs[DIAGNOSTICS_TOPIC] if (v := _driver_values(m.value)) is not None]
     if reader.recovered:  # a file without its summary: read by scanning, its torn tail dropped
+        # The logger writes topics in arrival order, not publish order: a state near the cut may be kept while
+        # capture chunks published before it (its own replies among them) were logged after it and lost. States
+        # within one period of the last kept capture chunk are left out rather than reported as differences.
+        last_rx = max((m.t for m in rx), default=0)
+        msgs[JOINT_STATES_TOPIC] = [m for m in msgs[JOINT_STATES_TOPIC] if m.t <= last_rx - TRUNCATION_MARGIN_NS]
         report.truncated_states = len(msgs[JOINT_STATES_TOPIC])
         report.expected_states = _listed_count(reader, JOINT_STATES_TOPIC)
         report.notes.extend(reader.warnings)
