@@ -38,7 +38,6 @@ from reach_nnmpc.driver.protocol import Mode
 from reach_nnmpc.mpc.controller import NNMPC
 from reach_nnmpc.mpc.metrics import StepMetrics, percentiles, step_metrics
 from reach_nnmpc.mpc.pid import JointPID
-from reach_nnmpc.mpc.reference_shaping import StepShaper
 from reach_nnmpc.sim.plant import Plant
 
 FloatArray = npt.NDArray[np.float64]
@@ -69,8 +68,7 @@ class MPCPolicy:
     def __init__(self, controller: NNMPC, name: str = "nnmpc") -> None:
         self.controller = controller
         self.name = name
-        cfg = controller.config
-        self.shaper = StepShaper(cfg.shaping_settings(), cfg.dt, cfg.reference_rows) if cfg.reference_shaping else None
+        self.shaper = controller.config.step_shaper()
 
     def reset(self) -> None:
         self.controller.reset()

@@ -57,6 +57,12 @@ class Recorded:
     target: np.ndarray
     """the case's constant reference (a new one = a new case: no warm start across it)"""
 
+    def pose(self, problem: Any) -> None:
+        """Set ``problem`` (an ``MPCProblem``) to this recorded problem."""
+        problem.u_center, problem.u_half = self.u_center, self.u_half
+        problem.set_state(self.x0, self.r_q, self.r_dq, self.u_prev, self.integral, self.weights, self.bias,
+                          disturbance=self.disturbance)
+
 
 def record_states(model: Any, steps: int, shaped: bool = False) -> list[Recorded]:
     """Closed-loop problems along the paper's two cases, driven by a converged untimed SLSQP NNMPC, towards the
@@ -120,11 +126,8 @@ def solve_along(model: Any, name: str, recorded: list[Recorded]) -> SolverRun:
         # one untimed solve first: the first call pays one-time costs (compiled kernels' dispatch, the solver
         # library's set-up) that would otherwise cut it at the wall-time budget, and every later warm start
         # follows from where that cut left it (COBYLA's gaps then moved between runs, 1.3–6.4 % p95)
-        first = recorded[0]
-        problem.u_center, problem.u_half = first.u_center, first.u_half
-        problem.set_state(first.x0, first.r_q, first.r_dq, first.u_prev, first.integral, first.weights, first.bias,
-                          disturbance=first.disturbance)
-        solver.solve(problem, problem.to_v(np.tile(first.u_prev, (cfg.horizon, 1))))
+        recorded[0].pose(problem)
+        solver.solve(problem, problem.to_v(np.tile(recorded[0].u_prev, (cfg.horizon, 1))))
     run = SolverRun(name, [], [], [], [], cfg)
     prev_plan: np.ndarray | None = None
     prev_case_ref: np.ndarray | None = None
@@ -132,9 +135,7 @@ def solve_along(model: Any, name: str, recorded: list[Recorded]) -> SolverRun:
         if prev_case_ref is not None and np.any(np.abs(rec.target - prev_case_ref) > 1e-9):
             prev_plan = None  # a new case: no warm start across it
         prev_case_ref = rec.target
-        problem.u_center, problem.u_half = rec.u_center, rec.u_half
-        problem.set_state(rec.x0, rec.r_q, rec.r_dq, rec.u_prev, rec.integral, rec.weights, rec.bias,
-                          disturbance=rec.disturbance)
+        rec.pose(problem)
         start = time.perf_counter()
         shifted = (np.vstack([prev_plan[1:], prev_plan[-1:]]) if prev_plan is not None
                    else np.tile(rec.u_prev, (cfg.horizon, 1)))
@@ -163,9 +164,7 @@ def reference_along(model: Any, recorded: list[Recorded], runs: list[SolverRun])
     reference = SolverRun("reference", [], [], [], [], cfg)
     best: list[float] = []
     for i, rec in enumerate(recorded):
-        problem.u_center, problem.u_half = rec.u_center, rec.u_half
-        problem.set_state(rec.x0, rec.r_q, rec.r_dq, rec.u_prev, rec.integral, rec.weights, rec.bias,
-                          disturbance=rec.disturbance)
+        rec.pose(problem)
         zero, plan = problem.to_v(np.zeros((cfg.horizon, cfg.n_joints))), problem.to_v(rec.plan)
         problem.nfev = 0
         start = time.perf_counter()

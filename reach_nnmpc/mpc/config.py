@@ -49,7 +49,7 @@ from reach_nnmpc.mpc.config_file import (
     packaged_values,
 )
 from reach_nnmpc.mpc.disturbance import DisturbanceSettings
-from reach_nnmpc.mpc.reference_shaping import ShapingSettings
+from reach_nnmpc.mpc.reference_shaping import ShapingSettings, StepShaper
 
 SOLVERS: tuple[str, ...] = ("cobyla", "slsqp", "sqp")
 COBYLA_SCALINGS: tuple[str, ...] = ("box", "hessian")
@@ -360,9 +360,13 @@ class MPCConfig:
         """Rows of a reference over the horizon that ``NNMPC.solve`` takes: now, the delay steps, the plan's steps."""
         return 1 + self.delay_steps + self.horizon
 
-    def shaping_settings(self) -> ShapingSettings:
-        """The reference shaping's limits (``reference_shaping.py``)."""
-        return ShapingSettings(self.shaping_speed, self.shaping_accel, self.shaping_rate)
+    def step_shaper(self) -> StepShaper | None:
+        """The reference shaping nnmpc_node and the closed-loop policy apply (``reference_shaping.py``), or None
+        when ``reference_shaping`` is off."""
+        if not self.reference_shaping:
+            return None
+        settings = ShapingSettings(self.shaping_speed, self.shaping_accel, self.shaping_rate)
+        return StepShaper(settings, self.dt, self.reference_rows)
 
     def array(self, name: str) -> FloatArray:
         """A per-joint field as a float64 array."""

@@ -106,7 +106,6 @@ from reach_nnmpc.mpc.controller import NNMPC, MPCResult
 from reach_nnmpc.mpc.memory import ControllerMemory
 from reach_nnmpc.mpc.pid import JointPID
 from reach_nnmpc.mpc.problem import StepModel
-from reach_nnmpc.mpc.reference_shaping import StepShaper
 from reach_nnmpc.nodes.nnmpc_setup import (
     build_config,
     effective_config,
@@ -156,8 +155,7 @@ class NNMPCNode(Node):
             except ModelFileError as exc:
                 raise ParameterError(f"model_path: {exc}") from None
         self.controller = NNMPC(model, self.config, WeightAdaptation() if p["adaptation"] else None)
-        cfg = self.config
-        self.shaper = StepShaper(cfg.shaping_settings(), cfg.dt, cfg.reference_rows) if cfg.reference_shaping else None
+        self.shaper = self.config.step_shaper()
         self.state_timeout = float(p["state_timeout"])
         self._last_stamp: tuple[int, int] | None = None
         self._last_rx: float | None = None
