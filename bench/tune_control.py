@@ -39,18 +39,22 @@ SEARCH: dict[str, float] = {
     "disturbance_process_std": 4.0, "disturbance_integral_gain": 4.0,
 }
 """Field → the largest factor (×/÷) a candidate may apply."""
-PER_JOINT = ("q1", "q2", "r", "disturbance_integral_gain")
+PER_JOINT = ("q1", "q2", "r", "disturbance_integral_gain", "shaping_rate")
 """Fields searched with one factor per joint; the others with one factor for all joints."""
 
 
 def candidate(base: MPCConfig, rng: np.random.Generator, search: dict[str, float]) -> dict[str, Any]:
     changes: dict[str, Any] = {}
     for name, span in search.items():
-        value = np.asarray(getattr(base, name), dtype=float)
+        current = getattr(base, name)
+        value = np.asarray(current, dtype=float)
         k = value.size if name in PER_JOINT else 1
         factor = np.exp(rng.uniform(-np.log(span), np.log(span), k))
         scaled = value * factor
-        changes[name] = tuple(float(f"{v:.4g}") for v in np.broadcast_to(scaled, value.shape))
+        if value.ndim == 0:  # a scalar field
+            changes[name] = float(f"{float(scaled[0]):.4g}")
+        else:
+            changes[name] = tuple(float(f"{v:.4g}") for v in np.broadcast_to(scaled, value.shape))
     return changes
 
 
@@ -82,6 +86,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--search-seed", type=int, default=0)
     ap.add_argument("--base", default="{}", help="JSON object of MPCConfig fields over the packaged defaults")
     ap.add_argument("--search", default="", help="JSON object field -> span, replacing SEARCH")
+    ap.add_argument("--climb", action="store_true",
+                    help="perturb the best candidate so far (a hill climb) instead of the base every time")
     ap.add_argument("--duration", type=float, default=5.0)
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--confirm", type=int, default=0, metavar="K")
@@ -109,7 +115,13 @@ def main(argv: list[str] | None = None) -> int:
     results: list[dict[str, Any]] = []
     iae_base = 1.0
     for i in range(args.candidates):
-        changes = {} if i == 0 else candidate(base, rng, search)
+        if i == 0:
+            changes: dict[str, Any] = {}
+        elif args.climb:
+            best = min(results, key=lambda e: e["score"])
+            changes = {**best["changes"], **candidate(base.replace(**best["changes"]), rng, search)}
+        else:
+            changes = candidate(base, rng, search)
         config = base.replace(**changes)
         figures = evaluate(cases, config, args.workers, args.duration)
         s = figures["summary"]

@@ -35,6 +35,7 @@
     disturbance_limit: [6.0, 6.0, 6.0, 1.0]                   # N·m, |d̂| clamp
     disturbance_gain_process_std: [0.388, 0.388, 0.388, 0.388] # 1/√s, random walk of the input gain g
     disturbance_gain_initial_std: [0.5, 0.5, 0.5, 0.5]        # prior σ of g (0 and 0 above: g not estimated)
+    disturbance_gain_max: 10.0                                # ĝ ≤ this (floor 0.3): a light wrist answers up to ~5× the model
     disturbance_integral_gain: [62.8, 91.0, 39.9, 35.8]       # N·m/(rad·s), integral push of d̂ at rest
     disturbance_integral_speed: 0.05                          # rad/s, v0 of the push's stillness 1/(1+(q̇/v0)²)
     reference_shaping: true         # a step of the position reference → accelerate, cruise, exponential approach

@@ -6,13 +6,14 @@ The "plant" here is the shipped model itself with a constant torque d added to i
 
 from __future__ import annotations
 
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
 import pytest
 
 from reach_nnmpc.model.fast import FastMLP
-from reach_nnmpc.mpc.config import MPCConfig
+from reach_nnmpc.mpc.config import MPCConfig, MPCConfigError
 from reach_nnmpc.mpc.controller import NNMPC
 from reach_nnmpc.mpc.disturbance import DisturbanceEstimator, DisturbanceSettings
 
@@ -233,3 +234,36 @@ def test_the_input_gain_is_estimated_where_the_command_varies(model: FastMLP) ->
     late = np.array(gains[-100:])
     assert np.all(np.abs(late.mean(axis=0) - true_gain)[:3] < 0.15), late.mean(axis=0)
     assert np.all(late >= s.gain_range[0]) and np.all(late <= s.gain_range[1])
+
+
+def test_the_input_gain_follows_a_light_joint_up_to_its_configured_ceiling(model: FastMLP) -> None:
+    """A joint that answers a torque five times more than the model predicts (a light wrist with little friction):
+    the estimate climbs past the former fixed ceiling of 3 when ``disturbance_gain_max`` allows it, and stops at the
+    ceiling when it does not."""
+    true_gain = np.array([1.0, 1.0, 5.0, 1.0])
+    finals = {}
+    for ceiling in (3.0, 10.0):
+        config = MPCConfig(disturbance_gain_max=ceiling)
+        assert config.disturbance_settings().gain_range == (0.3, ceiling)
+        s = replace(config.disturbance_settings(), process_std=(0.3,) * 4, gain_process_std=(0.2,) * 4,
+                    gain_initial_std=(1.0,) * 4, noise_per_speed=(), noise_per_torque=())
+        est = DisturbanceEstimator(model, s)
+        d, g, cov = np.zeros(4), np.ones(4), est.initial_cov()
+        x = np.array([2.0, 1.6, 1.4, 1.6, 0.0, 0.0, 0.0, 0.0])
+        rng = np.random.default_rng(4)
+        for k in range(400):
+            u = 0.2 * pd_command(x, reference(k))
+            previous = x
+            x = model.step(x, true_gain * u) + np.r_[rng.normal(0, NOISE_Q, 4), rng.normal(0, NOISE_DQ, 4)]
+            step = est.update(d, g, cov, previous, u, x)
+            d, g, cov = step.d, step.g, step.cov
+        finals[ceiling] = g[2]
+    assert finals[3.0] == pytest.approx(3.0)
+    assert 4.0 < finals[10.0] < 6.5, finals
+
+
+def test_the_gain_ceiling_is_validated() -> None:
+    with pytest.raises(MPCConfigError, match="disturbance_gain_max"):
+        MPCConfig(disturbance_gain_max=0.5)
+    with pytest.raises(MPCConfigError, match="disturbance_gain_max"):
+        MPCConfig(disturbance_gain_max=float("nan"))

@@ -63,6 +63,9 @@ DISTURBANCE_FIELDS: tuple[str, ...] = ("disturbance_process_std", "disturbance_n
                                        "disturbance_initial_std", "disturbance_limit", "disturbance_integral_gain",
                                        "disturbance_gain_process_std", "disturbance_gain_initial_std")
 
+GAIN_MIN = 0.3
+"""ĝ ≥ this: the arm answers a torque with at least 30 % of the model's response."""
+
 SHAPING_FIELDS: tuple[str, ...] = ("shaping_speed", "shaping_accel", "shaping_rate")
 
 FloatArray = npt.NDArray[np.float64]
@@ -104,6 +107,7 @@ TUNED_FIELDS: tuple[str, ...] = (
     "disturbance_gain_process_std",
     "disturbance_gain_initial_std",
     "disturbance_integral_speed",
+    "disturbance_gain_max",
     "reference_shaping",
     "shaping_speed",
     "shaping_accel",
@@ -198,6 +202,9 @@ class MPCConfig:
     ``disturbance_gain_initial_std``: g is not estimated and stays 1."""
     disturbance_gain_initial_std: tuple[float, ...] = _tuned("disturbance_gain_initial_std")
     """σ of g before the first update (how far from the driver's torque map the arm may be)."""
+    disturbance_gain_max: float = _tuned("disturbance_gain_max")
+    """ĝ ≤ this (and ≥ 0.3): how much more the arm may respond per N·m than the model predicts. A light wrist
+    with little friction answers a torque several times faster than the model's average arm."""
     disturbance_integral_gain: tuple[float, ...] = _tuned("disturbance_integral_gain")
     """K_I [N·m/(rad·s)]: each period d̂ −= K_I·φ(q̇)·(r − q)·Δt before the filter's update, φ = 1/(1 + (q̇/v₀)²):
     a joint that rests off its reference where the data say nothing (static friction, the current dead-band) is
@@ -278,6 +285,9 @@ class MPCConfig:
         _positive("integral_limit", self.integral_limit)
         _positive("torque_integral_window", self.torque_integral_window)
         _positive("disturbance_integral_speed", self.disturbance_integral_speed)
+        if not (isinstance(self.disturbance_gain_max, int | float) and math.isfinite(self.disturbance_gain_max)
+                and self.disturbance_gain_max >= 1.0):
+            raise MPCConfigError(f"disturbance_gain_max must be a number >= 1, got {self.disturbance_gain_max!r}")
         for name in SHAPING_FIELDS:
             if any(v <= 0 for v in getattr(self, name)):
                 raise MPCConfigError(f"{name} must be > 0: {getattr(self, name)}")
@@ -353,7 +363,8 @@ class MPCConfig:
         return DisturbanceSettings(self.disturbance_process_std, self.disturbance_noise_q, self.disturbance_noise_dq,
                                    self.disturbance_initial_std, self.disturbance_limit, self.dt,
                                    self.disturbance_noise_per_speed, self.disturbance_noise_per_torque,
-                                   self.disturbance_gain_process_std, self.disturbance_gain_initial_std)
+                                   self.disturbance_gain_process_std, self.disturbance_gain_initial_std,
+                                   (GAIN_MIN, float(self.disturbance_gain_max)))
 
     @property
     def reference_rows(self) -> int:

@@ -25,7 +25,8 @@ PER_JOINT = ("q1", "q2", "r", "p", "u_min", "u_max", "torque_integral_gain", "to
              *DISTURBANCE_FIELDS, *SHAPING_FIELDS)
 SCALARS = ("horizon", "dt", "solver", "max_evals", "max_solve_ms", "rhobeg", "xtol", "cobyla_scaling",
            "model_correction", "delay_steps", "delay_fraction", "torque_integral_deadband", "torque_integral_speed",
-           "disturbance_estimate", "integral_limit", "disturbance_integral_speed", "sqp_maxiter", "sqp_restart_iters",
+           "disturbance_estimate", "integral_limit", "disturbance_integral_speed", "disturbance_gain_max",
+           "sqp_maxiter", "sqp_restart_iters",
            "reference_shaping")
 """MPCConfig fields that are node parameters as they are; the per-joint lists and ``blocks`` default to empty
 (= MPCConfig's value, which depends on the number of joints)."""
