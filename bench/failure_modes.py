@@ -23,21 +23,17 @@ from typing import Any
 import numpy as np
 
 from reach_nnmpc.loop.bench_cases import TRAINING_SEEDS, BenchCase, draw_cases
-from reach_nnmpc.loop.benchmark import SUCCESS_TIME_S, ControllerSpec, _model, _plant, worker_init
-from reach_nnmpc.loop.closed_loop import run_closed_loop
+from reach_nnmpc.loop.benchmark import SUCCESS_TIME_S, ControllerSpec, build_policy, run_case, worker_init
 from reach_nnmpc.mpc.config import MPCConfig
+from reach_nnmpc.mpc.metrics import BAND_FRACTION, MIN_BAND
 
 COUNT_RAD = math.radians(0.1)
-BAND_FRACTION, MIN_BAND = 0.02, 1e-3  # as mpc/metrics.step_metrics
-DURATION_S = 5.0
 TAIL_S = 1.0
 
 
 def joint_modes(case: BenchCase, config: MPCConfig) -> list[tuple[str, str, float] | None]:
     """Per joint: None if it met the criterion, else (mode, tail class, band in counts)."""
-    spec = ControllerSpec("nnmpc", "nnmpc", config)
-    policy = spec.build(_model("", case.mount), case)
-    res = run_closed_loop(_plant(case), policy, case.target, DURATION_S, dt=config.dt, latency="period")
+    res = run_case(case, build_policy(case, ControllerSpec("nnmpc", "nnmpc", config)), config.dt)
     t = res.t - res.t[0]
     band = np.maximum(BAND_FRACTION * np.abs(np.subtract(case.target, case.start)), MIN_BAND)
     err = np.abs(np.asarray(case.target)[None, :] - res.q) / band[None, :]

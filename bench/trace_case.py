@@ -19,12 +19,12 @@ from typing import Any
 import numpy as np
 
 from reach_nnmpc.loop.bench_cases import draw_cases
-from reach_nnmpc.loop.benchmark import DURATION_S, ControllerSpec, _model, _plant
-from reach_nnmpc.loop.closed_loop import MPCPolicy, StepInfo, run_closed_loop
+from reach_nnmpc.loop.benchmark import ControllerSpec, build_policy, run_case
+from reach_nnmpc.loop.closed_loop import MPCPolicy, StepInfo
 from reach_nnmpc.mpc.config import MPCConfig
+from reach_nnmpc.mpc.metrics import BAND_FRACTION, MIN_BAND
 
 JOINTS = "EDCB"
-BAND_FRACTION, MIN_BAND = 0.02, 1e-3  # as mpc/metrics.step_metrics
 
 
 class RecordingPolicy:
@@ -63,10 +63,10 @@ def main(argv: list[str] | None = None) -> int:
     config = MPCConfig(**changes)
     cases, _ = draw_cases(args.seed, args.case + 1, config.u_min, config.u_max, args.base_motion)
     case = cases[args.case]
-    built = ControllerSpec("nnmpc", "nnmpc", config).build(_model("", case.mount), case)
+    built = build_policy(case, ControllerSpec("nnmpc", "nnmpc", config))
     assert isinstance(built, MPCPolicy)
     policy = RecordingPolicy(built)
-    res = run_closed_loop(_plant(case), policy, case.target, DURATION_S, dt=config.dt, latency="period")
+    res = run_case(case, policy, config.dt)
     step = np.subtract(case.target, case.start)
     band = np.maximum(BAND_FRACTION * np.abs(step), MIN_BAND)
     params = case.params()

@@ -46,8 +46,7 @@ PER_JOINT = ("q1", "q2", "r", "disturbance_integral_gain", "shaping_rate")
 def candidate(base: MPCConfig, rng: np.random.Generator, search: dict[str, float]) -> dict[str, Any]:
     changes: dict[str, Any] = {}
     for name, span in search.items():
-        current = getattr(base, name)
-        value = np.asarray(current, dtype=float)
+        value = np.asarray(getattr(base, name), dtype=float)
         k = value.size if name in PER_JOINT else 1
         factor = np.exp(rng.uniform(-np.log(span), np.log(span), k))
         scaled = value * factor

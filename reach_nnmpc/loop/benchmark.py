@@ -131,11 +131,20 @@ def _model(path: str, mount: str) -> Any:
     return _MODELS[resolved]
 
 
+def build_policy(case: BenchCase, spec: ControllerSpec) -> Policy:
+    """The controller ``spec`` describes, built for ``case`` (with the model it needs)."""
+    model = _model(spec.model_path, case.mount) if spec.kind == "nnmpc" or spec.factory is not None else None
+    return spec.build(model, case)
+
+
+def run_case(case: BenchCase, policy: Policy, dt: float, duration: float = DURATION_S) -> ClosedLoopResult:
+    """``policy`` on ``case``'s plant, from its start towards its target, with the ROS loop's timing."""
+    return run_closed_loop(_plant(case), policy, case.target, duration, dt=dt, latency="period")
+
+
 def run_one(case: BenchCase, spec: ControllerSpec, duration: float = DURATION_S) -> tuple[dict[str, Any], list[float]]:
     """One run: (the per-run figures, every period's solve time [ms])."""
-    model = _model(spec.model_path, case.mount) if spec.kind == "nnmpc" or spec.factory is not None else None
-    policy = spec.build(model, case)
-    res = run_closed_loop(_plant(case), policy, case.target, duration, dt=spec.config.dt, latency="period")
+    res = run_case(case, build_policy(case, spec), spec.config.dt, duration)
     return case_metrics(res, spec.config.u_min, spec.config.u_max), [float(v) for v in res.solve_ms]
 
 

@@ -48,7 +48,7 @@ from reach_nnmpc.mpc.config_file import (
     node_parameters,
     packaged_values,
 )
-from reach_nnmpc.mpc.disturbance import DisturbanceSettings
+from reach_nnmpc.mpc.disturbance import GAIN_MIN, DisturbanceSettings
 from reach_nnmpc.mpc.reference_shaping import ShapingSettings, StepShaper
 
 SOLVERS: tuple[str, ...] = ("cobyla", "slsqp", "sqp")
@@ -62,9 +62,6 @@ DISTURBANCE_FIELDS: tuple[str, ...] = ("disturbance_process_std", "disturbance_n
                                        "disturbance_noise_per_speed", "disturbance_noise_per_torque",
                                        "disturbance_initial_std", "disturbance_limit", "disturbance_integral_gain",
                                        "disturbance_gain_process_std", "disturbance_gain_initial_std")
-
-GAIN_MIN = 0.3
-"""ĝ ≥ this: the arm answers a torque with at least 30 % of the model's response."""
 
 SHAPING_FIELDS: tuple[str, ...] = ("shaping_speed", "shaping_accel", "shaping_rate")
 
@@ -203,8 +200,8 @@ class MPCConfig:
     disturbance_gain_initial_std: tuple[float, ...] = _tuned("disturbance_gain_initial_std")
     """σ of g before the first update (how far from the driver's torque map the arm may be)."""
     disturbance_gain_max: float = _tuned("disturbance_gain_max")
-    """ĝ ≤ this (and ≥ 0.3): how much more the arm may respond per N·m than the model predicts. A light wrist
-    with little friction answers a torque several times faster than the model's average arm."""
+    """ĝ ≤ this (and ≥ ``GAIN_MIN``, 0.3): how much more the arm may respond per N·m than the model predicts. A
+    light wrist with little friction answers a torque several times faster than the model's average arm."""
     disturbance_integral_gain: tuple[float, ...] = _tuned("disturbance_integral_gain")
     """K_I [N·m/(rad·s)]: each period d̂ −= K_I·φ(q̇)·(r − q)·Δt before the filter's update, φ = 1/(1 + (q̇/v₀)²):
     a joint that rests off its reference where the data say nothing (static friction, the current dead-band) is
@@ -285,9 +282,7 @@ class MPCConfig:
         _positive("integral_limit", self.integral_limit)
         _positive("torque_integral_window", self.torque_integral_window)
         _positive("disturbance_integral_speed", self.disturbance_integral_speed)
-        if not (isinstance(self.disturbance_gain_max, int | float) and math.isfinite(self.disturbance_gain_max)
-                and self.disturbance_gain_max >= 1.0):
-            raise MPCConfigError(f"disturbance_gain_max must be a number >= 1, got {self.disturbance_gain_max!r}")
+        _at_least("disturbance_gain_max", self.disturbance_gain_max, 1)
         for name in SHAPING_FIELDS:
             if any(v <= 0 for v in getattr(self, name)):
                 raise MPCConfigError(f"{name} must be > 0: {getattr(self, name)}")
@@ -407,6 +402,10 @@ def _positive(name: str, value: object) -> None:
         raise MPCConfigError(f"{name} must be a positive number, got {value!r}")
 
 
+def _at_least(name: str, value: object, lower: float) -> None:
+    if isinstance(value, bool) or not isinstance(value, int | float) or not (math.isfinite(value) and value >= lower):
+        raise MPCConfigError(f"{name} must be a number >= {lower}, got {value!r}")
+
+
 def _nonnegative(name: str, value: object) -> None:
-    if isinstance(value, bool) or not isinstance(value, int | float) or not (math.isfinite(value) and value >= 0):
-        raise MPCConfigError(f"{name} must be a number >= 0, got {value!r}")
+    _at_least(name, value, 0)

@@ -41,6 +41,9 @@ import numpy.typing as npt
 
 FloatArray = npt.NDArray[np.float64]
 
+GAIN_MIN = 0.3
+"""ĝ ≥ this: the arm answers a torque with at least 30 % of the model's response (the floor of ``gain_range``)."""
+
 
 class JacobianModel(Protocol):
     """What the estimator needs from the model (``reach_nnmpc.model.fast.FastMLP`` provides it)."""
@@ -71,7 +74,7 @@ class DisturbanceSettings:
     """σ [1/√s] of the random walk of the input gain g (() or 0: g is not estimated and stays 1)."""
     gain_initial_std: tuple[float, ...] = ()
     """σ of g before the first update (() or 0: not estimated)."""
-    gain_range: tuple[float, float] = (0.3, 3.0)
+    gain_range: tuple[float, float] = (GAIN_MIN, 3.0)
     """g is clamped to this range."""
 
     def __post_init__(self) -> None:

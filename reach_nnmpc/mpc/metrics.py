@@ -24,6 +24,11 @@ import numpy.typing as npt
 
 FloatArray = npt.NDArray[np.float64]
 
+BAND_FRACTION = 0.02
+"""The settling band: this fraction of the step ..."""
+MIN_BAND = 1e-3
+"""... but never narrower than this [rad]."""
+
 
 @dataclass(frozen=True)
 class StepMetrics:
@@ -48,7 +53,8 @@ class StepMetrics:
 
 
 def step_metrics(t: npt.ArrayLike, q: npt.ArrayLike, r: npt.ArrayLike, q0: npt.ArrayLike | None = None,
-                 band_fraction: float = 0.02, min_band: float = 1e-3, ss_window: float = 0.5) -> StepMetrics:
+                 band_fraction: float = BAND_FRACTION, min_band: float = MIN_BAND, ss_window: float = 0.5,
+                 ) -> StepMetrics:
     """Metrics of the response ``q`` (T × n) at times ``t`` (T,) to the constant target ``r`` (n,)."""
     t_arr = np.asarray(t, dtype=np.float64).reshape(-1)
     q_arr = np.asarray(q, dtype=np.float64)
