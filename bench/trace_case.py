@@ -42,7 +42,8 @@ class RecordingPolicy:
     def __call__(self, t: float, q: np.ndarray, dq: np.ndarray, r: np.ndarray) -> tuple[np.ndarray, StepInfo]:
         out = self.policy(t, q, dq, r)
         memory = self.policy.controller.memory
-        self.estimates.append((memory.disturbance.copy(), memory.disturbance_gain.copy()))
+        self.estimates.append((memory.disturbance.copy(), memory.disturbance_gain.copy(),
+                               self.policy.controller.damping.copy()))
         return out
 
 
@@ -79,11 +80,11 @@ def main(argv: list[str] | None = None) -> int:
     cols = [JOINTS.index(args.joint)] if args.joint else list(range(len(JOINTS)))
     t = res.t - res.t[0]
     err = (np.asarray(case.target)[None, :] - res.q) / band[None, :]
-    print("t [s]  (r−q)/band | q̇ [rad/s] | u [N·m] | d̂ [N·m] | ĝ")
+    print("t [s]  (r−q)/band | q̇ [rad/s] | u [N·m] | d̂ [N·m] | ĝ | β̂ [N·m·s/rad]")
     for k in range(0, t.size, max(args.every, 1)):
-        d, g = policy.estimates[min(k, len(policy.estimates) - 1)]
+        d, g, beta = policy.estimates[min(k, len(policy.estimates) - 1)]
         print(f"{t[k]:5.2f}  {_fmt(err[k, cols], 2)} | {_fmt(res.dq[k, cols], 3)} | {_fmt(res.u[k, cols], 2)} | "
-              f"{_fmt(d[cols], 2)} | {_fmt(g[cols], 2)}")
+              f"{_fmt(d[cols], 2)} | {_fmt(g[cols], 2)} | {_fmt(beta[cols], 3)}")
     return 0
 
 

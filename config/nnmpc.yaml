@@ -10,9 +10,9 @@
     horizon: 7                      # periods of 0.05 s (0.35 s): the paper's horizon (16 measured: docs/tuning.md)
     dt: 0.05                        # s; must equal the model's dt
     blocks: [1, 2, 4]               # move blocking (sum = horizon): u_0 free, then blocks of equal commands
-    q1: [1940.0, 311.0, 896.0, 578.0]  # position error weight [1/rad²]
-    q2: [14.6, 9.62, 9.42, 18.3]    # velocity error weight [s²/rad²]
-    r: [1.82, 0.209, 0.783, 1.35]   # command change weight [1/(N·m)²]
+    q1: [1959.0, 448.0, 671.0, 832.0]  # position error weight [1/rad²]
+    q2: [12.5, 9.04, 12.3, 17.0]    # velocity error weight [s²/rad²]
+    r: [1.9, 0.143, 0.962, 1.39]   # command change weight [1/(N·m)²]
     p: [0.0, 0.0, 0.0, 0.0]         # the paper's integral-of-error weight [1/(rad·s)²] (0: offsets go to the estimator)
     integral_limit: 0.5             # rad·s, |∫e dt| clamp (the paper's integral's only anti-windup)
     u_min: [-8.5, -8.5, -8.5, -1.3] # N·m, 94 % / 92 % of the driver's current clamp (±9.07 / ±1.42 N·m)
@@ -26,22 +26,25 @@
     cobyla_scaling: hessian         # COBYLA variables: hessian (Gauss-Newton curvature) | box (v = u/u_max)
     xtol: 0.001
     disturbance_estimate: true      # offset-free: input-disturbance Kalman filter (mpc/disturbance.py)
-    disturbance_process_std: [0.589, 0.589, 0.589, 0.0589]   # N·m/√s, random walk of d (the filter's bandwidth)
+    disturbance_process_std: [0.43586, 0.43586, 0.43586, 0.043586]   # N·m/√s, random walk of d (the filter's bandwidth)
     disturbance_noise_q: [0.003, 0.003, 0.004, 0.008]         # rad, one-step residual σ at rest (position)
     disturbance_noise_dq: [0.0319, 0.0319, 0.0446, 0.0955]    # rad/s, one-step residual σ at rest (velocity)
     disturbance_noise_per_speed: [0.0628, 0.0628, 0.0628, 0.251]  # (rad/s)/(rad/s): σ grows with the speed
     disturbance_noise_per_torque: [0.0574, 0.0574, 0.0717, 0.359] # (rad/s)/(N·m): σ grows with a command step
     disturbance_initial_std: [1.0, 1.0, 1.0, 0.2]             # N·m, prior σ of d (and the cap of its variance)
     disturbance_limit: [6.0, 6.0, 6.0, 1.0]                   # N·m, |d̂| clamp
-    disturbance_gain_process_std: [0.388, 0.388, 0.388, 0.388] # 1/√s, random walk of the input gain g
+    disturbance_gain_process_std: [0.35696, 0.35696, 0.35696, 0.35696] # 1/√s, random walk of the input gain g
     disturbance_gain_initial_std: [0.5, 0.5, 0.5, 0.5]        # prior σ of g (0 and 0 above: g not estimated)
     disturbance_gain_max: 10.0                                # ĝ ≤ this (floor 0.3): a light wrist answers up to ~5× the model
-    disturbance_integral_gain: [62.8, 91.0, 39.9, 35.8]       # N·m/(rad·s), integral push of d̂ at rest
-    disturbance_integral_speed: 0.05                          # rad/s, v0 of the push's stillness 1/(1+(q̇/v0)²)
+    disturbance_damping_process_std: [0.2, 0.2, 0.1, 0.05]     # N·m·s/rad/√s, random walk of the damping β the model lacks
+    disturbance_damping_initial_std: [1.0, 1.0, 0.5, 0.2]     # N·m·s/rad, prior σ of β (input g·u + d − β·q̇)
+    disturbance_damping_limit: [3.0, 3.0, 1.5, 0.5]           # |β̂| ≤ this; all 0 = β not estimated (round 5: docs/tuning.md)
+    disturbance_integral_gain: [54.7, 115.0, 34.0, 34.5]       # N·m/(rad·s), integral push of d̂ at rest
+    disturbance_integral_speed: 0.073                          # rad/s, v0 of the push's stillness 1/(1+(q̇/v0)²)
     reference_shaping: true         # a step of the position reference → accelerate, cruise, exponential approach
-    shaping_speed: [0.7, 0.7, 0.7, 0.8]   # rad/s, cruise speed (about the arm's no-load speed at 15 V)
-    shaping_accel: [2.0, 2.0, 2.0, 3.0]   # rad/s², acceleration from rest
-    shaping_rate: [2.0, 2.0, 2.0, 2.0]    # 1/s, exponential rate of the approach (speed = rate · distance left)
+    shaping_speed: [0.644, 0.644, 0.644, 0.736]   # rad/s, cruise speed (about the arm's no-load speed at 15 V)
+    shaping_accel: [1.76, 1.76, 1.76, 2.64]   # rad/s², acceleration from rest
+    shaping_rate: [2.24, 1.81, 1.99, 2.48]    # 1/s, exponential rate of the approach (speed = rate · distance left)
     model_correction: 0.0           # optional velocity-bias correction, 0 = off (not in the paper)
     torque_integral_gain: [0.0, 0.0, 0.0, 0.0]  # N·m/(rad·s): optional torque-offset integrator (0 = off)
     torque_integral_limit: [2.0, 2.0, 2.0, 0.4]   # N·m

@@ -28,18 +28,17 @@ class OracleResult:
     """ρ with J = ‖ρ‖²: per step k = 1..N the blocks √P·I_k, √Q1·e_k, √Q2·e_q̇,k, √R·Δu_(k−1)."""
 
 
-def model_inputs(problem: MPCProblem, u: FloatArray) -> FloatArray:
-    """What the model is evaluated at: u_k + d."""
-    return u + problem.disturbance
+def model_input(problem: MPCProblem, u_k: FloatArray, x_k: FloatArray) -> FloatArray:
+    """What the model is evaluated at over step k: u_k + d − β⊙q̇_k."""
+    return u_k + problem.disturbance - problem.damping * x_k[problem.n_joints:]
 
 
 def rollout(problem: MPCProblem, model: FastMLP, v: npt.ArrayLike) -> OracleResult:
     u = problem.to_u(v)
     w = problem.weights
-    inputs = model_inputs(problem, u)
     states = [problem.x0]
     for k in range(problem.horizon):
-        states.append(model.step(states[-1], inputs[k]) + problem.bias)
+        states.append(model.step(states[-1], model_input(problem, u[k], states[-1])) + problem.bias)
     x = np.asarray(states)
     n = problem.n_joints
     integral = problem.integral.copy()
@@ -64,17 +63,17 @@ def derivatives(problem: MPCProblem, model: FastMLP, v: npt.ArrayLike
     then chained through the blocking matrix and the scaling (explicit matrices, no shortcuts)."""
     n, big_n = problem.n_joints, problem.horizon
     u = problem.to_u(v)
-    inputs = model_inputs(problem, u)
     m = big_n * n
-    # ∂(u_k + d)/∂u selects u_k
+    # ∂(u_k + d)/∂u selects u_k (the −β⊙q̇_k part enters through the state: ∂ũ_k/∂x_k = [0, −diag(β)])
     d_input = np.zeros((big_n, n, m))
     for k in range(big_n):
         d_input[k][:, k * n:(k + 1) * n] = np.eye(n)
     sens = np.zeros((big_n + 1, 2 * n, m))
     x = problem.x0
     for k in range(big_n):
-        x_next, a, b = model.step_jacobian(x, inputs[k])
-        sens[k + 1] = a @ sens[k] + b @ d_input[k]
+        x_next, a, b = model.step_jacobian(x, model_input(problem, u[k], x))
+        du_dx = np.hstack([np.zeros((n, n)), -np.diag(problem.damping)])
+        sens[k + 1] = (a + b @ du_dx) @ sens[k] + b @ d_input[k]
         x = x_next + problem.bias
     # residual Jacobian, in the order of ``rollout``'s residuals
     w = problem.weights

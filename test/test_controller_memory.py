@@ -91,6 +91,22 @@ def test_restore_rejects_a_memory_of_the_wrong_shape(model: FastMLP) -> None:
         ctl.restore(memory)
     with pytest.raises(ValueError, match="missing"):
         ControllerMemory.from_dict({"integral": [0.0] * 4})
+    memory = ctl.snapshot()
+    memory.disturbance_damping = np.zeros(3)
+    with pytest.raises(ValueError, match="disturbance_damping"):
+        ctl.restore(memory)
+
+
+def test_a_memory_recorded_before_the_damping_estimate_still_loads(model: FastMLP) -> None:
+    """Recordings made before ``disturbance_damping`` existed lack the key: it loads as None (β = 0)."""
+    ctl = NNMPC(model, MPCConfig(max_solve_ms=1000.0))
+    run(ctl, model, 4, np.array([2.0, 1.6, 1.4, 1.6, 0.0, 0.0, 0.0, 0.0]))
+    data = ctl.snapshot().as_dict()
+    del data["disturbance_damping"]
+    restored = ControllerMemory.from_dict(data)
+    assert restored.disturbance_damping is None
+    ctl.restore(restored)
+    np.testing.assert_array_equal(ctl.damping, np.zeros(4))
 
 
 def _same(a: ControllerMemory, b: ControllerMemory) -> bool:

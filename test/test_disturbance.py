@@ -267,3 +267,52 @@ def test_the_gain_ceiling_is_validated() -> None:
         MPCConfig(disturbance_gain_max=0.5)
     with pytest.raises(MPCConfigError, match="disturbance_gain_max"):
         MPCConfig(disturbance_gain_max=float("nan"))
+
+
+def test_the_damping_the_model_lacks_is_estimated_while_the_joints_move(model: FastMLP) -> None:
+    """A plant damped more on E (+1.5 N·m·s/rad) and less on C (−0.4) than the model, with a constant torque: with β
+    estimated, the filter finds it from the moving joints (its regressor −B·q̇ differs from d's B and g's B·u), and
+    the covariance grows to 3n × 3n."""
+    true_beta = np.array([1.5, 0.0, -0.4, 0.0])
+    s = DisturbanceSettings((0.3,) * 3 + (0.03,), (0.002,) * 4, (0.05,) * 4, (3.0, 3.0, 3.0, 0.5),
+                            (6.0, 6.0, 6.0, 1.0), 0.05, damping_process_std=(0.02,) * 4,
+                            damping_initial_std=(1.0, 1.0, 1.0, 0.2), damping_limit=(3.0, 3.0, 3.0, 0.5))
+    est = DisturbanceEstimator(model, s)
+    assert est.estimates_damping and not est.estimates_gain
+    assert est.initial_cov().shape == (12, 12)
+    rng = np.random.default_rng(4)
+    d, g, beta, cov = np.zeros(4), np.ones(4), np.zeros(4), est.initial_cov()
+    x = np.array([2.0, 1.6, 1.4, 1.6, 0.0, 0.0, 0.0, 0.0])
+    measured = x.copy()
+    betas = []
+    for k in range(400):
+        u = pd_command(measured, reference(k))
+        x = model.step(x, u + D_TRUE - true_beta * x[4:])
+        previous, measured = measured, x + np.r_[rng.normal(0, NOISE_Q, 4), rng.normal(0, NOISE_DQ, 4)]
+        step = est.update(d, g, cov, previous, u, measured, damping=beta)
+        d, g, beta, cov = step.d, step.g, step.damping, step.cov
+        betas.append(beta.copy())
+    late = np.array(betas[-100:])
+    assert np.all(np.abs(late.mean(axis=0) - true_beta)[[0, 2]] < 0.3), late.mean(axis=0)
+    assert np.all(np.abs(late) <= np.asarray(s.damping_limit) + 1e-12)
+    # without a damping limit nothing is estimated, whatever the priors
+    off = DisturbanceEstimator(model, replace(s, damping_limit=(0.0,) * 4))
+    assert not off.estimates_damping and off.initial_cov().shape == (8, 8)
+
+
+def test_the_controller_plans_with_the_estimated_damping(model: FastMLP) -> None:
+    """The controller's β̂ reaches the plan (problem.damping) and its memory round-trips through a snapshot."""
+    cfg = MPCConfig().replace(disturbance_damping_initial_std=(1.0, 1.0, 1.0, 0.2),
+                              disturbance_damping_process_std=(0.1,) * 4,
+                              disturbance_damping_limit=(3.0, 3.0, 3.0, 0.5))
+    ctl = NNMPC(model, cfg)
+    x = np.array([2.0, 1.6, 1.4, 1.6, 0.0, 0.0, 0.0, 0.0])
+    for k in range(40):
+        res = ctl.solve(x[:4], x[4:], reference(k), now=k * 0.05)
+        x = model.step(x, res.u + D_TRUE - np.array([1.5, 0.0, -0.4, 0.0]) * x[4:])
+    assert np.any(ctl.damping != 0.0)
+    np.testing.assert_array_equal(ctl.problem.damping, ctl.damping)
+    memory = ctl.snapshot()
+    assert memory.disturbance_cov.shape == (12, 12)
+    ctl.restore(type(memory).from_dict(memory.as_dict()))
+    np.testing.assert_array_equal(ctl.damping, memory.disturbance_damping)

@@ -18,7 +18,7 @@ from reach_nnmpc.mpc.qp import solve_qp
 from reach_nnmpc.mpc.solvers import SqpSolver, make_solver, reference_solve
 
 RTOL = 1e-10
-CASES = [  # (activation, blocks, with a disturbance)
+CASES = [  # (activation, blocks, with a disturbance and a damping of either sign)
     ("relu", None, False), ("relu", (1, 2, 4), True), ("relu", None, True), ("tanh", None, True),
     ("tanh", (1, 2, 4), False), ("softplus", (2, 5), True),
 ]
@@ -31,7 +31,8 @@ def _problem(activation: str, blocks: tuple[int, ...] | None, disturbed: bool,
     rng = np.random.default_rng(seed)
     problem.set_state(X0, R1, [0.1, 0.0, 0.0, -0.1], u_prev=[0.5, 1.0, 0.0, 0.1], integral=[0.1, 0.2, -0.1, 0.05],
                       weights=Weights.from_config(problem.config).scaled(q1=[1, 2, 0.5, 1], r=[1, 2, 3, 4]),
-                      bias=rng.normal(0, 0.01, 8), disturbance=rng.normal(0, 0.5, 4) if disturbed else None)
+                      bias=rng.normal(0, 0.01, 8), disturbance=rng.normal(0, 0.5, 4) if disturbed else None,
+                      damping=rng.normal(0, 0.5, 4) if disturbed else None)
     return problem, model
 
 

@@ -224,11 +224,12 @@ def test_delay_compensation_plans_from_the_state_after_the_committed_command() -
     np.testing.assert_allclose(ctl.snapshot().last_prediction, x1, atol=1e-12)  # compared with the next measurement
     # next period: the command just returned is the committed one
     nxt = ctl.solve(x1[:4], x1[4:], R1, now=0.05)
-    # ... rolled through with the estimate of this period's update (input gain ĝ, disturbance d̂)
-    assert nxt.disturbance_gain is not None and nxt.disturbance is not None
+    # ... rolled through with the estimate of this period's update (input gain ĝ, disturbance d̂, damping β̂)
+    assert nxt.disturbance_gain is not None and nxt.disturbance is not None and nxt.disturbance_damping is not None
     assert np.any(nxt.disturbance != 0.0)  # the estimator did update: the check below covers it
-    np.testing.assert_allclose(ctl.problem.x0, model.step(x1, nxt.disturbance_gain * res.u + nxt.disturbance),
-                               atol=1e-12)
+    np.testing.assert_allclose(ctl.problem.x0, model.step(x1, nxt.disturbance_gain * res.u + nxt.disturbance
+                                                          - nxt.disturbance_damping * x1[4:]), atol=1e-12)
+    np.testing.assert_array_equal(ctl.problem.damping, nxt.disturbance_damping)
     np.testing.assert_allclose(ctl.problem.u_prev, nxt.disturbance_gain * res.u)
 
 

@@ -445,3 +445,16 @@ def test_a_safe_action_after_the_polls_state_is_a_later_cycle_that_wrote_no_requ
     steps = schedule(recording, report)
     assert [(s.kind, s.safe_follows) for s in steps] == [("poll", True), ("poll", False), ("drain", True)]
     assert not report.differences
+
+
+def test_a_recording_made_before_the_damping_estimate_replays_with_it_off() -> None:
+    """The committed bags predate ``disturbance_damping_*``: their config lacks the keys, and the replay must run
+    the controller they ran (β off), not today's defaults (β on), or the memory's 8 × 8 covariance would not fit."""
+    from reach_nnmpc.mpc.config import MPCConfig
+    from reach_nnmpc.replay.recorded_solves import OFF_WHEN_MISSING, config_fields, mpc_config_fields
+
+    recorded = {k: v for k, v in MPCConfig().__dict__.items() if k not in OFF_WHEN_MISSING}
+    kwargs, notes = config_fields(json.loads(json.dumps(recorded)), mpc_config_fields())
+    assert all(kwargs[name] == (0.0,) * 4 for name in OFF_WHEN_MISSING)
+    assert any("added after the recording" in note for note in notes)
+    assert any(MPCConfig().disturbance_damping_limit) and not any(MPCConfig(**kwargs).disturbance_damping_limit)

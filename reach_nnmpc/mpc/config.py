@@ -61,7 +61,9 @@ the simulated arm by ``bench/bench_latency.py`` (``docs/benchmarks.md`` §Solver
 DISTURBANCE_FIELDS: tuple[str, ...] = ("disturbance_process_std", "disturbance_noise_q", "disturbance_noise_dq",
                                        "disturbance_noise_per_speed", "disturbance_noise_per_torque",
                                        "disturbance_initial_std", "disturbance_limit", "disturbance_integral_gain",
-                                       "disturbance_gain_process_std", "disturbance_gain_initial_std")
+                                       "disturbance_gain_process_std", "disturbance_gain_initial_std",
+                                       "disturbance_damping_process_std", "disturbance_damping_initial_std",
+                                       "disturbance_damping_limit")
 
 SHAPING_FIELDS: tuple[str, ...] = ("shaping_speed", "shaping_accel", "shaping_rate")
 
@@ -105,6 +107,9 @@ TUNED_FIELDS: tuple[str, ...] = (
     "disturbance_gain_initial_std",
     "disturbance_integral_speed",
     "disturbance_gain_max",
+    "disturbance_damping_process_std",
+    "disturbance_damping_initial_std",
+    "disturbance_damping_limit",
     "reference_shaping",
     "shaping_speed",
     "shaping_accel",
@@ -202,6 +207,12 @@ class MPCConfig:
     disturbance_gain_max: float = _tuned("disturbance_gain_max")
     """ĝ ≤ this (and ≥ ``GAIN_MIN``, 0.3): how much more the arm may respond per N·m than the model predicts. A
     light wrist with little friction answers a torque several times faster than the model's average arm."""
+    disturbance_damping_process_std: tuple[float, ...] = _tuned("disturbance_damping_process_std")
+    """σ [N·m·s/rad/√s] of the random walk of the damping β the model lacks (model input g⊙u + d − β⊙q̇)."""
+    disturbance_damping_initial_std: tuple[float, ...] = _tuned("disturbance_damping_initial_std")
+    """prior σ of β [N·m·s/rad] (0 and 0 above, or a 0 limit: β is not estimated and stays 0)."""
+    disturbance_damping_limit: tuple[float, ...] = _tuned("disturbance_damping_limit")
+    """|β̂| ≤ this [N·m·s/rad], either sign (the arm may be damped less than the model's average arm)."""
     disturbance_integral_gain: tuple[float, ...] = _tuned("disturbance_integral_gain")
     """K_I [N·m/(rad·s)]: each period d̂ −= K_I·φ(q̇)·(r − q)·Δt before the filter's update, φ = 1/(1 + (q̇/v₀)²):
     a joint that rests off its reference where the data say nothing (static friction, the current dead-band) is
@@ -359,7 +370,9 @@ class MPCConfig:
                                    self.disturbance_initial_std, self.disturbance_limit, self.dt,
                                    self.disturbance_noise_per_speed, self.disturbance_noise_per_torque,
                                    self.disturbance_gain_process_std, self.disturbance_gain_initial_std,
-                                   (GAIN_MIN, float(self.disturbance_gain_max)))
+                                   (GAIN_MIN, float(self.disturbance_gain_max)),
+                                   self.disturbance_damping_process_std, self.disturbance_damping_initial_std,
+                                   self.disturbance_damping_limit)
 
     @property
     def reference_rows(self) -> int:

@@ -20,6 +20,8 @@ Per ``solve(q, dq, r_q, r_dq=None, now=None, reference_changed=None)`` (a refere
    (``disturbance_integral_gain``, ``disturbance_integral_speed``): a joint resting off its target — static
    friction, which a residual cannot see — is believed to meet more resistance until the MPC pushes it loose; at
    rest φ = 1 whatever the size of the error.
+   Optional (``disturbance_damping_*``, off by default): the damping β̂ the model lacks, estimated by the same
+   filter; the delay roll-out and the plan then see g⊙u + d̂ − β̂⊙q̇ at every step.
 4. The paper's integral I_past += Δt·(r_q − q), clamped to ±``integral_limit`` (anti-windup by the clamp only),
    and, optional, the torque-offset integrator (``torque_integral_gain``, 0 = off; see ``_advance_torque_offset``).
 5. Weights: the config's (or ``set_weights``'), through the adaptation law when one is given (``adaptation.py``).
@@ -117,11 +119,14 @@ class NNMPC:
         loaded = memory.copy()
         loaded.sent = np.asarray(loaded.sent, dtype=np.float64).reshape(-1, n)
         for name, shape in (("integral", (n,)), ("disturbance", (n,)), ("disturbance_gain", (n,)),
-                            ("disturbance_cov", (2 * n, 2 * n)),
+                            ("disturbance_cov", self.estimator.initial_cov().shape),
                             ("torque_offset", (n,)), ("bias", (2 * n,)), ("last_u", (n,))):
             if np.shape(getattr(loaded, name)) != shape:
                 raise ValueError(f"controller memory {name}: expected shape {shape}, got "
                                  f"{np.shape(getattr(loaded, name))}")
+        if loaded.disturbance_damping is not None and np.shape(loaded.disturbance_damping) != (n,):
+            raise ValueError(f"controller memory disturbance_damping: expected shape {(n,)}, got "
+                             f"{np.shape(loaded.disturbance_damping)}")
         self.memory = loaded
         if self.adaptation is not None:
             self.adaptation.set_state(loaded.adaptation)
@@ -144,6 +149,12 @@ class NNMPC:
     @property
     def disturbance(self) -> FloatArray:
         return self.memory.disturbance
+
+    @property
+    def damping(self) -> FloatArray:
+        """β̂ (n,) [N·m·s/rad], the damping the model lacks (zeros when it is not estimated)."""
+        beta = self.memory.disturbance_damping
+        return np.zeros(self.config.n_joints) if beta is None else np.asarray(beta, dtype=np.float64)
 
     @property
     def last_u(self) -> FloatArray:
@@ -274,8 +285,10 @@ class NNMPC:
         # the plan is solved in the model's own input units w = ĝ⊙u (the estimated input gain; ones unless it is
         # estimated): bounds ĝ⊙u_min … ĝ⊙u_max, Δw weighted R/ĝ², then u = w/ĝ
         g = mem.disturbance_gain if cfg.disturbance_estimate else np.ones(n)
+        beta = self.damping if cfg.disturbance_estimate else np.zeros(n)
         for i, (c, share) in enumerate(lags):
-            x = x + share * (np.asarray(self.model.step(x, g * c + sent_shift), dtype=np.float64) + mem.bias - x)
+            x = x + share * (np.asarray(self.model.step(x, g * c + sent_shift - beta * x[n:]), dtype=np.float64)
+                             + mem.bias - x)
             if not np.all(np.isfinite(x)):
                 x = delay_states[i].copy()  # a broken model must not poison the problem; the solver falls back
             delay_states[i + 1] = x
@@ -294,7 +307,7 @@ class NNMPC:
             plan_r = plan_r + fraction * (np.vstack([plan_r[1:], plan_r[-1:]]) - plan_r)
             plan_rdq = plan_rdq + fraction * (np.vstack([plan_rdq[1:], plan_rdq[-1:]]) - plan_rdq)
         problem.set_state(delay_states[-1], plan_r, plan_rdq, g * u_prev, integral, weights.scaled(r=1.0 / (g * g)),
-                          mem.bias, disturbance=plan_shift)
+                          mem.bias, disturbance=plan_shift, damping=beta)
         # warm start
         if mem.plan is not None:
             shifted = g * np.vstack([mem.plan[1:], mem.plan[-1:]])
@@ -354,7 +367,7 @@ class NNMPC:
             fallback_reason=reason if reason is None else (f"{reason}: {result.message}" if result.message else reason),
             weights=weights, integral=mem.integral.copy(), torque_offset=mem.torque_offset.copy(),
             delay_states=delay_states, committed=committed, disturbance=mem.disturbance.copy(),
-            disturbance_gain=g.copy())
+            disturbance_gain=g.copy(), disturbance_damping=self.damping.copy())
         self.last_result = out
         return out
 
@@ -388,8 +401,11 @@ class NNMPC:
         # the command the period before (none of ours: zero, so the first command counts as a step)
         before = mem.sent[-(d + 2)] if len(mem.sent) >= d + 2 else np.zeros_like(acting)
         step = self.estimator.update(mem.disturbance, mem.disturbance_gain, mem.disturbance_cov, mem.last_state,
-                                     acting, x_meas, drift, command_change=acting - before)
+                                     acting, x_meas, drift, command_change=acting - before,
+                                     damping=mem.disturbance_damping)
         mem.disturbance, mem.disturbance_gain, mem.disturbance_cov = step.d, step.g, step.cov
+        if self.estimator.estimates_damping:
+            mem.disturbance_damping = step.damping
         mem.disturbance_updates += 1
 
     def _advance_torque_offset(self, err: FloatArray, dq: FloatArray, dt: float) -> None:

@@ -28,6 +28,12 @@ push for static friction, docs/design.md). There is no window that switches the 
 estimated whatever the size of the tracking error. The estimate is clamped to ±``limit`` (anti-windup against a
 hard stop), and P's diagonal to its initial value (a direction the data do not excite — B ≈ 0 where the ReLUs are
 dead — cannot grow P without bound).
+
+Optional third block: a damping β (n,) [N·m·s/rad] the model lacks, model input g⊙u + d − β⊙q̇_k, regressor
+∂x⁺/∂β = −B·diag(q̇_k) (``damping_*`` settings; off with a zero limit). The randomised plants' viscous friction spans
+a factor of 4–8 per joint and the MLP knows only its average; β is observable only while the joint moves, and
+differs from g's regressor B·diag(u) whenever speed and command are not proportional. With it, the state is
+[d, g, β] and P is 3n × 3n.
 """
 
 from __future__ import annotations
@@ -76,13 +82,21 @@ class DisturbanceSettings:
     """σ of g before the first update (() or 0: not estimated)."""
     gain_range: tuple[float, float] = (GAIN_MIN, 3.0)
     """g is clamped to this range."""
+    damping_process_std: tuple[float, ...] = ()
+    """σ [N·m·s/rad/√s] of the random walk of the damping β the model lacks (() or 0 with a 0 prior: not
+    estimated, β stays 0)."""
+    damping_initial_std: tuple[float, ...] = ()
+    """σ of β before the first update [N·m·s/rad] (() or 0: not estimated)."""
+    damping_limit: tuple[float, ...] = ()
+    """|β̂_j| ≤ damping_limit_j [N·m·s/rad] (() = 0: β stays 0)."""
 
     def __post_init__(self) -> None:
         n = len(self.process_std)
         for name in ("process_std", "noise_q", "noise_dq", "initial_std", "limit", "noise_per_speed",
-                     "noise_per_torque", "gain_process_std", "gain_initial_std"):
+                     "noise_per_torque", "gain_process_std", "gain_initial_std", "damping_process_std",
+                     "damping_initial_std", "damping_limit"):
             values = getattr(self, name)
-            if name.startswith(("noise_per", "gain_")) and not values:
+            if name.startswith(("noise_per", "gain_", "damping_")) and not values:
                 continue
             if len(values) != n:
                 raise ValueError(f"disturbance {name} has {len(values)} values, expected {n}")
@@ -104,14 +118,15 @@ class DisturbanceSettings:
 
 @dataclass(frozen=True)
 class DisturbanceUpdate:
-    """One filter step: the new estimate (d, input gain g) and covariance (2n × 2n over [d, g]), the residual
-    before the update (2n) and the Kalman gain."""
+    """One filter step: the new estimate (d, input gain g, damping β) and covariance (over [d, g], or [d, g, β]
+    when β is estimated), the residual before the update (2n) and the Kalman gain."""
 
     d: FloatArray
     g: FloatArray
     cov: FloatArray
     residual: FloatArray
     gain: FloatArray
+    damping: FloatArray
 
 
 class DisturbanceEstimator:
@@ -125,17 +140,25 @@ class DisturbanceEstimator:
         gain_w = np.asarray(settings.gain_process_std or (0.0,) * n, dtype=np.float64)
         gain_p0 = np.asarray(settings.gain_initial_std or (0.0,) * n, dtype=np.float64)
         self.estimates_gain = bool(np.any(gain_p0 > 0) or np.any(gain_w > 0))
-        self._w = np.diag(np.square(np.concatenate([np.asarray(settings.process_std, dtype=np.float64), gain_w]))
-                          * settings.dt)
+        damp_w = np.asarray(settings.damping_process_std or (0.0,) * n, dtype=np.float64)
+        damp_p0 = np.asarray(settings.damping_initial_std or (0.0,) * n, dtype=np.float64)
+        self._damping_limit = np.asarray(settings.damping_limit or (0.0,) * n, dtype=np.float64)
+        # β is a block of the state only when it is estimated: without it, the covariance stays 2n × 2n
+        self.estimates_damping = bool((np.any(damp_p0 > 0) or np.any(damp_w > 0)) and np.any(self._damping_limit > 0))
+        walks = [np.asarray(settings.process_std, dtype=np.float64), gain_w] + ([damp_w] if self.estimates_damping
+                                                                                 else [])
+        priors = [np.asarray(settings.initial_std, dtype=np.float64), gain_p0] + ([damp_p0] if self.estimates_damping
+                                                                                  else [])
+        self._w = np.diag(np.square(np.concatenate(walks)) * settings.dt)
         self._sigma_q = np.asarray(settings.noise_q, dtype=np.float64)
         self._sigma_dq = np.asarray(settings.noise_dq, dtype=np.float64)
         self._per_speed = np.asarray(settings.noise_per_speed or (0.0,) * n, dtype=np.float64)
         self._per_torque = np.asarray(settings.noise_per_torque or (0.0,) * n, dtype=np.float64)
         self._v = np.diag(np.square(np.concatenate([self._sigma_q, self._sigma_dq])))
-        self._p0 = np.square(np.concatenate([np.asarray(settings.initial_std, dtype=np.float64), gain_p0]))
+        self._p0 = np.square(np.concatenate(priors))
         self._limit = np.asarray(settings.limit, dtype=np.float64)
         self._gain_lo, self._gain_hi = settings.gain_range
-        self._eye = np.eye(2 * n)
+        self._eye = np.eye(self._p0.size)
 
     def initial_cov(self) -> FloatArray:
         """P (2n × 2n over [d, g]) before the first update: diag(initial_std², gain_initial_std²)."""
@@ -155,36 +178,45 @@ class DisturbanceEstimator:
 
     def update(self, d: npt.ArrayLike, g: npt.ArrayLike, cov: npt.ArrayLike, x_prev: npt.ArrayLike,
                u_acting: npt.ArrayLike, x_meas: npt.ArrayLike, drift: npt.ArrayLike | None = None,
-               command_change: npt.ArrayLike | None = None) -> DisturbanceUpdate:
+               command_change: npt.ArrayLike | None = None, damping: npt.ArrayLike | None = None,
+               ) -> DisturbanceUpdate:
         """One period from (d, g, cov): ``x_prev`` the measured state at t_k, ``u_acting`` the command the arm had
         over [t_k, t_(k+1)] (the committed one), ``x_meas`` the measured state at t_(k+1); the model input was
-        g⊙u + d. ``drift`` (n,) a known change of d over the period added to the prior (the controller's integral
-        push); ``command_change`` (n,) how much the acting command changed from the period before (for V)."""
+        g⊙u + d − β⊙q̇_k (``damping`` β, zero when not given). ``drift`` (n,) a known change of d over the period
+        added to the prior (the controller's integral push); ``command_change`` (n,) how much the acting command
+        changed from the period before (for V)."""
         n = self.settings.n_joints
         d0 = np.asarray(d, dtype=np.float64)
         g0 = np.asarray(g, dtype=np.float64)
+        beta0 = np.zeros(n) if damping is None else np.asarray(damping, dtype=np.float64)
         if drift is not None:
             d0 = np.clip(d0 + np.asarray(drift, dtype=np.float64), -self._limit, self._limit)
         x0 = np.asarray(x_prev, dtype=np.float64)
         u = np.asarray(u_acting, dtype=np.float64)
         x1 = np.asarray(x_meas, dtype=np.float64)
+        dq0 = x0[n:2 * n]
         prior = np.asarray(cov, dtype=np.float64) + self._w
-        x_pred, _, b = self.model.step_jacobian(x0, g0 * u + d0)
+        x_pred, _, b = self.model.step_jacobian(x0, g0 * u + d0 - beta0 * dq0)
         residual = x1 - np.asarray(x_pred, dtype=np.float64)
         if not (np.all(np.isfinite(residual)) and np.all(np.isfinite(b))):
             # a broken prediction must not poison the estimate: keep it, let the prior widen (capped)
             return DisturbanceUpdate(d0.copy(), g0.copy(), self._capped(prior), np.full(x1.shape, np.nan),
-                                     np.zeros((2 * n, x1.size)))
-        h = np.hstack([b, b * u[None, :]])  # ∂x⁺/∂d = B, ∂x⁺/∂g = B·diag(u)
+                                     np.zeros((self._p0.size, x1.size)), beta0.copy())
+        # ∂x⁺/∂d = B, ∂x⁺/∂g = B·diag(u), ∂x⁺/∂β = −B·diag(q̇_k)
+        blocks = [b, b * u[None, :]] + ([-b * dq0[None, :]] if self.estimates_damping else [])
+        h = np.hstack(blocks)
         v = self.noise(x0, x1, None if command_change is None else np.asarray(command_change, dtype=np.float64))
         s = h @ prior @ h.T + v
         gain: FloatArray = np.asarray(np.linalg.solve(s, h @ prior).T, dtype=np.float64)  # P⁻Hᵀ S⁻¹ (S, P⁻ symmetric)
         step = gain @ residual
         d1 = np.clip(d0 + step[:n], -self._limit, self._limit)
-        g1 = np.clip(g0 + step[n:], self._gain_lo, self._gain_hi)
+        g1 = np.clip(g0 + step[n:2 * n], self._gain_lo, self._gain_hi)
+        beta1 = beta0.copy()
+        if self.estimates_damping:
+            beta1 = np.clip(beta0 + step[2 * n:3 * n], -self._damping_limit, self._damping_limit)
         i_kh = self._eye - gain @ h
         cov1 = i_kh @ prior @ i_kh.T + gain @ v @ gain.T
-        return DisturbanceUpdate(d1, g1, self._capped(0.5 * (cov1 + cov1.T)), residual, gain)
+        return DisturbanceUpdate(d1, g1, self._capped(0.5 * (cov1 + cov1.T)), residual, gain, beta1)
 
     def _capped(self, cov: FloatArray) -> FloatArray:
         """Scale rows and columns so that no variance exceeds its initial value (keeps P symmetric PSD)."""

@@ -10,7 +10,8 @@ small array operations for ~5,000 floating-point operations — nearly all inter
 What it computes (``problem.py`` documents the cost; ``test/cost_oracle.py`` is the numpy oracle the tests hold
 this to):
 
-- the command the model sees over step k: ũ_k = u_k + d (d the input disturbance, constant over the horizon);
+- the command the model sees over step k: ũ_k = u_k + d − β⊙q̇_k (d the input disturbance, constant over the
+  horizon; β the estimated damping the model lacks, per joint, N·m·s/rad);
 - x_(k+1) = x_k + offset + scale·tanh(W_L a_(L−1) + b_L) + bias, a_l = act(W_l a_(l−1) + b_l), a_0 = [x_k, ũ_k]
   (``FastMLP.folded``: normalisation folded into W_1; act = ReLU, tanh or softplus);
 - J = Σ_k ‖I_k‖²_P + ‖r_q,k − q_k‖²_Q1 + ‖r_q̇,k − q̇_k‖²_Q2 + ‖u_k − u_(k−1)‖²_R,
@@ -50,7 +51,7 @@ IntArray = npt.NDArray[np.int64]
 # step first (STEP_FIELDS, N·n each, step-major: row k is the reference of the predicted state x_(k+1)), then the
 # per-joint blocks (PROBLEM_FIELDS, n each)
 STEP_FIELDS: tuple[str, ...] = ("r_q", "r_dq")
-PROBLEM_FIELDS: tuple[str, ...] = ("u_prev", "integral", "p", "q1", "q2", "r", "q_lo", "q_hi")
+PROBLEM_FIELDS: tuple[str, ...] = ("u_prev", "integral", "p", "q1", "q2", "r", "q_lo", "q_hi", "damping")
 _HEADER = 1  # dt
 
 
@@ -96,6 +97,7 @@ def plan(net: FloatArray, sizes: IntArray, activation: int, problem: FloatArray,
     wr = problem[o + 5 * n:o + 6 * n]
     q_lo = problem[o + 6 * n:o + 7 * n]
     q_hi = problem[o + 7 * n:o + 8 * n]
+    damping = problem[o + 8 * n:o + 9 * n]
     # network layout: layer l's W at w_at[l] (row-major, sizes[l+1] × sizes[l]), then its b
     w_at = np.empty(n_layers, dtype=np.int64)
     p = 0
@@ -129,7 +131,7 @@ def plan(net: FloatArray, sizes: IntArray, activation: int, problem: FloatArray,
         for i in range(ns):
             act[0, i] = states[k, i]
         for j in range(n):
-            act[0, ns + j] = u[k, j] + dist[j]
+            act[0, ns + j] = u[k, j] + dist[j] - damping[j] * states[k, n + j]
         for layer in range(n_layers):
             fan_in = sizes[layer]
             fan_out = sizes[layer + 1]
@@ -179,6 +181,9 @@ def plan(net: FloatArray, sizes: IntArray, activation: int, problem: FloatArray,
             for i in range(ns):
                 for c in range(sizes[0]):
                     g_in[i, c] = chain[c, i]
+                # the input's −β⊙q̇_k: G_x's velocity columns take −β_j times G_u's column j
+                for j in range(n):
+                    g_in[i, n + j] -= damping[j] * g_in[i, ns + j]
             # S_(k+1) = (I + G_x) S_k + G_u ∂ũ_k/∂w, ∂ũ_k/∂w selecting u_k's block
             for i in range(ns):
                 for c in range(m):

@@ -21,6 +21,10 @@ import numpy.typing as npt
 FloatArray = npt.NDArray[np.float64]
 
 
+OPTIONAL_FIELDS = frozenset({"disturbance_damping"})
+"""Fields a recording may lack (added later; missing = None): older recordings still load."""
+
+
 @dataclass
 class AdaptationState:
     """The weight-adaptation law's filters and log-gains (``adaptation.WeightAdaptation``); None before its first
@@ -42,7 +46,7 @@ class ControllerMemory:
     disturbance_gain: FloatArray
     """(n,) the input gain estimate ĝ (the model input is ĝ⊙u + d̂; ones when not estimated)."""
     disturbance_cov: FloatArray
-    """(2n, 2n) the covariance P of [d̂, ĝ]."""
+    """(2n, 2n) the covariance P of [d̂, ĝ]; (3n, 3n) of [d̂, ĝ, β̂] when the damping is estimated."""
     disturbance_updates: int
     """How many filter updates d̂ has had (0: still the prior)."""
     torque_offset: FloatArray
@@ -68,6 +72,8 @@ class ControllerMemory:
     last_reference: FloatArray | None = None
     """(n,) the last reference (a new one resets the integral)."""
     adaptation: AdaptationState = field(default_factory=AdaptationState)
+    disturbance_damping: FloatArray | None = None
+    """(n,) the damping estimate β̂ [N·m·s/rad] (the model input is ĝ⊙u + d̂ − β̂⊙q̇); None: not estimated (0)."""
 
     @classmethod
     def initial(cls, n_joints: int, disturbance_cov: FloatArray) -> ControllerMemory:
@@ -96,12 +102,12 @@ class ControllerMemory:
     def from_dict(cls, data: dict[str, Any]) -> ControllerMemory:
         """The inverse of ``as_dict`` (a ValueError names a missing or malformed field)."""
         names = {f.name for f in fields(cls)}
-        missing = names - set(data)
+        missing = names - set(data) - OPTIONAL_FIELDS
         if missing:
             raise ValueError(f"controller memory: missing {sorted(missing)}")
         kwargs: dict[str, Any] = {}
         for name in names:
-            value = data[name]
+            value: Any = data.get(name) if name in OPTIONAL_FIELDS else data[name]
             if name == "adaptation":
                 value = value or {}
                 kwargs[name] = AdaptationState(**{k: _array(value.get(k)) for k in
@@ -112,7 +118,8 @@ class ControllerMemory:
                 kwargs[name] = None if value is None else float(value)
             else:
                 kwargs[name] = _array(value)
-                if kwargs[name] is None and name not in ("plan", "last_state", "last_prediction", "last_reference"):
+                if kwargs[name] is None and name not in ("plan", "last_state", "last_prediction", "last_reference",
+                                                         *OPTIONAL_FIELDS):
                     raise ValueError(f"controller memory: {name} must not be null")
         return cls(**kwargs)
 

@@ -142,6 +142,7 @@ class MPCProblem:
         self.integral: FloatArray = np.zeros(n)
         self.bias: FloatArray = np.zeros(2 * n)
         self.disturbance: FloatArray = np.zeros(n)
+        self.damping: FloatArray = np.zeros(n)
         self.weights = Weights.from_config(config)
         if not compilable(model):
             raise ValueError(f"the MPC problem needs a FastMLP model (compiled by mpc/kernel.py), got {model!r}")
@@ -159,11 +160,13 @@ class MPCProblem:
     def set_state(self, x0: npt.ArrayLike, r_q: npt.ArrayLike, r_dq: npt.ArrayLike | None = None,
                   u_prev: npt.ArrayLike | None = None, integral: npt.ArrayLike | None = None,
                   weights: Weights | None = None, bias: npt.ArrayLike | None = None,
-                  disturbance: npt.ArrayLike | None = None) -> None:
+                  disturbance: npt.ArrayLike | None = None, damping: npt.ArrayLike | None = None) -> None:
         """``bias`` (2n,): an additive correction of every predicted step, x_{k+1} = step(x_k, u_k + d) + bias
         (the controller's optional model-error correction; zero by default). ``disturbance`` d (n,) [N·m]: an
         input-disturbance torque, constant over the horizon, that the model sees added to the command (u_k + d);
-        zero by default. The torque bounds stay on the command."""
+        zero by default. ``damping`` β (n,) [N·m·s/rad]: damping the model lacks, −β⊙q̇_k added to the model's input
+        at every step (the estimator's, mpc/disturbance.py); zero by default. The torque bounds stay on the
+        command."""
         n = self.n_joints
         self.x0 = finite_vector(x0, 2 * n, "x0")
         self.r_q = reference_rows(r_q, self.horizon, n, "r_q")
@@ -172,12 +175,14 @@ class MPCProblem:
         self.integral = np.zeros(n) if integral is None else finite_vector(integral, n, "integral")
         self.bias = np.zeros(2 * n) if bias is None else finite_vector(bias, 2 * n, "bias")
         self.disturbance = np.zeros(n) if disturbance is None else finite_vector(disturbance, n, "disturbance")
+        self.damping = np.zeros(n) if damping is None else finite_vector(damping, n, "damping")
         if weights is not None:
             self.weights = weights
         w = self.weights
         self._packed = pack_problem(self.dt, self.x0, self.bias, self.disturbance, {"r_q": self.r_q, "r_dq": self.r_dq},
                                     {"u_prev": self.u_prev, "integral": self.integral, "p": w.p, "q1": w.q1,
-                                     "q2": w.q2, "r": w.r, "q_lo": self.q_lo, "q_hi": self.q_hi})
+                                     "q2": w.q2, "r": w.r, "q_lo": self.q_lo, "q_hi": self.q_hi,
+                                     "damping": self.damping})
         self.nfev = 0
         self.ngev = 0
         self._cache_key = self._gcache_key = None

@@ -43,7 +43,9 @@ class MPCResult:
     disturbance: FloatArray | None = None
     """d̂ [N·m] the solve predicted with (after this period's update)."""
     disturbance_gain: FloatArray | None = None
-    """ĝ, the input gain the solve predicted with (the model input was ĝ⊙u + d̂)."""
+    """ĝ, the input gain the solve predicted with (the model input was ĝ⊙u + d̂ − β̂⊙q̇)."""
+    disturbance_damping: FloatArray | None = None
+    """β̂ [N·m·s/rad], the damping the solve predicted with (zeros when it is not estimated)."""
 
 
 @dataclass(frozen=True)

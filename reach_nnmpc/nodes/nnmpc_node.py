@@ -14,7 +14,9 @@ own; config/nnmpc.yaml repeats both)
                   disturbance_process_std, disturbance_noise_q, disturbance_noise_dq, disturbance_noise_per_speed,
                   disturbance_noise_per_torque, disturbance_initial_std, disturbance_limit, disturbance_integral_gain,
                   disturbance_gain_process_std, disturbance_gain_initial_std; disturbance_integral_speed [rad/s];
-                  disturbance_gain_max (the input gain ĝ's upper clamp);
+                  disturbance_gain_max (the input gain ĝ's upper clamp); disturbance_damping_process_std,
+                  disturbance_damping_initial_std, disturbance_damping_limit (the damping β the model lacks; a 0
+                  limit: not estimated);
                   integral_limit [rad·s]
   reference_shaping   a new position reference (from ~/reference without velocities, a goal point or the
                   ``reference`` parameter) becomes a move from the measured position — accelerate, cruise, approach

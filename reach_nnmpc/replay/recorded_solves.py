@@ -102,6 +102,12 @@ def read_run(bag: str | Path) -> RecordedRun:
                        recorded.get("model_sha256"), recorded.get("adaptation"), solves, positions)
 
 
+OFF_WHEN_MISSING: tuple[str, ...] = ("disturbance_damping_process_std", "disturbance_damping_initial_std",
+                                     "disturbance_damping_limit")
+"""Per-joint config fields added after recordings exist whose all-zero value is the code before them (the damping
+estimate): a recording without them is replayed with them off, not with today's defaults."""
+
+
 def config_fields(recorded: dict[str, Any], known: set[str]) -> tuple[dict[str, Any], list[str]]:
     """The recorded config as ``MPCConfig`` keyword arguments (lists back to tuples) and notes on the fields this
     version does not know or the recording lacks."""
@@ -109,10 +115,17 @@ def config_fields(recorded: dict[str, Any], known: set[str]) -> tuple[dict[str, 
     unknown = sorted(set(recorded) - known)
     if unknown:
         notes.append(f"recorded config fields this version does not have (ignored): {unknown}")
-    missing = sorted(known - set(recorded))
+    kwargs = {k: _tuples(v) for k, v in recorded.items() if k in known}
+    # a field added later that the recording lacks: the code that recorded it did without, so the feature is off
+    predating = sorted((set(OFF_WHEN_MISSING) & known) - set(recorded))
+    n = len(recorded.get("joints", ())) or 4
+    for name in predating:
+        kwargs[name] = (0.0,) * n
+    if predating:
+        notes.append(f"config fields added after the recording, off as it ran: {predating}")
+    missing = sorted(known - set(recorded) - set(predating))
     if missing:
         notes.append(f"config fields the recording lacks (today's defaults used): {missing}")
-    kwargs = {k: _tuples(v) for k, v in recorded.items() if k in known}
     return kwargs, notes
 
 
