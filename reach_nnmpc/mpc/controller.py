@@ -20,8 +20,8 @@ Per ``solve(q, dq, r_q, r_dq=None, now=None, reference_changed=None)`` (a refere
    (``disturbance_integral_gain``, ``disturbance_integral_speed``): a joint resting off its target — static
    friction, which a residual cannot see — is believed to meet more resistance until the MPC pushes it loose; at
    rest φ = 1 whatever the size of the error.
-   Optional (``disturbance_damping_*``, off by default): the damping β̂ the model lacks, estimated by the same
-   filter; the delay roll-out and the plan then see g⊙u + d̂ − β̂⊙q̇ at every step.
+   The same filter estimates the damping β̂ the model lacks (``disturbance_damping_*``; a zero limit turns it
+   off): the delay roll-out and the plan then see ĝ⊙u + d̂ − β̂⊙q̇ at every step.
 4. The paper's integral I_past += Δt·(r_q − q), clamped to ±``integral_limit`` (anti-windup by the clamp only),
    and, optional, the torque-offset integrator (``torque_integral_gain``, 0 = off; see ``_advance_torque_offset``).
 5. Weights: the config's (or ``set_weights``'), through the adaptation law when one is given (``adaptation.py``).

@@ -145,10 +145,11 @@ class DisturbanceEstimator:
         self._damping_limit = np.asarray(settings.damping_limit or (0.0,) * n, dtype=np.float64)
         # β is a block of the state only when it is estimated: without it, the covariance stays 2n × 2n
         self.estimates_damping = bool((np.any(damp_p0 > 0) or np.any(damp_w > 0)) and np.any(self._damping_limit > 0))
-        walks = [np.asarray(settings.process_std, dtype=np.float64), gain_w] + ([damp_w] if self.estimates_damping
-                                                                                 else [])
-        priors = [np.asarray(settings.initial_std, dtype=np.float64), gain_p0] + ([damp_p0] if self.estimates_damping
-                                                                                  else [])
+        walks = [np.asarray(settings.process_std, dtype=np.float64), gain_w]
+        priors = [np.asarray(settings.initial_std, dtype=np.float64), gain_p0]
+        if self.estimates_damping:
+            walks.append(damp_w)
+            priors.append(damp_p0)
         self._w = np.diag(np.square(np.concatenate(walks)) * settings.dt)
         self._sigma_q = np.asarray(settings.noise_q, dtype=np.float64)
         self._sigma_dq = np.asarray(settings.noise_dq, dtype=np.float64)
@@ -161,7 +162,8 @@ class DisturbanceEstimator:
         self._eye = np.eye(self._p0.size)
 
     def initial_cov(self) -> FloatArray:
-        """P (2n × 2n over [d, g]) before the first update: diag(initial_std², gain_initial_std²)."""
+        """P before the first update: diag(initial_std², gain_initial_std²[, damping_initial_std²]), 2n × 2n over
+        [d, g] (3n × 3n over [d, g, β] when β is estimated)."""
         return np.diag(self._p0)
 
     def noise(self, x_prev: FloatArray, x_meas: FloatArray, command_change: FloatArray | None) -> FloatArray:
