@@ -57,11 +57,12 @@ def main() -> None:
         u = np.asarray(sent)
         for lag in (0, 1, 2, 3):
             est = DisturbanceEstimator(model, config.disturbance_settings())
-            d, gk, cov = np.zeros(4), np.ones(4), est.initial_cov()
+            d, gk, beta, cov = np.zeros(4), np.ones(4), np.zeros(4), est.initial_cov()
             residuals = []
             for k in range(4, len(u) - 1):
-                step = est.update(d, gk, cov, x[k], u[k - lag], x[k + 1], None, u[k - lag] - u[k - lag - 1])
-                d, gk, cov = step.d, step.g, step.cov
+                step = est.update(d, gk, cov, x[k], u[k - lag], x[k + 1], None, u[k - lag] - u[k - lag - 1],
+                                  damping=beta)
+                d, gk, beta, cov = step.d, step.g, step.damping, step.cov
                 residuals.append(step.residual[4:])
             rms = np.sqrt(np.mean(np.square(residuals), axis=0))
             print(f"  replay, acting command {lag} period(s) back: velocity residual rms {np.round(rms, 4)} rad/s")

@@ -98,15 +98,24 @@ def test_restore_rejects_a_memory_of_the_wrong_shape(model: FastMLP) -> None:
 
 
 def test_a_memory_recorded_before_the_damping_estimate_still_loads(model: FastMLP) -> None:
-    """Recordings made before ``disturbance_damping`` existed lack the key: it loads as None (β = 0)."""
-    ctl = NNMPC(model, MPCConfig(max_solve_ms=1000.0))
+    """A memory recorded before ``disturbance_damping`` existed lacks the key and has an 8 × 8 covariance: it loads
+    (β None = 0) into a controller without the damping estimate — what the replay runs such a recording with — and
+    a controller with it refuses it by the covariance's shape, as it refuses a β given to a controller without."""
+    without = MPCConfig(max_solve_ms=1000.0, disturbance_damping_limit=(0.0,) * 4)
+    ctl = NNMPC(model, without)
     run(ctl, model, 4, np.array([2.0, 1.6, 1.4, 1.6, 0.0, 0.0, 0.0, 0.0]))
     data = ctl.snapshot().as_dict()
+    assert data["disturbance_damping"] is None and np.shape(data["disturbance_cov"]) == (8, 8)
     del data["disturbance_damping"]
     restored = ControllerMemory.from_dict(data)
     assert restored.disturbance_damping is None
     ctl.restore(restored)
     np.testing.assert_array_equal(ctl.damping, np.zeros(4))
+    with pytest.raises(ValueError, match="disturbance_cov"):
+        NNMPC(model, MPCConfig()).restore(restored)
+    restored.disturbance_damping = np.zeros(4)
+    with pytest.raises(ValueError, match="does not estimate the damping"):
+        ctl.restore(restored)
 
 
 def _same(a: ControllerMemory, b: ControllerMemory) -> bool:

@@ -294,10 +294,36 @@ def test_the_damping_the_model_lacks_is_estimated_while_the_joints_move(model: F
         betas.append(beta.copy())
     late = np.array(betas[-100:])
     assert np.all(np.abs(late.mean(axis=0) - true_beta)[[0, 2]] < 0.3), late.mean(axis=0)
-    assert np.all(np.abs(late) <= np.asarray(s.damping_limit) + 1e-12)
     # without a damping limit nothing is estimated, whatever the priors
     off = DisturbanceEstimator(model, replace(s, damping_limit=(0.0,) * 4))
     assert not off.estimates_damping and off.initial_cov().shape == (8, 8)
+
+
+def test_a_damping_limit_holds_and_a_zero_limit_leaves_that_joint_without_a_state(model: FastMLP) -> None:
+    """C's β clamped at 0.2 against a true −0.4 sits on the clamp; E, with a zero limit, keeps β = 0 and no
+    variance (its prior is zeroed), whatever its configured prior."""
+    true_beta = np.array([1.5, 0.0, -0.4, 0.0])
+    s = DisturbanceSettings((0.3,) * 3 + (0.03,), (0.002,) * 4, (0.05,) * 4, (3.0, 3.0, 3.0, 0.5),
+                            (6.0, 6.0, 6.0, 1.0), 0.05, damping_process_std=(0.02,) * 4,
+                            damping_initial_std=(1.0, 1.0, 1.0, 0.2), damping_limit=(0.0, 3.0, 0.2, 0.5))
+    est = DisturbanceEstimator(model, s)
+    assert est.estimates_damping
+    assert est.initial_cov()[8, 8] == 0.0 and est.initial_cov()[10, 10] > 0.0
+    rng = np.random.default_rng(5)
+    d, g, beta, cov = np.zeros(4), np.ones(4), np.zeros(4), est.initial_cov()
+    x = np.array([2.0, 1.6, 1.4, 1.6, 0.0, 0.0, 0.0, 0.0])
+    measured = x.copy()
+    c_betas = []
+    for k in range(300):
+        u = pd_command(measured, reference(k))
+        x = model.step(x, u + D_TRUE - true_beta * x[4:])
+        previous, measured = measured, x + np.r_[rng.normal(0, NOISE_Q, 4), rng.normal(0, NOISE_DQ, 4)]
+        step = est.update(d, g, cov, previous, u, measured, damping=beta)
+        d, g, beta, cov = step.d, step.g, step.damping, step.cov
+        assert beta[0] == 0.0 and cov[8, 8] == 0.0
+        c_betas.append(beta[2])
+    late = np.array(c_betas[-100:])
+    assert late.min() == -0.2 and late.max() < -0.19, late  # pressed against its clamp (the truth is -0.4)
 
 
 def test_the_controller_plans_with_the_estimated_damping(model: FastMLP) -> None:

@@ -293,3 +293,22 @@ def test_sqp_restart_from_zero_keeps_the_better_answer() -> None:
     assert both.cost == pytest.approx(min(warm.cost, short.cost), rel=1e-12)
     assert both.max_violation <= cfg.constraint_tol
     assert both.evaluations == warm.evaluations + short.evaluations
+
+
+def test_feedback_warm_starts_roll_out_through_the_problem_s_own_model() -> None:
+    """Each feedback candidate's command k is the PD law at the state the kernel predicts for step k — with the
+    problem's disturbance and damping — so the candidate is a plan of the model the solver optimises."""
+    from reach_nnmpc.mpc.warm_start import FEEDBACK_BAND, feedback_plan
+
+    problem, _ = _problem("tanh", None, True)
+    assert np.any(problem.damping != 0) and np.any(problem.disturbance != 0)
+    u_hold = np.array([0.2, -0.1, 0.0, 0.05])
+    lo, hi = problem.u_center - problem.u_half, problem.u_center + problem.u_half
+    gain = problem.u_half / FEEDBACK_BAND
+    n = problem.n_joints
+    for lead in (0.15, 0.5):
+        plan = feedback_plan(problem, u_hold, lead)
+        states = problem.evaluate(problem.to_v(plan)).states
+        expected = np.clip(u_hold + gain * ((problem.r_q - states[:-1, :n]) + lead * (problem.r_dq - states[:-1, n:])),
+                           lo, hi)
+        np.testing.assert_allclose(plan, expected, atol=1e-9)

@@ -56,12 +56,14 @@ class Recorded:
     r_dq: np.ndarray
     target: np.ndarray
     """the case's constant reference (a new one = a new case: no warm start across it)"""
+    damping: np.ndarray
+    """β̂, the estimated damping the problem was posed with"""
 
     def pose(self, problem: Any) -> None:
         """Set ``problem`` (an ``MPCProblem``) to this recorded problem."""
         problem.u_center, problem.u_half = self.u_center, self.u_half
         problem.set_state(self.x0, self.r_q, self.r_dq, self.u_prev, self.integral, self.weights, self.bias,
-                          disturbance=self.disturbance)
+                          disturbance=self.disturbance, damping=self.damping)
 
 
 def record_states(model: Any, steps: int, shaped: bool = False) -> list[Recorded]:
@@ -90,7 +92,7 @@ def record_states(model: Any, steps: int, shaped: bool = False) -> list[Recorded
                 out.append(Recorded(problem.x0.copy(), problem.r_q.copy(), problem.u_prev.copy(),
                                     problem.integral.copy(), problem.weights, res.plan * gain, problem.bias.copy(),
                                     problem.disturbance.copy(), problem.u_center.copy(), problem.u_half.copy(),
-                                    problem.r_dq.copy(), r.copy()))
+                                    problem.r_dq.copy(), r.copy(), problem.damping.copy()))
                 return result
 
         run_closed_loop(mujoco_plant(payload, start), _Recorder(ctl), target, (per_case - 1) * 0.05)

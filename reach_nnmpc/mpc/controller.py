@@ -27,10 +27,11 @@ Per ``solve(q, dq, r_q, r_dq=None, now=None, reference_changed=None)`` (a refere
 5. Weights: the config's (or ``set_weights``'), through the adaptation law when one is given (``adaptation.py``).
    Optional model correction (``model_correction``): the filtered one-step error added to every predicted step.
 6. Delay compensation: the committed commands c_1 … c_d (the last d sent, oldest first) are rolled through the
-   model from the measured state, x̂_(k+i) = f(x̂_(k+i−1), c_i + d̂) + bias, and the plan is optimised from
-   x̂_(k+d), where the arm is when u_0 takes effect; Δu_0 is taken against c_d, and the integral continues with the
-   predicted errors of the delay steps. The problem predicts with ũ_k + d̂ over the horizon (``MPCProblem.
-   set_state(..., disturbance=d̂)``): the plan is the command that holds the arm against the estimated load.
+   model from the measured state, x̂_(k+i) = f(x̂_(k+i−1), ĝ⊙c_i + d̂ − β̂⊙q̇̂_(k+i−1)) + bias, and the plan is
+   optimised from x̂_(k+d), where the arm is when u_0 takes effect; Δu_0 is taken against c_d, and the integral
+   continues with the predicted errors of the delay steps. The problem predicts with ĝ⊙u_k + d̂ − β̂⊙q̇_k over the
+   horizon (``MPCProblem.set_state(..., disturbance=d̂, damping=β̂)``, solved in w = ĝ⊙u): the plan is the command
+   that holds the arm against the estimated load.
    A fractional lag α = ``delay_fraction`` (with d = 0: the command sent in the same cycle reaches the arm α of a
    period after the state was sampled) is compensated the same way for that fraction: the plan starts from
    x̂ = x_k + α·(f(x_k, u_now + d̂) + bias − x_k), u_now the command in force, the integral continues by
@@ -124,9 +125,13 @@ class NNMPC:
             if np.shape(getattr(loaded, name)) != shape:
                 raise ValueError(f"controller memory {name}: expected shape {shape}, got "
                                  f"{np.shape(getattr(loaded, name))}")
-        if loaded.disturbance_damping is not None and np.shape(loaded.disturbance_damping) != (n,):
-            raise ValueError(f"controller memory disturbance_damping: expected shape {(n,)}, got "
-                             f"{np.shape(loaded.disturbance_damping)}")
+        if loaded.disturbance_damping is not None:
+            if not self.estimator.estimates_damping:
+                raise ValueError("controller memory disturbance_damping: this controller does not estimate the "
+                                 "damping (disturbance_damping_limit is 0)")
+            if np.shape(loaded.disturbance_damping) != (n,):
+                raise ValueError(f"controller memory disturbance_damping: expected shape {(n,)}, got "
+                                 f"{np.shape(loaded.disturbance_damping)}")
         self.memory = loaded
         if self.adaptation is not None:
             self.adaptation.set_state(loaded.adaptation)
@@ -367,7 +372,7 @@ class NNMPC:
             fallback_reason=reason if reason is None else (f"{reason}: {result.message}" if result.message else reason),
             weights=weights, integral=mem.integral.copy(), torque_offset=mem.torque_offset.copy(),
             delay_states=delay_states, committed=committed, disturbance=mem.disturbance.copy(),
-            disturbance_gain=g.copy(), disturbance_damping=self.damping.copy())
+            disturbance_gain=g.copy(), disturbance_damping=problem.damping.copy())
         self.last_result = out
         return out
 

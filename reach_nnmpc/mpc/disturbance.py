@@ -130,8 +130,8 @@ class DisturbanceUpdate:
 
 
 class DisturbanceEstimator:
-    """The filter of the module docstring, as a function of its state: ``update(d, cov, ...)`` returns the next
-    (d, cov); the state itself lives in the controller's memory (``memory.ControllerMemory``)."""
+    """The filter of the module docstring, as a function of its state: ``update(d, g, cov, ..., damping=β)`` returns
+    the next (d, g, cov, β); the state itself lives in the controller's memory (``memory.ControllerMemory``)."""
 
     def __init__(self, model: JacobianModel, settings: DisturbanceSettings) -> None:
         self.model = model
@@ -140,11 +140,13 @@ class DisturbanceEstimator:
         gain_w = np.asarray(settings.gain_process_std or (0.0,) * n, dtype=np.float64)
         gain_p0 = np.asarray(settings.gain_initial_std or (0.0,) * n, dtype=np.float64)
         self.estimates_gain = bool(np.any(gain_p0 > 0) or np.any(gain_w > 0))
-        damp_w = np.asarray(settings.damping_process_std or (0.0,) * n, dtype=np.float64)
-        damp_p0 = np.asarray(settings.damping_initial_std or (0.0,) * n, dtype=np.float64)
         self._damping_limit = np.asarray(settings.damping_limit or (0.0,) * n, dtype=np.float64)
+        # a joint whose β is clamped to 0 gets no β state either (it would soak up part of d's and g's updates)
+        free = self._damping_limit > 0
+        damp_w = np.where(free, np.asarray(settings.damping_process_std or (0.0,) * n, dtype=np.float64), 0.0)
+        damp_p0 = np.where(free, np.asarray(settings.damping_initial_std or (0.0,) * n, dtype=np.float64), 0.0)
         # β is a block of the state only when it is estimated: without it, the covariance stays 2n × 2n
-        self.estimates_damping = bool((np.any(damp_p0 > 0) or np.any(damp_w > 0)) and np.any(self._damping_limit > 0))
+        self.estimates_damping = bool(np.any(damp_p0 > 0) or np.any(damp_w > 0))
         walks = [np.asarray(settings.process_std, dtype=np.float64), gain_w]
         priors = [np.asarray(settings.initial_std, dtype=np.float64), gain_p0]
         if self.estimates_damping:

@@ -26,9 +26,11 @@ I_past, and the optimum then asks the model for an overshoot of the other sign, 
 measured error vanishes.
 
 The model is evaluated at the command plus the input disturbance d (n,) [N·m] (``set_state(..., disturbance=d)``,
-constant over the horizon, zero by default): x_{k+1} = model.step(x_k, u_k + d) + bias. The bounds stay on u (the
-command), not on u + d. (A command that lags the measured state — ``delay_steps``, ``delay_fraction`` — is the
-controller's business: it moves x_0 to where the arm is when u_0 takes effect, controller.py.)
+constant over the horizon, zero by default) minus a damping β (n,) [N·m·s/rad] times the step's velocity
+(``damping=β``, zero by default): x_{k+1} = model.step(x_k, u_k + d − β⊙q̇_k) + bias. The bounds stay on u (the
+command), not on the model's input. (A command that lags the measured state — ``delay_steps``,
+``delay_fraction`` — is the controller's business: it moves x_0 to where the arm is when u_0 takes effect,
+controller.py.)
 
 Constraints: q_min + margin ≤ q_k ≤ q_max − margin for k = 1..N, all 2·N·n of them returned by one vectorised
 function as margins g(v) ≥ 0: ``[q_k − q_lo (N·n, k-major), q_hi − q_k (N·n)]``. One rollout per v is cached, so the

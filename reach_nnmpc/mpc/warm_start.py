@@ -35,7 +35,7 @@ FEEDBACK_LEAD_S: tuple[float, ...] = (0.15, 0.3, 0.5)
 
 def feedback_plan(problem: MPCProblem, u_hold: FloatArray, lead_s: float, band: float = FEEDBACK_BAND) -> FloatArray:
     """The plan (N × n) of the saturated PD law of the module docstring, rolled out through the problem's model
-    (with its disturbance and bias) from its start state."""
+    (with its disturbance, damping and bias) from its start state."""
     n, horizon = problem.n_joints, problem.horizon
     lo = problem.u_center - problem.u_half
     hi = problem.u_center + problem.u_half
@@ -46,7 +46,8 @@ def feedback_plan(problem: MPCProblem, u_hold: FloatArray, lead_s: float, band: 
         # the reference row of the state this command leads to (a trajectory moves it; a set point repeats it)
         u = np.clip(u_hold + gain * ((problem.r_q[k] - x[:n]) + lead_s * (problem.r_dq[k] - x[n:])), lo, hi)
         plan[k] = u
-        x = np.asarray(problem.model.step(x, u + problem.disturbance), dtype=np.float64) + problem.bias
+        model_input = u + problem.disturbance - problem.damping * x[n:]
+        x = np.asarray(problem.model.step(x, model_input), dtype=np.float64) + problem.bias
         if not np.all(np.isfinite(x)):
             plan[k + 1:] = u
             break
