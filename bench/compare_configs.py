@@ -20,7 +20,7 @@ from typing import Any
 from reach_nnmpc.loop.bench_cases import draw_cases
 from reach_nnmpc.loop.bench_report import summarize_group
 from reach_nnmpc.loop.benchmark import ControllerSpec, run_tasks
-from reach_nnmpc.mpc.config import MPCConfig
+from reach_nnmpc.mpc.config import MPCConfig, fields_from_json
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -42,8 +42,7 @@ def main(argv: list[str] | None = None) -> int:
     for name, changes in variants.items():
         changes = dict(changes)
         adaptation = bool(changes.pop("adaptation", False))
-        typed: dict[str, Any] = {k: tuple(v) if isinstance(v, list) else v for k, v in changes.items()}
-        config = MPCConfig(**typed)
+        config = MPCConfig(**fields_from_json(changes))
         specs.append(ControllerSpec(name, "nnmpc", config, adaptation=adaptation))
     bound = next(s for s in specs if s.name == args.bound_from) if args.bound_from else specs[0]
     cases, stats = draw_cases(args.seed, args.cases, bound.config.u_min, bound.config.u_max, args.base_motion)

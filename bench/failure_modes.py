@@ -18,26 +18,25 @@ import math
 import sys
 from collections import Counter
 from concurrent.futures import ProcessPoolExecutor
-from typing import Any
 
 import numpy as np
 
 from reach_nnmpc.loop.bench_cases import TRAINING_SEEDS, BenchCase, draw_cases
 from reach_nnmpc.loop.benchmark import SUCCESS_TIME_S, ControllerSpec, build_policy, run_case, worker_init
-from reach_nnmpc.mpc.config import MPCConfig
-from reach_nnmpc.mpc.metrics import BAND_FRACTION, MIN_BAND
+from reach_nnmpc.mpc.config import MPCConfig, fields_from_json
+from reach_nnmpc.mpc.metrics import settling_band
 
 COUNT_RAD = math.radians(0.1)
 TAIL_S = 1.0
 
 
-def joint_modes(case: BenchCase, config: MPCConfig) -> list[tuple[str, str, float] | None]:
-    """Per joint: None if it met the criterion, else (mode, tail class, band in counts)."""
+def joint_modes(case: BenchCase, config: MPCConfig) -> list[tuple[str, str] | None]:
+    """Per joint: None if it met the criterion, else (mode, tail class)."""
     res = run_case(case, build_policy(case, ControllerSpec("nnmpc", "nnmpc", config)), config.dt)
     t = res.t - res.t[0]
-    band = np.maximum(BAND_FRACTION * np.abs(np.subtract(case.target, case.start)), MIN_BAND)
+    band = settling_band(np.subtract(case.target, case.start))
     err = np.abs(np.asarray(case.target)[None, :] - res.q) / band[None, :]
-    out: list[tuple[str, str, float] | None] = []
+    out: list[tuple[str, str] | None] = []
     for j in range(err.shape[1]):
         inside = err[:, j] <= 1.0
         outside = np.nonzero(~inside)[0]
@@ -52,11 +51,11 @@ def joint_modes(case: BenchCase, config: MPCConfig) -> list[tuple[str, str, floa
             mode = "arrived late"
         tail = float(err[t >= t[-1] - TAIL_S, j].max())
         tail_class = "tail within 2 bands" if tail <= 2 else "within 5 bands" if tail <= 5 else "beyond 5 bands"
-        out.append((mode, tail_class, float(band[j] / COUNT_RAD)))
+        out.append((mode, tail_class))
     return out
 
 
-def _run(task: tuple[BenchCase, MPCConfig]) -> list[tuple[str, str, float] | None]:
+def _run(task: tuple[BenchCase, MPCConfig]) -> list[tuple[str, str] | None]:
     modes = joint_modes(*task)
     print(".", end="", file=sys.stderr, flush=True)
     return modes
@@ -71,8 +70,7 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     if args.seed not in TRAINING_SEEDS:
         ap.error(f"--seed must be a training seed ({TRAINING_SEEDS.start}-{TRAINING_SEEDS.stop - 1})")
-    changes: dict[str, Any] = {k: tuple(v) if isinstance(v, list) else v for k, v in json.loads(args.config).items()}
-    config = MPCConfig(**changes)
+    config = MPCConfig(**fields_from_json(json.loads(args.config)))
     cases, _ = draw_cases(args.seed, args.cases, config.u_min, config.u_max, False)
     with ProcessPoolExecutor(args.workers, initializer=worker_init) as pool:
         results = list(pool.map(_run, [(c, config) for c in cases]))
@@ -84,15 +82,14 @@ def main(argv: list[str] | None = None) -> int:
     succeeded = 0
     for case, joints in zip(cases, results, strict=True):
         succeeded += all(j is None for j in joints)
-        steps = np.abs(np.subtract(case.target, case.start))
+        counts = settling_band(np.subtract(case.target, case.start)) / COUNT_RAD
         for j, entry in enumerate(joints):
-            counts = max(BAND_FRACTION * steps[j], MIN_BAND) / COUNT_RAD
-            b = next(b for b in bins if b[0] <= counts < b[1])
+            b = next(b for b in bins if b[0] <= counts[j] < b[1])
             by_band[b][0] += 1
             if entry is None:
                 continue
             by_band[b][1] += 1
-            modes[(entry[0], entry[1])] += 1
+            modes[entry] += 1
             per_joint[("EDCB"[j], entry[0])] += 1
     print(f"seed {args.seed}: {succeeded} of {len(cases)} cases succeeded; {sum(modes.values())} failing joints")
     for (mode, tail), n in sorted(modes.items(), key=lambda kv: -kv[1]):

@@ -6,34 +6,33 @@
 Runs case ``--case`` of a seed's draw (the same case ``reach-nnmpc bench control --seed S`` runs at that index) in
 the tier-2 loop and prints the case (payload class, mount, step, the 2 % bands, the plant's friction), the
 per-joint settling times and overshoot, then every ``--every``-th period: the error to the target in bands
-((r − q) / band, so |·| ≤ 1 is inside), the measured velocity, the command, the disturbance estimate d̂ and the input
-gain ĝ — of every joint, or of ``--joint`` (E, D, C or B) alone.
+((r − q) / band, so |·| ≤ 1 is inside), the measured velocity, the command, the disturbance estimate d̂, the input
+gain ĝ and the damping β̂ — of every joint, or of ``--joint`` (E, D, C or B) alone.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
-from typing import Any
 
 import numpy as np
 
 from reach_nnmpc.loop.bench_cases import draw_cases
 from reach_nnmpc.loop.benchmark import ControllerSpec, build_policy, run_case
 from reach_nnmpc.loop.closed_loop import MPCPolicy, StepInfo
-from reach_nnmpc.mpc.config import MPCConfig
-from reach_nnmpc.mpc.metrics import BAND_FRACTION, MIN_BAND
+from reach_nnmpc.mpc.config import MPCConfig, fields_from_json
+from reach_nnmpc.mpc.metrics import settling_band
 
 JOINTS = "EDCB"
 
 
 class RecordingPolicy:
-    """The benchmark's NNMPC policy, keeping d̂ and ĝ after every solve."""
+    """The benchmark's NNMPC policy, keeping d̂, ĝ and β̂ after every solve."""
 
     def __init__(self, policy: MPCPolicy) -> None:
         self.policy = policy
         self.name = policy.name
-        self.estimates: list[tuple[np.ndarray, np.ndarray]] = []
+        self.estimates: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
 
     def reset(self) -> None:
         self.policy.reset()
@@ -60,8 +59,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--config", default="{}", help="JSON object of MPCConfig fields over the packaged defaults")
     ap.add_argument("--base-motion", action="store_true")
     args = ap.parse_args(argv)
-    changes: dict[str, Any] = {k: tuple(v) if isinstance(v, list) else v for k, v in json.loads(args.config).items()}
-    config = MPCConfig(**changes)
+    config = MPCConfig(**fields_from_json(json.loads(args.config)))
     cases, _ = draw_cases(args.seed, args.case + 1, config.u_min, config.u_max, args.base_motion)
     case = cases[args.case]
     built = build_policy(case, ControllerSpec("nnmpc", "nnmpc", config))
@@ -69,7 +67,7 @@ def main(argv: list[str] | None = None) -> int:
     policy = RecordingPolicy(built)
     res = run_case(case, policy, config.dt)
     step = np.subtract(case.target, case.start)
-    band = np.maximum(BAND_FRACTION * np.abs(step), MIN_BAND)
+    band = settling_band(step)
     params = case.params()
     print(f"seed {args.seed} case {args.case}: payload {case.payload_class}, mount {case.mount}")
     print(f"step [rad] {_fmt(step, 3)}; band [mrad] {_fmt(band * 1e3, 1)}")

@@ -32,7 +32,7 @@ import numpy as np
 from reach_nnmpc.loop.bench_cases import TRAINING_SEEDS, BenchCase, draw_cases
 from reach_nnmpc.loop.bench_report import summarize_group
 from reach_nnmpc.loop.benchmark import ControllerSpec, run_tasks
-from reach_nnmpc.mpc.config import MPCConfig
+from reach_nnmpc.mpc.config import MPCConfig, fields_from_json
 
 SEARCH: dict[str, float] = {
     "q1": 3.0, "q2": 3.0, "r": 3.0, "p": 3.0,
@@ -103,8 +103,7 @@ def main(argv: list[str] | None = None) -> int:
     unknown = set(base_changes) - names
     if unknown:
         raise SystemExit(f"--base: unknown MPCConfig fields {sorted(unknown)}")
-    typed: dict[str, Any] = {k: tuple(v) if isinstance(v, list) else v for k, v in base_changes.items()}
-    base = MPCConfig(**typed)
+    base = MPCConfig(**fields_from_json(base_changes))
     search = json.loads(args.search) if args.search else SEARCH
     cases, _ = draw_cases(args.seed, args.cases, base.u_min, base.u_max)
     if args.motion_cases:

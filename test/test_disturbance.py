@@ -15,7 +15,7 @@ import pytest
 from reach_nnmpc.model.fast import FastMLP
 from reach_nnmpc.mpc.config import MPCConfig, MPCConfigError
 from reach_nnmpc.mpc.controller import NNMPC
-from reach_nnmpc.mpc.disturbance import DisturbanceEstimator, DisturbanceSettings
+from reach_nnmpc.mpc.disturbance import DisturbanceEstimator, DisturbanceSettings, DisturbanceUpdate
 
 D_TRUE = np.array([0.8, -1.5, 0.6, -0.08])
 """[N·m] E, D, C, B: the size of an unknown payload's holding torque (docs/physics.md §5.3)."""
@@ -269,31 +269,45 @@ def test_the_gain_ceiling_is_validated() -> None:
         MPCConfig(disturbance_gain_max=float("nan"))
 
 
+DAMPING_TRUE = np.array([1.5, 0.0, -0.4, 0.0])
+"""[N·m·s/rad] the damping the synthetic plant has beyond the model's: more on E, less on C."""
+
+
+def damping_settings(limit: tuple[float, ...]) -> DisturbanceSettings:
+    """A filter with d and β (no input gain): the synthetic damped plant's right answer is D_TRUE and DAMPING_TRUE."""
+    return DisturbanceSettings((0.3,) * 3 + (0.03,), (0.002,) * 4, (0.05,) * 4, (3.0, 3.0, 3.0, 0.5),
+                               (6.0, 6.0, 6.0, 1.0), 0.05, damping_process_std=(0.02,) * 4,
+                               damping_initial_std=(1.0, 1.0, 1.0, 0.2), damping_limit=limit)
+
+
+def run_damped_plant(model: FastMLP, est: DisturbanceEstimator, steps: int, seed: int) -> list[DisturbanceUpdate]:
+    """Every update of ``est`` over ``steps`` periods of the PD law on the synthetic plant x⁺ = f(x, u + D_TRUE −
+    DAMPING_TRUE⊙q̇) with measurement noise."""
+    rng = np.random.default_rng(seed)
+    d, g, beta, cov = np.zeros(4), np.ones(4), np.zeros(4), est.initial_cov()
+    x = np.array([2.0, 1.6, 1.4, 1.6, 0.0, 0.0, 0.0, 0.0])
+    measured = x.copy()
+    updates = []
+    for k in range(steps):
+        u = pd_command(measured, reference(k))
+        x = model.step(x, u + D_TRUE - DAMPING_TRUE * x[4:])
+        previous, measured = measured, x + np.r_[rng.normal(0, NOISE_Q, 4), rng.normal(0, NOISE_DQ, 4)]
+        step = est.update(d, g, cov, previous, u, measured, damping=beta)
+        d, g, beta, cov = step.d, step.g, step.damping, step.cov
+        updates.append(step)
+    return updates
+
+
 def test_the_damping_the_model_lacks_is_estimated_while_the_joints_move(model: FastMLP) -> None:
     """A plant damped more on E (+1.5 N·m·s/rad) and less on C (−0.4) than the model, with a constant torque: with β
     estimated, the filter finds it from the moving joints (its regressor −B·q̇ differs from d's B and g's B·u), and
     the covariance grows to 3n × 3n."""
-    true_beta = np.array([1.5, 0.0, -0.4, 0.0])
-    s = DisturbanceSettings((0.3,) * 3 + (0.03,), (0.002,) * 4, (0.05,) * 4, (3.0, 3.0, 3.0, 0.5),
-                            (6.0, 6.0, 6.0, 1.0), 0.05, damping_process_std=(0.02,) * 4,
-                            damping_initial_std=(1.0, 1.0, 1.0, 0.2), damping_limit=(3.0, 3.0, 3.0, 0.5))
+    s = damping_settings((3.0, 3.0, 3.0, 0.5))
     est = DisturbanceEstimator(model, s)
     assert est.estimates_damping and not est.estimates_gain
     assert est.initial_cov().shape == (12, 12)
-    rng = np.random.default_rng(4)
-    d, g, beta, cov = np.zeros(4), np.ones(4), np.zeros(4), est.initial_cov()
-    x = np.array([2.0, 1.6, 1.4, 1.6, 0.0, 0.0, 0.0, 0.0])
-    measured = x.copy()
-    betas = []
-    for k in range(400):
-        u = pd_command(measured, reference(k))
-        x = model.step(x, u + D_TRUE - true_beta * x[4:])
-        previous, measured = measured, x + np.r_[rng.normal(0, NOISE_Q, 4), rng.normal(0, NOISE_DQ, 4)]
-        step = est.update(d, g, cov, previous, u, measured, damping=beta)
-        d, g, beta, cov = step.d, step.g, step.damping, step.cov
-        betas.append(beta.copy())
-    late = np.array(betas[-100:])
-    assert np.all(np.abs(late.mean(axis=0) - true_beta)[[0, 2]] < 0.3), late.mean(axis=0)
+    late = np.array([step.damping for step in run_damped_plant(model, est, 400, seed=4)[-100:]])
+    assert np.all(np.abs(late.mean(axis=0) - DAMPING_TRUE)[[0, 2]] < 0.3), late.mean(axis=0)
     # without a damping limit nothing is estimated, whatever the priors
     off = DisturbanceEstimator(model, replace(s, damping_limit=(0.0,) * 4))
     assert not off.estimates_damping and off.initial_cov().shape == (8, 8)
@@ -302,27 +316,13 @@ def test_the_damping_the_model_lacks_is_estimated_while_the_joints_move(model: F
 def test_a_damping_limit_holds_and_a_zero_limit_leaves_that_joint_without_a_state(model: FastMLP) -> None:
     """C's β clamped at 0.2 against a true −0.4 sits on the clamp; E, with a zero limit, keeps β = 0 and no
     variance (its prior is zeroed), whatever its configured prior."""
-    true_beta = np.array([1.5, 0.0, -0.4, 0.0])
-    s = DisturbanceSettings((0.3,) * 3 + (0.03,), (0.002,) * 4, (0.05,) * 4, (3.0, 3.0, 3.0, 0.5),
-                            (6.0, 6.0, 6.0, 1.0), 0.05, damping_process_std=(0.02,) * 4,
-                            damping_initial_std=(1.0, 1.0, 1.0, 0.2), damping_limit=(0.0, 3.0, 0.2, 0.5))
-    est = DisturbanceEstimator(model, s)
+    est = DisturbanceEstimator(model, damping_settings((0.0, 3.0, 0.2, 0.5)))
     assert est.estimates_damping
     assert est.initial_cov()[8, 8] == 0.0 and est.initial_cov()[10, 10] > 0.0
-    rng = np.random.default_rng(5)
-    d, g, beta, cov = np.zeros(4), np.ones(4), np.zeros(4), est.initial_cov()
-    x = np.array([2.0, 1.6, 1.4, 1.6, 0.0, 0.0, 0.0, 0.0])
-    measured = x.copy()
-    c_betas = []
-    for k in range(300):
-        u = pd_command(measured, reference(k))
-        x = model.step(x, u + D_TRUE - true_beta * x[4:])
-        previous, measured = measured, x + np.r_[rng.normal(0, NOISE_Q, 4), rng.normal(0, NOISE_DQ, 4)]
-        step = est.update(d, g, cov, previous, u, measured, damping=beta)
-        d, g, beta, cov = step.d, step.g, step.damping, step.cov
-        assert beta[0] == 0.0 and cov[8, 8] == 0.0
-        c_betas.append(beta[2])
-    late = np.array(c_betas[-100:])
+    updates = run_damped_plant(model, est, 300, seed=5)
+    for step in updates:
+        assert step.damping[0] == 0.0 and step.cov[8, 8] == 0.0
+    late = np.array([step.damping[2] for step in updates[-100:]])
     assert late.min() == -0.2 and late.max() < -0.19, late  # pressed against its clamp (the truth is -0.4)
 
 
@@ -335,7 +335,7 @@ def test_the_controller_plans_with_the_estimated_damping(model: FastMLP) -> None
     x = np.array([2.0, 1.6, 1.4, 1.6, 0.0, 0.0, 0.0, 0.0])
     for k in range(40):
         res = ctl.solve(x[:4], x[4:], reference(k), now=k * 0.05)
-        x = model.step(x, res.u + D_TRUE - np.array([1.5, 0.0, -0.4, 0.0]) * x[4:])
+        x = model.step(x, res.u + D_TRUE - DAMPING_TRUE * x[4:])
     assert np.any(ctl.damping != 0.0)
     np.testing.assert_array_equal(ctl.problem.damping, ctl.damping)
     memory = ctl.snapshot()

@@ -11,7 +11,7 @@ import numpy.typing as npt
 
 from reach_nnmpc.arm import CONTROLLED_JOINTS
 from reach_nnmpc.interfaces import APPLIED_EFFORT_TOPIC, JOINT_STATES_TOPIC, STATUS_TOPIC
-from reach_nnmpc.mpc.metrics import BAND_FRACTION, MIN_BAND, StepMetrics, step_metrics
+from reach_nnmpc.mpc.metrics import StepMetrics, settling_band, step_metrics
 from reach_nnmpc.recording.reader import BagReader
 
 FloatArray = npt.NDArray[np.float64]
@@ -126,7 +126,7 @@ def plot_report(report: DemoReport, path: Path) -> Path:
         ax.plot(report.t, report.q[:, j], label="q")
         ax.axhline(report.target[j], color="k", linestyle="--", linewidth=1, label="r")
         step = report.target[j] - report.q[0, j]
-        band = max(BAND_FRACTION * abs(step), MIN_BAND)
+        band = float(settling_band(step))
         ax.axhspan(report.target[j] - band, report.target[j] + band, color="g", alpha=0.15, label="±2 %")
         settle = report.metrics.settling_time_s[j]
         ax.set_title(f"{name}: settle {'never' if settle is None else f'{settle:.2f} s'}")

@@ -32,7 +32,7 @@ config_file.py), the file nnmpc_node loads too; ``docs/tuning.md`` says how they
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
@@ -413,6 +413,16 @@ class MPCConfig:
 def _positive(name: str, value: object) -> None:
     if isinstance(value, bool) or not isinstance(value, int | float) or not (math.isfinite(value) and value > 0):
         raise MPCConfigError(f"{name} must be a positive number, got {value!r}")
+
+
+def fields_from_json(values: Mapping[str, Any]) -> dict[str, Any]:
+    """MPCConfig fields decoded from JSON (lists, nested too) as keyword arguments (tuples): what a recording, a
+    benchmark's ``--config`` or a variants file gives ``MPCConfig(**...)``."""
+    return {name: _tuples(value) for name, value in values.items()}
+
+
+def _tuples(value: Any) -> Any:
+    return tuple(_tuples(v) for v in value) if isinstance(value, list) else value
 
 
 def _at_least(name: str, value: object, lower: float) -> None:

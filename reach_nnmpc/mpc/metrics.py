@@ -30,6 +30,13 @@ MIN_BAND = 1e-3
 """... but never narrower than this [rad]."""
 
 
+def settling_band(step: npt.ArrayLike, band_fraction: float = BAND_FRACTION, min_band: float = MIN_BAND,
+                  ) -> FloatArray:
+    """The settling band [rad] of a step Δ (a scalar or one per joint): max(band_fraction·|Δ|, min_band)."""
+    band: FloatArray = np.maximum(band_fraction * np.abs(np.asarray(step, dtype=np.float64)), min_band)
+    return band
+
+
 @dataclass(frozen=True)
 class StepMetrics:
     rise_time_s: list[float | None]
@@ -77,7 +84,7 @@ def step_metrics(t: npt.ArrayLike, q: npt.ArrayLike, r: npt.ArrayLike, q0: npt.A
         err = r_arr[j] - q_arr[:, j]
         rmse.append(float(np.sqrt(np.mean(err * err))))
         sse.append(float(abs(np.mean(err[tail]))))
-        band = max(band_fraction * abs(step), min_band)
+        band = float(settling_band(step, band_fraction, min_band))
         outside = np.nonzero(np.abs(err) > band)[0]
         if outside.size == 0:
             settle.append(0.0)

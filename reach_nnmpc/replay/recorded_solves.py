@@ -115,7 +115,9 @@ def config_fields(recorded: dict[str, Any], known: set[str]) -> tuple[dict[str, 
     unknown = sorted(set(recorded) - known)
     if unknown:
         notes.append(f"recorded config fields this version does not have (ignored): {unknown}")
-    kwargs = {k: _tuples(v) for k, v in recorded.items() if k in known}
+    from reach_nnmpc.mpc.config import fields_from_json
+
+    kwargs = fields_from_json({k: v for k, v in recorded.items() if k in known})
     # a field added later that the recording lacks: the code that recorded it did without, so the feature is off
     predating = sorted((set(OFF_WHEN_MISSING) & known) - set(recorded))
     n = len(recorded.get("joints", ())) or 4
@@ -133,10 +135,6 @@ def mpc_config_fields() -> set[str]:
     from reach_nnmpc.mpc.config import MPCConfig
 
     return {f.name for f in fields(MPCConfig)}
-
-
-def _tuples(value: Any) -> Any:
-    return tuple(_tuples(v) for v in value) if isinstance(value, list) else value
 
 
 def _solve(index: int, msg: RecordedMessage, values: dict[str, str], commands: list[RecordedMessage],
