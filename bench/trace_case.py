@@ -5,6 +5,8 @@
 
 Runs case ``--case`` of a seed's draw (the same case ``reach-nnmpc bench control --seed S`` runs at that index) in
 the tier-2 loop and prints the case (payload class, mount, step, the 2 % bands, the plant's friction), the
+the plant's armature, no-load speed and current dead-band, the holding torque at the target and its slope along
+each joint's own axis (negative: gravity pushes the joint away from the target, like an inverted pendulum), the
 per-joint settling times and overshoot, then every ``--every``-th period: the error to the target in bands
 ((r − q) / band, so |·| ≤ 1 is inside), the measured velocity, the command, the disturbance estimate d̂, the input
 gain ĝ and the damping β̂ — of every joint, or of ``--joint`` (E, D, C or B) alone.
@@ -22,6 +24,7 @@ from reach_nnmpc.loop.benchmark import ControllerSpec, build_policy, run_case
 from reach_nnmpc.loop.closed_loop import MPCPolicy, StepInfo
 from reach_nnmpc.mpc.config import MPCConfig, fields_from_json
 from reach_nnmpc.mpc.metrics import settling_band
+from reach_nnmpc.sim.mujoco_arm import MujocoArm
 
 JOINTS = "EDCB"
 
@@ -50,6 +53,17 @@ def _fmt(values: np.ndarray, digits: int) -> str:
     return " ".join(f"{v:+.{digits}f}" for v in np.atleast_1d(values))
 
 
+def holding_torque_and_slope(arm: MujocoArm, q: np.ndarray, step: float = 0.01) -> tuple[np.ndarray, np.ndarray]:
+    """The static holding torque at ``q`` and, per joint, its central difference along that joint."""
+    hold = np.asarray(arm.holding_torque(q), dtype=float)
+    slope = np.empty(q.size)
+    for j in range(q.size):
+        e = np.zeros(q.size)
+        e[j] = step
+        slope[j] = (arm.holding_torque(q + e)[j] - arm.holding_torque(q - e)[j]) / (2 * step)
+    return hold, slope
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0] if __doc__ else None)
     ap.add_argument("--seed", type=int, required=True)
@@ -73,6 +87,10 @@ def main(argv: list[str] | None = None) -> int:
     print(f"step [rad] {_fmt(step, 3)}; band [mrad] {_fmt(band * 1e3, 1)}")
     print(f"plant Coulomb [N·m] {_fmt(np.asarray(params.coulomb_friction), 2)}; "
           f"viscous [N·m·s/rad] {_fmt(np.asarray(params.viscous_friction), 2)}")
+    print(f"plant armature [kg·m²] {_fmt(np.asarray(params.armature), 4)}; no-load speed [rad/s] "
+          f"{_fmt(params.omega_max, 2)}; dead-band [mA] {_fmt(np.asarray(params.current_deadband_ma), 0)}")
+    hold, slope = holding_torque_and_slope(MujocoArm(params, case.payload), np.asarray(case.target, dtype=float))
+    print(f"holding torque at the target [N·m] {_fmt(hold, 2)}; its slope dτ_j/dq_j [N·m/rad] {_fmt(slope, 3)}")
     settle = ["never" if s is None else f"{s:.2f}" for s in res.metrics.settling_time_s]
     print(f"settling [s] {' '.join(settle)}; overshoot [%] {_fmt(np.asarray(res.metrics.overshoot_pct), 1)}")
     cols = [JOINTS.index(args.joint)] if args.joint else list(range(len(JOINTS)))
