@@ -49,7 +49,7 @@ def residuals(model: Any, config: MPCConfig, seed: int, duration: float) -> dict
     start, target = random_step(rng)
     mount = "upright" if rng.random() < 0.5 else "inverted"
     plant = mujoco_plant(None, start, seed=seed, mount=mount)
-    res = run_closed_loop(plant, MPCPolicy(NNMPC(model, config)), target, duration, latency="period")
+    res = run_closed_loop(plant, MPCPolicy(NNMPC(model, config)), target, duration)
     x = np.hstack([res.q, res.dq])
     acting = res.u[:-2]  # u row k acts over [t_(k+1), t_(k+2)]
     x_prev, x_next = x[1:-1], x[2:]

@@ -32,7 +32,7 @@ TAIL_S = 1.0
 
 def joint_modes(case: BenchCase, config: MPCConfig) -> list[tuple[str, str] | None]:
     """Per joint: None if it met the criterion, else (mode, tail class)."""
-    res = run_case(case, build_policy(case, ControllerSpec("nnmpc", "nnmpc", config)), config.dt)
+    res = run_case(case, build_policy(case, ControllerSpec("nnmpc", "nnmpc", config)), config)
     t = res.t - res.t[0]
     band = settling_band(np.subtract(case.target, case.start))
     err = np.abs(np.asarray(case.target)[None, :] - res.q) / band[None, :]

@@ -79,7 +79,7 @@ def main(argv: list[str] | None = None) -> int:
     built = build_policy(case, ControllerSpec("nnmpc", "nnmpc", config))
     assert isinstance(built, MPCPolicy)
     policy = RecordingPolicy(built)
-    res = run_case(case, policy, config.dt)
+    res = run_case(case, policy, config)
     step = np.subtract(case.target, case.start)
     band = settling_band(step)
     params = case.params()

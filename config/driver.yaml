@@ -9,7 +9,7 @@
     publish_jaws: true
     command_timeout: 0.25        # s without an effort command -> safe_action; also the oldest usable state
     max_state_age: 0.1           # s; /diagnostics WARN for older states (ERROR beyond command_timeout)
-    command_sync: cycle          # cycle: sent at the next cycle (fixed one-period delay) | immediate: on arrival
+    command_sync: immediate      # immediate: sent on arrival, in the same cycle | cycle: at the next cycle (one period late)
     safe_action: hold            # hold | disable | zero_current
     reply_timeout: 0.035         # s to wait for the 15 replies of one cycle
     capture_serial: false        # publish raw bytes on ~/serial/rx, ~/serial/tx (for replay)

@@ -50,9 +50,9 @@
     torque_integral_limit: [2.0, 2.0, 2.0, 0.4]   # N·m
     torque_integral_deadband: 0.005 # rad
     torque_integral_speed: 0.05     # rad/s
-    delay_steps: 1                  # command delay compensated [periods]: 1 = driver command_sync: cycle (default),
-                                    # 0 = command_sync: immediate
-    delay_fraction: 0.0             # with delay_steps 0: lag of the same-cycle command [periods] (bench_latency.py)
+    delay_steps: 0                  # command delay compensated [periods]: 0 = driver command_sync: immediate
+                                    # (default), 1 = command_sync: cycle (then delay_fraction 0)
+    delay_fraction: 0.5             # with delay_steps 0: lag of the same-cycle command [periods] (bench_latency.py)
     controller: nnmpc               # nnmpc | pid (the baseline, mpc/pid.py, gains in reach_nnmpc/data/pid.yaml)
     adaptation: false               # on-line weight adaptation (reach_nnmpc/mpc/adaptation.py)
     state_timeout: 0.25             # s; older / later states are not commanded on (driver then holds position)

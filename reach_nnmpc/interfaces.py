@@ -115,7 +115,7 @@ DRIVER_PARAMETERS: Mapping[str, Any] = MappingProxyType({
     "publish_jaws": True,
     "command_timeout": 0.25,  # s without an effort command -> safe_action; also the oldest usable state
     "max_state_age": 0.1,  # s; /diagnostics WARN for older states (ERROR beyond command_timeout)
-    "command_sync": "cycle",  # cycle: sent at the next cycle (a fixed one-period delay) | immediate: on arrival
+    "command_sync": "immediate",  # immediate: sent on arrival, in the same cycle | cycle: at the next cycle
     "safe_action": "hold",  # hold (VELOCITY 0) | disable | zero_current
     "reply_timeout": 0.035,  # s to wait for the replies of one cycle
     "capture_serial": False,  # publish the raw bytes on ~/serial/rx, ~/serial/tx (for replay)

@@ -1,8 +1,10 @@
 """Tier 2: the NNMPC (and the PID baseline) against the MuJoCo arm in one Python loop, with the shipped model.
 
-Timing is the ROS loop's (``run_closed_loop``'s default ``latency="period"``: the command computed from the state at
-t_k holds over [t_(k+1), t_(k+2)], compensated by ``MPCConfig.delay_steps`` = 1). The wall-clock cut-off of a solve
-is lifted so that the evaluation budget binds: a run does not depend on how busy the machine is.
+Timing is the ROS loop's for the configuration (``run_closed_loop``'s default ``latency=None``, ``loop_latency``:
+by default the driver's ``command_sync: immediate``, the command applied ``delay_fraction`` of a period after the
+state it was computed from; with ``delay_steps`` = 1 the one-period delay of ``command_sync: cycle``). The
+wall-clock cut-off of a solve is lifted so that the evaluation budget binds: a run does not depend on how busy the
+machine is.
 
 The assertions are properties, not tuned margins:
 
@@ -38,12 +40,13 @@ from reach_nnmpc.loop.closed_loop import (
     ClosedLoopResult,
     MPCPolicy,
     PIDPolicy,
+    loop_latency,
     mujoco_plant,
     run_closed_loop,
     unloaded_gravity,
 )
 from reach_nnmpc.mpc.adaptation import WeightAdaptation
-from reach_nnmpc.mpc.config import MPCConfig
+from reach_nnmpc.mpc.config import SAME_CYCLE_DELAY_FRACTION, MPCConfig
 from reach_nnmpc.mpc.controller import NNMPC
 from reach_nnmpc.mpc.pid import JointPID, load_pid_config
 from reach_nnmpc.sim.plant import DeviceReading
@@ -73,7 +76,7 @@ def untimed(**changes: Any) -> MPCConfig:
 
 
 def run_case(model: Any, case: tuple[str, list[float], list[float]], config: MPCConfig | None = None,
-             adaptation: WeightAdaptation | None = None, latency: float | str = "period", seed: int = 0,
+             adaptation: WeightAdaptation | None = None, latency: float | str | None = None, seed: int = 0,
              duration: float = DURATION) -> ClosedLoopResult:
     payload, start, target = case
     ctl = NNMPC(model, config or untimed(), adaptation)
@@ -118,22 +121,38 @@ def test_the_other_solvers_control_the_arm_safely(model: Any, solver: str) -> No
 
 @pytest.mark.slow
 def test_delay_compensation_improves_the_delayed_loop(model: Any) -> None:
-    """Against the one-period delay, the same controller told there is none (delay_steps=0) tracks worse: its
-    integrated absolute error is larger than the compensated controller's."""
-    with_comp = run_case(model, WRENCH, untimed())
-    without = run_case(model, WRENCH, untimed(delay_steps=0))
+    """Against the one-period delay of ``command_sync: cycle``, the same controller told there is none
+    (delay_steps=0) tracks worse: its integrated absolute error is larger than the compensated controller's."""
+    with_comp = run_case(model, WRENCH, untimed(delay_steps=1, delay_fraction=0.0), latency="period")
+    without = run_case(model, WRENCH, untimed(delay_steps=0, delay_fraction=0.0), latency="period")
     assert without.limit_violation == 0.0
-
-    def iae(res: ClosedLoopResult) -> float:
-        return float(np.abs(res.r[None, :] - res.q).sum() * 0.05)
-
     assert iae(without) > iae(with_comp)
 
 
 @pytest.mark.slow
+def test_the_default_timing_is_the_same_cycle_one_it_compensates(model: Any) -> None:
+    """By default the loop runs the driver's ``command_sync: immediate`` with the lag the configuration compensates
+    (delay_fraction of a period, the dead time measured through ROS), and the paper's wrench case is safe and
+    converges in it; the cycle mode's configuration gets the one-period delay."""
+    config = untimed()
+    assert (config.delay_steps, config.delay_fraction) == (0, SAME_CYCLE_DELAY_FRACTION)
+    assert loop_latency(config) == pytest.approx(SAME_CYCLE_DELAY_FRACTION * config.dt)
+    assert loop_latency(untimed(delay_steps=1, delay_fraction=0.0)) == "period"
+    with pytest.raises(ValueError, match="0 or 1 period"):
+        loop_latency(untimed(delay_steps=2, delay_fraction=0.0))
+    res = run_case(model, WRENCH, config)
+    assert_safe(res, config)
+    assert_error_shrinks(res)
+
+
+def iae(res: ClosedLoopResult) -> float:
+    return float(np.abs(res.r[None, :] - res.q).sum() * 0.05)
+
+
+@pytest.mark.slow
 def test_immediate_command_with_no_delay_compensation_converges(model: Any) -> None:
-    """The ``command_sync: immediate`` pairing (latency 20 ms, delay_steps=0) runs safely and converges."""
-    config = untimed(delay_steps=0)
+    """The ``command_sync: immediate`` pairing at another lag (20 ms, delay_fraction 0.4) runs safely and converges."""
+    config = untimed(delay_steps=0, delay_fraction=0.4)
     res = run_case(model, WRENCH, config, latency=0.02)
     assert_safe(res, config)
     assert res.fallback_count == 0

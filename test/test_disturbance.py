@@ -147,7 +147,8 @@ def _delayed_loop(model: FastMLP, ctl: NNMPC, steps: int, delay: int = 1) -> lis
 def test_the_controller_estimates_the_disturbance_through_the_command_delay(model: FastMLP, delay: int) -> None:
     """The controller pairs each measured period with the command that acted over it (the one sent ``delay``
     solves earlier) and so finds d; the problem then predicts with it."""
-    cfg = MPCConfig(delay_steps=delay, disturbance_process_std=(1.0, 1.0, 1.0, 0.1), max_solve_ms=1000.0, **D_ONLY)
+    cfg = MPCConfig(delay_steps=delay, delay_fraction=0.0, disturbance_process_std=(1.0, 1.0, 1.0, 0.1),
+                    max_solve_ms=1000.0, **D_ONLY)
     ctl = NNMPC(model, cfg)
     estimates = np.array(_delayed_loop(model, ctl, 120, delay))
     assert np.all(estimates[: delay + 1] == 0.0)  # no update before a command of ours acted for a whole period
@@ -161,10 +162,11 @@ def test_the_controller_estimates_the_disturbance_through_the_command_delay(mode
 def test_a_misaligned_delay_estimates_worse(model: FastMLP) -> None:
     """The same plant (one period of delay) with the controller told there is none: the pairing of states and
     commands is wrong and so is the estimate — the alignment is what the test above checks."""
-    right = np.array(_delayed_loop(model, NNMPC(model, MPCConfig(delay_steps=1, max_solve_ms=1000.0, **D_ONLY)),
-                                   120, 1))
-    wrong = np.array(_delayed_loop(model, NNMPC(model, MPCConfig(delay_steps=0, max_solve_ms=1000.0, **D_ONLY)),
-                                   120, 1))
+    def told(delay: int) -> NNMPC:
+        return NNMPC(model, MPCConfig(delay_steps=delay, delay_fraction=0.0, max_solve_ms=1000.0, **D_ONLY))
+
+    right = np.array(_delayed_loop(model, told(1), 120, 1))
+    wrong = np.array(_delayed_loop(model, told(0), 120, 1))
     err_right = np.abs(right[-40:] - D_TRUE).mean()
     err_wrong = np.abs(wrong[-40:] - D_TRUE).mean()
     assert err_wrong > 2 * err_right

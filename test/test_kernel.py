@@ -154,7 +154,7 @@ def test_delay_fraction_plans_from_the_state_a_fraction_of_a_period_ahead() -> N
     measured_integral = np.clip(integral_before + 0.05 * (R1 - X0[:4]), -limit, limit)
     np.testing.assert_allclose(ctl.problem.integral, measured_integral + 0.4 * 0.05 * (R1 - ahead[:4]), rtol=1e-12)
     np.testing.assert_allclose(ctl.snapshot().last_prediction, ahead + 0.6 * (res.predicted[1] - ahead), rtol=1e-12)
-    plain = NNMPC(model, paper(solver="slsqp", delay_steps=0, max_solve_ms=1000.0))
+    plain = NNMPC(model, paper(solver="slsqp", delay_steps=0, delay_fraction=0.0, max_solve_ms=1000.0))
     plain.solve(X0[:4], X0[4:], R1)
     np.testing.assert_allclose(plain.problem.x0, X0)
 

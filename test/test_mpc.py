@@ -7,7 +7,7 @@ import pytest
 
 from reach_nnmpc.model.fast import FastMLP
 from reach_nnmpc.mpc.adaptation import AdaptationConfig, AdaptationInput, WeightAdaptation
-from reach_nnmpc.mpc.config import MPCConfig, MPCConfigError
+from reach_nnmpc.mpc.config import SAME_CYCLE_DELAY_FRACTION, MPCConfig, MPCConfigError
 from reach_nnmpc.mpc.controller import NNMPC
 from reach_nnmpc.mpc.metrics import percentiles, step_metrics
 from reach_nnmpc.mpc.pid import JointPID, PIDGains
@@ -58,7 +58,8 @@ def test_config_defaults() -> None:
     clamp = [joint_by_name(j).torque_limit for j in cfg.joints]
     assert all(0 < hi <= c and -c <= lo < 0 for lo, hi, c in zip(cfg.u_min, cfg.u_max, clamp, strict=True))
     assert cfg.max_solve_ms < 50.0  # a guard inside the period
-    assert cfg.delay_steps == 1  # the driver's default command_sync: cycle
+    # the driver's default command_sync: immediate, the command half a period behind its state (bench_latency.py)
+    assert (cfg.delay_steps, cfg.delay_fraction) == (0, SAME_CYCLE_DELAY_FRACTION)
 
 
 @pytest.mark.parametrize(("changes", "match"), [
@@ -207,7 +208,7 @@ def test_delay_compensation_plans_from_the_state_after_the_committed_command() -
     """delay_steps = 1: x_0 of the plan = model.step(measured, last command); Δu_0 against that command; the
     integral continued with the predicted error of the delay step; the next one-step prediction is x̂_(k+1)."""
     model = make_model()
-    cfg = paper(solver="slsqp", model_correction=0.0)
+    cfg = paper(solver="slsqp", model_correction=0.0, delay_steps=1, delay_fraction=0.0)
     ctl = NNMPC(model, cfg)
     committed = np.array([0.5, 1.0, 0.0, 0.1])
     ctl.set_last_command(committed)
@@ -234,7 +235,7 @@ def test_delay_compensation_plans_from_the_state_after_the_committed_command() -
 
 
 def test_no_delay_plans_from_the_measured_state() -> None:
-    ctl = NNMPC(make_model(), paper(solver="slsqp", delay_steps=0))
+    ctl = NNMPC(make_model(), paper(solver="slsqp", delay_steps=0, delay_fraction=0.0))
     ctl.set_last_command([0.5, 1.0, 0.0, 0.1])
     res = ctl.solve(X0[:4], X0[4:], R1)
     np.testing.assert_allclose(ctl.problem.x0, X0)
@@ -245,7 +246,7 @@ def test_no_delay_plans_from_the_measured_state() -> None:
 
 def test_two_step_delay_rolls_through_both_committed_commands_oldest_first() -> None:
     model = make_model()
-    ctl = NNMPC(model, paper(solver="slsqp", delay_steps=2, model_correction=0.0))
+    ctl = NNMPC(model, paper(solver="slsqp", delay_steps=2, delay_fraction=0.0, model_correction=0.0))
     first = ctl.solve(X0[:4], X0[4:], R1)
     assert first.committed is not None and np.all(first.committed == 0.0)  # nothing sent yet: zero held
     x = first.predicted[0]
@@ -537,14 +538,16 @@ class _CountingPolicy:
         return np.full(4, 0.1 * self.k), StepInfo()
 
 
-@pytest.mark.parametrize(("latency", "first_apply"), [("period", 0.05), (0.0, 0.0), (0.02, 0.02)])
+@pytest.mark.parametrize(("latency", "first_apply"),
+                         [(None, SAME_CYCLE_DELAY_FRACTION * 0.05), ("period", 0.05), (0.0, 0.0), (0.02, 0.02)])
 def test_closed_loop_default_timing_is_the_ros_loops(latency: object, first_apply: float) -> None:
-    """Default ("period"): the command from the state at t_k starts at t_(k+1) (driver command_sync: cycle)."""
+    """Default (None, for a policy without an NNMPC: the package default's timing): the command from the state at
+    t_k starts half a period later (driver command_sync: immediate); "period": at t_(k+1) (command_sync: cycle)."""
     from reach_nnmpc.arm import joint_by_name
     from reach_nnmpc.loop.closed_loop import run_closed_loop
 
     plant = _StubPlant()
-    kwargs = {} if latency == "period" else {"latency": latency}
+    kwargs = {} if latency is None else {"latency": latency}
     result = run_closed_loop(plant, _CountingPolicy(), np.ones(4), 0.2, **kwargs)  # type: ignore[arg-type]
     e = joint_by_name("axis_e")
     sent = [(t, v) for t, dev, v in plant.setpoints if dev == e.device_id and v != 0.0]
@@ -553,6 +556,5 @@ def test_closed_loop_default_timing_is_the_ros_loops(latency: object, first_appl
     # the currents are the driver's (reach_nnmpc.arm: clamped, float32 as on the wire), and so are the recorded u
     assert [v for _, v in sent] == [e.command_current_ma(0.1 * k) for k in range(1, len(sent) + 1)]
     assert list(result.u[:, 0]) == [e.applied_torque(0.1 * k) for k in range(1, len(result.u) + 1)]
-    if latency == "period":
-        assert all(v != 0.0 for t, dev, v in plant.setpoints)  # nothing forced to zero current at the start
-        assert [t for t, _ in sent] == pytest.approx([0.05 * k for k in range(1, 5)])
+    assert all(v != 0.0 for t, dev, v in plant.setpoints)  # nothing forced to zero current at the start
+    assert [t for t, _ in sent] == pytest.approx([first_apply + 0.05 * k for k in range(len(sent))])

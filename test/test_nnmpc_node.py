@@ -17,6 +17,7 @@ from std_msgs.msg import Float64MultiArray  # noqa: E402
 from trajectory_msgs.msg import JointTrajectory  # noqa: E402
 
 from reach_nnmpc.model.modelfile import save_model  # noqa: E402
+from reach_nnmpc.mpc.config import SAME_CYCLE_DELAY_FRACTION  # noqa: E402
 from reach_nnmpc.nodes import nnmpc_node  # noqa: E402
 from reach_nnmpc.nodes.nnmpc_node import NNMPCNode  # noqa: E402
 from reach_nnmpc.nodes.params import ParameterError  # noqa: E402
@@ -83,7 +84,8 @@ def node_and_peer(ros: RosHarness, model_file: Path, **params: object) -> Iterat
 
 
 def test_node_commands_on_a_state(ros: RosHarness, model_file: Path) -> None:
-    with node_and_peer(ros, model_file) as (node, peer):
+    # the cycle mode's configuration: the trajectory starts at the measured state and carries the committed command
+    with node_and_peer(ros, model_file, delay_steps=1, delay_fraction=0.0) as (node, peer):
         wait_for_connection(ros, peer, node)
         peer.publish_state()
         assert ros.spin_until(lambda: bool(peer.commands) and bool(peer.status) and bool(peer.predicted), 5.0)
@@ -96,7 +98,7 @@ def test_node_commands_on_a_state(ros: RosHarness, model_file: Path) -> None:
         values = {kv.key: kv.value for kv in peer.status[0].values}
         assert len(values["torque_offset"].split(",")) == 4 and float(values["now"]) > 0
         traj = peer.predicted[0]
-        # from the measured state: 1 delay step (the committed command, by default) + the plan's 7 steps + its start
+        # from the measured state: 1 delay step (the committed command) + the plan's 7 steps + its start
         assert node.config.delay_steps == 1
         assert traj.joint_names == NAMES[:4] and len(traj.points) == 9
         np.testing.assert_allclose(traj.points[0].positions, [1.2, 1.3, 1.1, 1.1])
@@ -145,12 +147,13 @@ def test_status_records_what_reproduces_each_solve(ros: RosHarness, model_file: 
 
 
 def test_delay_steps_parameter(ros: RosHarness, model_file: Path) -> None:
-    with node_and_peer(ros, model_file, delay_steps=0) as (node, peer):
-        assert node.config.delay_steps == 0
+    # the default: the same-cycle command of the driver's command_sync: immediate
+    with node_and_peer(ros, model_file) as (node, peer):
+        assert (node.config.delay_steps, node.config.delay_fraction) == (0, SAME_CYCLE_DELAY_FRACTION)
         wait_for_connection(ros, peer, node)
         peer.publish_state()
         assert ros.spin_until(lambda: bool(peer.predicted), 5.0)
-        assert len(peer.predicted[0].points) == 8  # no delay steps: the plan from the measured state
+        assert len(peer.predicted[0].points) == 8  # no delay steps: the plan, from the state α of a period ahead
 
 
 def test_stale_state_stops_commands(ros: RosHarness, model_file: Path) -> None:

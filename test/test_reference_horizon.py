@@ -94,8 +94,9 @@ def test_the_controller_takes_one_row_per_period_from_now() -> None:
 
 def test_a_moving_reference_pulls_the_plan_along_it() -> None:
     """The same state and the same reference now, but one moving ahead (D at +0.5 rad/s): the plan's end lies
-    further along D than the plan for the held reference."""
-    config = MPCConfig(solver="slsqp", max_solve_ms=1000.0)
+    further along D than the plan for the held reference (one whole period of delay: the rows fall on the plan's
+    steps)."""
+    config = MPCConfig(solver="slsqp", max_solve_ms=1000.0, delay_steps=1, delay_fraction=0.0)
     rows = 1 + config.delay_steps + config.horizon
     velocity = np.array([0.0, 0.5, 0.0, 0.0])
     t = 0.05 * np.arange(rows)[:, None]

@@ -60,10 +60,11 @@ def register(subparsers: Any, name: str) -> None:
                         help="extra nnmpc_node parameter, e.g. 'r:=[0.4, 1.0, 3.0, 23.0]' (repeatable)")
     parser.add_argument("--driver-param", action="append", default=[], metavar="NAME:=VALUE",
                         help="extra driver_node parameter, e.g. 'command_sync:=immediate' (repeatable)")
-    parser.add_argument("--command-sync", choices=("cycle", "same"), default="cycle",
-                        help="cycle: the command goes out at the next cycle (driver command_sync: cycle, controller "
-                             "delay_steps 1); same: in the same cycle once the solve is done (command_sync: "
-                             "immediate, delay_steps 0, delay_fraction = the measured lag)")
+    parser.add_argument("--command-sync", choices=("same", "cycle"), default="same",
+                        help="same (default): the command goes out in the same cycle once the solve is done "
+                             "(driver command_sync: immediate, controller delay_steps 0, delay_fraction = the "
+                             "measured lag); cycle: at the next cycle (command_sync: cycle, delay_steps 1, "
+                             "delay_fraction 0)")
     parser.add_argument("--garbage", type=float, default=0.0, help="serial fault: probability of garbage per reply")
     parser.add_argument("--corrupt", type=float, default=0.0, help="serial fault: probability of a broken CRC")
     parser.set_defaults(func=run)
@@ -235,7 +236,7 @@ def _params(extras: list[str], option: str) -> list[str]:
 def _sync_params(mode: str) -> tuple[list[str], list[str]]:
     """(driver, controller) parameters of a ``--command-sync`` mode (later ``--*-param`` entries override them)."""
     if mode == "cycle":
-        return [], []
+        return ["-p", "command_sync:=cycle"], ["-p", "delay_steps:=1", "-p", "delay_fraction:=0.0"]
     return (["-p", "command_sync:=immediate"],
             ["-p", "delay_steps:=0", "-p", f"delay_fraction:={SAME_CYCLE_DELAY_FRACTION!r}"])
 

@@ -1,13 +1,14 @@
 """The randomised control benchmark (docs/benchmarks.md): drawn cases × controllers in the tier-2 closed loop.
 
 Each (case, controller) pair runs on a freshly built plant (``MujocoArm`` with the case's plant, payload, mount,
-sensor-noise seed and base motion, at rest at the start pose) and a freshly built controller, in
-``run_closed_loop(..., latency="period")`` — the ROS loop's timing: the command computed from the state at t_k
-holds over [t_(k+1), t_(k+2)]. Nothing is carried between runs, so results do not depend on the order of the runs
-or on how many worker processes share them (``workers``; each worker loads the model once). The NNMPC's wall-clock
-cut-off is lifted (``max_solve_ms`` = ``UNTIMED_SOLVE_MS``) so that its evaluation budget binds, as it does in the
-ROS loop on an unloaded machine, and a busy machine cannot change a result; solve times are still measured and
-reported.
+sensor-noise seed and base motion, at rest at the start pose) and a freshly built controller, in ``run_closed_loop``
+with the ROS loop's timing for the controller's configuration (``closed_loop.loop_latency``: by default the driver's
+``command_sync: immediate``, the command applied half a period after its state; the PID runs with the timing of its
+spec's configuration, the same driver mode). Nothing is carried between runs, so results do not depend on the order
+of the runs or on how many worker processes share them (``workers``; each worker loads the model once). The NNMPC's
+wall-clock cut-off is lifted (``max_solve_ms`` = ``UNTIMED_SOLVE_MS``) so that its evaluation budget binds, as it
+does in the ROS loop on an unloaded machine, and a busy machine cannot change a result; solve times are still
+measured and reported.
 
 Per run (:func:`case_metrics`), with e_j = r_j − q_j and the 2 % band of ``metrics.step_metrics``:
 
@@ -30,7 +31,7 @@ from typing import Any, Literal
 import numpy as np
 
 from reach_nnmpc.loop.bench_cases import BenchCase
-from reach_nnmpc.loop.closed_loop import ClosedLoopResult, MPCPolicy, PIDPolicy, Policy, run_closed_loop
+from reach_nnmpc.loop.closed_loop import ClosedLoopResult, MPCPolicy, PIDPolicy, Policy, loop_latency, run_closed_loop
 from reach_nnmpc.mpc.config import MPCConfig
 from reach_nnmpc.mpc.pid import JointPID, PIDGains
 
@@ -137,14 +138,15 @@ def build_policy(case: BenchCase, spec: ControllerSpec) -> Policy:
     return spec.build(model, case)
 
 
-def run_case(case: BenchCase, policy: Policy, dt: float, duration: float = DURATION_S) -> ClosedLoopResult:
-    """``policy`` on ``case``'s plant, from its start towards its target, with the ROS loop's timing."""
-    return run_closed_loop(_plant(case), policy, case.target, duration, dt=dt, latency="period")
+def run_case(case: BenchCase, policy: Policy, config: MPCConfig, duration: float = DURATION_S) -> ClosedLoopResult:
+    """``policy`` on ``case``'s plant, from its start towards its target, with the ROS loop's timing for the driver
+    mode ``config`` compensates (every controller of a benchmark runs in the mode of its spec's configuration)."""
+    return run_closed_loop(_plant(case), policy, case.target, duration, dt=config.dt, latency=loop_latency(config))
 
 
 def run_one(case: BenchCase, spec: ControllerSpec, duration: float = DURATION_S) -> tuple[dict[str, Any], list[float]]:
     """One run: (the per-run figures, every period's solve time [ms])."""
-    res = run_case(case, build_policy(case, spec), spec.config.dt, duration)
+    res = run_case(case, build_policy(case, spec), spec.config, duration)
     return case_metrics(res, spec.config.u_min, spec.config.u_max), [float(v) for v in res.solve_ms]
 
 

@@ -6,14 +6,19 @@ policy for a torque, convert N·m → mA with ``JointSpec.command_current_ma`` e
 the current limit, rounded to float32 as on the wire), send CURRENT setpoints, advance the plant's clock by dt.
 When the command takes effect (``latency``):
 
-- ``"period"`` (default): the ROS loop's timing with the driver's default ``command_sync: cycle`` — the command
-  computed from the state read at t_k is sent at the start of the next cycle and holds over [t_(k+1), t_(k+2)]
-  (a fixed one-period delay, what ``MPCConfig.delay_steps`` = 1 compensates). Over the first period nothing has
-  been commanded yet and the plant stays in its initial mode (the simulated arm starts in STANDBY, holding), as
-  the arm does in the demo before the driver's first command.
-- a number of seconds in [0, dt]: applied that long after the state was read, over [t_k + latency, t_(k+1)]
-  (0: at once, ``command_sync: immediate`` on an ideal link; pair with ``delay_steps=0``);
+- None (default): the ROS loop's timing for the policy's configuration (:func:`loop_latency`): the driver mode its
+  ``MPCConfig.delay_steps`` compensates — the package default, a command sent in the same cycle half a period
+  after its state, for the PID and any other policy.
+- ``"period"``: the ROS loop's timing with the driver's ``command_sync: cycle`` — the command computed from the
+  state read at t_k is sent at the start of the next cycle and holds over [t_(k+1), t_(k+2)] (a fixed one-period
+  delay, what ``MPCConfig.delay_steps`` = 1 compensates).
+- a number of seconds in [0, dt]: applied that long after the state was read, over [t_k + latency,
+  t_(k+1) + latency] (``command_sync: immediate``, the driver's default: the command goes out once the solve is
+  done; ``delay_steps`` 0 with ``delay_fraction`` = latency / dt compensates it; 0: at once, an ideal link);
 - ``"solve"``: after the measured solve time (capped at dt).
+
+Until the first command takes effect the plant stays in its initial mode (the simulated arm starts in STANDBY,
+holding), as the arm does before the driver's first command.
 
 ``ClosedLoopResult.u`` row k is the torque computed from the state at t_k (after the driver's mA conversion),
 whenever it takes effect. It runs as fast as the solver allows, far faster than real time.
@@ -35,6 +40,7 @@ import numpy.typing as npt
 
 from reach_nnmpc.arm import CONTROLLED_JOINTS, JointSpec, joint_by_name
 from reach_nnmpc.driver.protocol import Mode
+from reach_nnmpc.mpc.config import MPCConfig
 from reach_nnmpc.mpc.controller import NNMPC
 from reach_nnmpc.mpc.metrics import StepMetrics, percentiles, step_metrics
 from reach_nnmpc.mpc.pid import JointPID
@@ -161,10 +167,23 @@ def apply_torque(plant: Plant, specs: Sequence[JointSpec], u: npt.ArrayLike) -> 
     return applied
 
 
+def loop_latency(config: MPCConfig) -> float | str:
+    """The tier-2 loop's ``latency`` for the driver mode that ``config`` compensates: ``"period"`` for
+    ``delay_steps`` 1 (``command_sync: cycle``), ``delay_fraction``·dt for 0 (``immediate``)."""
+    if config.delay_steps == 1:
+        return "period"
+    if config.delay_steps == 0:
+        return config.delay_fraction * config.dt
+    raise ValueError(f"the tier-2 loop models a command delay of 0 or 1 period, got delay_steps {config.delay_steps}")
+
+
 def run_closed_loop(plant: Plant, policy: Policy, reference: npt.ArrayLike, duration: float, dt: float = 0.05,
-                    joints: Sequence[str] = CONTROLLED_JOINTS, latency: float | str = "period",
+                    joints: Sequence[str] = CONTROLLED_JOINTS, latency: float | str | None = None,
                     reset_policy: bool = True) -> ClosedLoopResult:
     """Step ``policy`` against ``plant`` for ``duration`` s towards the constant ``reference`` (n,) [rad]."""
+    if latency is None:
+        controller = getattr(policy, "controller", None)
+        latency = loop_latency(controller.config if isinstance(controller, NNMPC) else MPCConfig())
     specs = _specs(joints)
     n = len(specs)
     r = np.asarray(reference, dtype=np.float64).reshape(n)
@@ -175,9 +194,6 @@ def run_closed_loop(plant: Plant, policy: Policy, reference: npt.ArrayLike, dura
     one_period = latency == "period"
     if reset_policy:
         policy.reset()
-    if not one_period:
-        for spec in specs:
-            plant.set_setpoint(spec.device_id, Mode.CURRENT, 0.0)
     pending: FloatArray | None = None
     steps = round(duration / dt)
     t0 = plant.time

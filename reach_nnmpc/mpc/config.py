@@ -17,8 +17,8 @@ config_file.py), the file nnmpc_node loads too; ``docs/tuning.md`` says how they
   integral push (``disturbance_integral_gain``).
 - Optional parts, off unless configured: ``model_correction`` (a filtered one-step velocity bias added to every
   predicted step) and the torque-offset integrator (``torque_integral_*``, controller.py).
-- ``delay_steps``: the command delay in periods that the controller compensates (1: the driver's default
-  ``command_sync: cycle``; 0: ``immediate``); ``delay_fraction``: a further part of a period.
+- ``delay_steps``: the command delay in periods that the controller compensates (0: the driver's default
+  ``command_sync: immediate``; 1: ``cycle``); ``delay_fraction``: a further part of a period.
 - Solver: ``"sqp"`` (Gauss-Newton SQP, sqp.py), ``"cobyla"`` (NLopt LN_COBYLA, derivative-free, the paper's
   algorithm) or ``"slsqp"`` (scipy SLSQP with the exact gradients of the compiled kernel); budgets ``max_evals`` /
   ``slsqp_maxiter`` / ``sqp_maxiter`` (and ``sqp_restart_iters`` from zero torque) and ``max_solve_ms`` of wall
@@ -230,9 +230,10 @@ class MPCConfig:
     shaping_rate: tuple[float, ...] = _tuned("shaping_rate")
     """... and the exponential rate of its approach to the target [1/s]."""
     delay_steps: int = _tuned("delay_steps")
-    """Command delay in control periods that the controller compensates (controller.py). 1 = the driver's default
-    ``command_sync: cycle``: the command computed from the state of cycle k is sent at the start of cycle k+1 and
-    holds over [t_(k+1), t_(k+2)]; 0 = ``command_sync: immediate`` (applied on arrival, over roughly [t_k, t_(k+1)])."""
+    """Command delay in control periods that the controller compensates (controller.py). 0 = the driver's default
+    ``command_sync: immediate`` (applied on arrival, over roughly [t_k + α·dt, t_(k+1) + α·dt], α =
+    ``delay_fraction``); 1 = ``command_sync: cycle``: the command computed from the state of cycle k is sent at the
+    start of cycle k+1 and holds over [t_(k+1), t_(k+2)]."""
     delay_fraction: float = _tuned("delay_fraction")
     """α ∈ [0, 1): with ``delay_steps`` = 0, the part of a period by which the command lags the state it was computed
     from — the driver's ``command_sync: immediate`` sends it in the same cycle, once the solve is done. The

@@ -7,7 +7,8 @@ Parameters (defaults: reach_nnmpc.interfaces.DRIVER_PARAMETERS = config/driver.y
   command_timeout       s without an effort command → safe_action; also the oldest a state may be (beyond it:
                         safe action, commands refused)
   max_state_age         s; /diagnostics WARN when a state is older (ERROR beyond command_timeout)
-  command_sync          cycle (send at the next cycle: a fixed one-period delay) | immediate (send on arrival)
+  command_sync          immediate (default: send on arrival, in the same cycle) | cycle (send at the next cycle: a
+                        fixed one-period delay)
   safe_action           hold | disable | zero_current
   reply_timeout         s to wait for the replies of one cycle
   capture_serial        publish the raw bytes (for replay)

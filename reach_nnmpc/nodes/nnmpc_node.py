@@ -23,8 +23,8 @@ own; config/nnmpc.yaml repeats both)
                   exponentially (mpc/reference_shaping.py) — tracked over the horizon; per-joint shaping_speed
                   [rad/s], shaping_accel [rad/s²], shaping_rate [1/s]. A reference with velocities and a
                   ~/joint_trajectory are tracked as given.
-  delay_steps     command delay compensated, in periods: 1 = the driver's ``command_sync: cycle`` (its default),
-                  0 = ``command_sync: immediate``
+  delay_steps     command delay compensated, in periods: 0 = the driver's ``command_sync: immediate`` (its default),
+                  1 = ``command_sync: cycle``
   delay_fraction  with delay_steps 0: the lag of a command sent in the same cycle, in periods (0 ≤ α < 1)
   adaptation      the on-line weight law of mpc/adaptation.py
   controller      nnmpc | pid (pid: the baseline mpc/pid.py, gains reach_nnmpc/data/pid.yaml, same topics and
@@ -50,12 +50,13 @@ Topics (names: reach_nnmpc.interfaces)
 
 Empty weight / bound lists keep ``MPCConfig``'s tuned defaults.
 
-Delay: with the driver's default ``command_sync: cycle`` the command published for the state of cycle k is sent at
-the start of cycle k+1 and holds over [t_(k+1), t_(k+2)]. ``delay_steps`` tells the controller so: it predicts
-where the arm will be when its command takes effect through the command already committed (mpc/controller.py).
-Set it to 0 when the driver runs ``command_sync: immediate`` (the command goes out in the same cycle, as soon as the
-solve is done), with ``delay_fraction`` the remaining lag over the period (``reach-nnmpc demo --command-sync same``
-sets both); a mismatch costs damping (the loop rings). ``~/predicted`` starts at the measured state: the first
+Delay: with the driver's default ``command_sync: immediate`` the command goes out in the same cycle, as soon as the
+solve is done, about half a period after the state it was computed from: ``delay_steps`` 0 with ``delay_fraction``
+0.5 (the defaults) tells the controller so — it plans from the state that far into the current command's one-step
+prediction (mpc/controller.py). With the driver's ``command_sync: cycle`` the command for the state of cycle k is
+sent at the start of cycle k+1 and holds over [t_(k+1), t_(k+2)]: set ``delay_steps`` 1 and ``delay_fraction`` 0
+(``reach-nnmpc demo --command-sync cycle`` sets all three); the controller then rolls the state through the command
+already committed. A mismatch costs damping (the loop rings). ``~/predicted`` starts at the measured state: the first
 ``delay_steps`` points carry the committed commands, the rest the plan — except with ``delay_fraction``, where it
 is the plan's rollout from the state that fraction of a period ahead (the point count stays horizon + 1).
 
