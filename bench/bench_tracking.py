@@ -5,7 +5,8 @@
 Each seed draws a smooth random joint trajectory: minimum-jerk segments through 4 waypoints drawn 0.3 rad inside
 the joint limits, each segment 1.5-3 s, a waypoint at most 0.5 rad per joint from the previous one (the arm's
 velocity clamps allow ~0.5 rad/s). The arm starts at rest on the first waypoint, unloaded, nominal physics, the
-sensor noise seeded by the seed; the ROS loop's timing (one period of command delay). Controllers:
+sensor noise seeded by the seed; the ROS loop's timing for the configuration (by default the same-cycle command,
+half a period after its state). Controllers:
 
 - ``nnmpc``: the reference over the horizon is sampled from the trajectory (positions and velocities at the times
   of the predicted states), the way nnmpc_node follows ``~/joint_trajectory``;
@@ -31,7 +32,7 @@ import numpy as np
 
 from reach_nnmpc.arm import CONTROLLED_JOINTS, joint_by_name
 from reach_nnmpc.kinematics import tool_position
-from reach_nnmpc.loop.closed_loop import apply_torque, mujoco_plant, read_state
+from reach_nnmpc.loop.closed_loop import apply_torque, loop_latency, mujoco_plant, read_state
 from reach_nnmpc.model.modelfile import load_model, packaged_model_path
 from reach_nnmpc.mpc.config import MPCConfig
 from reach_nnmpc.mpc.controller import NNMPC
@@ -55,8 +56,9 @@ def random_trajectory(seed: int, waypoints: int = 4) -> JointTrajectoryReference
 
 def track(kind: str, model: Any, trajectory: JointTrajectoryReference, seed: int, dt: float = 0.05,
           tail_s: float = 1.0) -> dict[str, Any]:
-    """One run: the trajectory, then ``tail_s`` holding its end. The command computed at t_k acts over
-    [t_(k+1), t_(k+2)] (the driver's ``command_sync: cycle``), as in ``run_closed_loop``."""
+    """One run: the trajectory, then ``tail_s`` holding its end. The command computed at t_k takes effect with the
+    ROS loop's timing for the configuration, as in ``run_closed_loop`` (``closed_loop.loop_latency``): by default
+    ``delay_fraction``·dt after t_k (the driver's ``command_sync: immediate``), with ``delay_steps`` 1 at t_(k+1)."""
     config = MPCConfig(max_solve_ms=500.0)  # the evaluation budget binds, not the wall clock: deterministic
     start, _ = trajectory.sample(0.0)
     plant = mujoco_plant(None, start, seed=seed)
@@ -64,6 +66,8 @@ def track(kind: str, model: Any, trajectory: JointTrajectoryReference, seed: int
     pid = JointPID(PIDGains.default(config)) if kind == "pid" else None
     steps = round((trajectory.end + tail_s) / dt)
     d = config.delay_steps
+    latency = loop_latency(config)
+    lag = dt if latency == "period" else float(latency)  # the command in force until then is the previous one
     pending: np.ndarray | None = None
     q_log, r_log, solve_ms = [], [], []
     t0 = plant.time
@@ -87,7 +91,14 @@ def track(kind: str, model: Any, trajectory: JointTrajectoryReference, seed: int
         if pending is not None:  # before the first command the arm holds in its start mode
             apply_torque(plant, SPECS, pending)
         pending = np.asarray(u, dtype=np.float64)
-        plant.advance(dt)
+        if lag < dt:  # same cycle: this command goes out lag after its state and holds until the next one's
+            if lag > 0:
+                plant.advance(lag)
+            apply_torque(plant, SPECS, pending)
+            pending = None
+            plant.advance(dt - lag)
+        else:
+            plant.advance(dt)
     q_arr, r_arr = np.asarray(q_log), np.asarray(r_log)
     tool_err = [np.linalg.norm(tool_position(a) - tool_position(b)) for a, b in zip(q_arr, r_arr, strict=True)]
     return {"controller": kind, "seed": seed, "duration_s": float(steps * dt),

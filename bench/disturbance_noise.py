@@ -6,8 +6,9 @@
 On the unloaded nominal plant the true input disturbance is zero up to what the model gets wrong, so the spread of
 r_k = x_(k+1) − f(x_k, ũ_k) there is the noise the filter must average out (``MPCConfig.disturbance_noise_q`` /
 ``_dq``). Trajectories: random steps (the control benchmark's step rule: 0.2–0.8 rad per joint in either direction,
-0.1 rad inside the limits; training seeds only) tracked by the NNMPC in the tier-2 loop with the ROS loop's timing,
-both mounts; ũ_k is the torque that acted over [t_k, t_(k+1)] (the command computed a period earlier). Prints per
+0.1 rad inside the limits; training seeds only) tracked by the NNMPC in the tier-2 loop with the ROS loop's timing
+of the driver's ``command_sync: cycle`` (``delay_steps`` 1, so that one command acts over each whole period), both
+mounts; ũ_k is the torque that acted over [t_k, t_(k+1)] (the command computed a period earlier). Prints per
 joint the residual's σ (all samples, and samples with |q̇| < 0.05 rad/s), the lag-1 autocorrelation and the residual
 expressed as a torque (least squares through B_k per sample), and writes them as JSON.
 """
@@ -49,7 +50,7 @@ def residuals(model: Any, config: MPCConfig, seed: int, duration: float) -> dict
     start, target = random_step(rng)
     mount = "upright" if rng.random() < 0.5 else "inverted"
     plant = mujoco_plant(None, start, seed=seed, mount=mount)
-    res = run_closed_loop(plant, MPCPolicy(NNMPC(model, config)), target, duration)
+    res = run_closed_loop(plant, MPCPolicy(NNMPC(model, config)), target, duration, latency="period")
     x = np.hstack([res.q, res.dq])
     acting = res.u[:-2]  # u row k acts over [t_(k+1), t_(k+2)]
     x_prev, x_next = x[1:-1], x[2:]
@@ -67,7 +68,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", type=Path, default=None)
     args = ap.parse_args(argv)
     model = load_model(packaged_model_path()).fast
-    config = MPCConfig(max_solve_ms=1000.0)
+    # the cycle mode (command_sync: cycle): a whole period of delay, so each period pairs with one command
+    config = MPCConfig(max_solve_ms=1000.0, delay_steps=1, delay_fraction=0.0)
     parts = []
     for i in range(args.runs):
         parts.append(residuals(model, config, args.seed + i, args.duration))

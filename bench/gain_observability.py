@@ -2,10 +2,11 @@
 
     MPLBACKEND=Agg .venv/bin/python bench/gain_observability.py
 
-The default NNMPC (gain estimation on) steps the unloaded arm 0.5 rad per joint (test_closed_loop's case) for 8 s,
-once on the nominal plant and once on the same plant without Coulomb friction and current dead-band; prints ĝ at
-rest. Then the recorded run is replayed through the filter alone with the acting command taken 0–3 periods back:
-the residual is smallest at the configured delay (1), so the command alignment is right.
+The default NNMPC (gain estimation on) in the cycle command mode (a whole period of delay) steps the unloaded arm
+0.5 rad per joint (test_closed_loop's case) for 8 s, once on the nominal plant and once on the same plant without
+Coulomb friction and current dead-band; prints ĝ at rest. Then the recorded run is replayed through the filter alone
+with the acting command taken 0–3 periods back: the residual is smallest at the configured delay (1), so the command
+alignment is right.
 """
 
 from __future__ import annotations
@@ -28,7 +29,8 @@ START, TARGET = [1.2, 1.3, 1.1, 1.1], [1.7, 1.8, 1.6, 1.6]
 
 def main() -> None:
     model = load_model(Path(__file__).resolve().parent.parent / "reach_nnmpc" / "data" / "default_model.npz").fast
-    config = MPCConfig(max_solve_ms=1000.0)
+    # the cycle mode (command_sync: cycle, delay_steps 1): the replay below shifts by whole periods
+    config = MPCConfig(max_solve_ms=1000.0, delay_steps=1, delay_fraction=0.0)
     nominal = ArmParams.nominal()
     plants = {"nominal": nominal,
               "no Coulomb friction, no dead-band": dataclasses.replace(

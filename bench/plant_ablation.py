@@ -2,7 +2,8 @@
 (docs/tuning.md, round 8).
 
     .venv/bin/python bench/plant_ablation.py --seed 35 --cases 37,74,79,87,179 \\
-        [--set '{"viscous_friction": 0.36}' --joint B] [--set '{"supply_voltage": 200}']
+        [--set '{"viscous_friction": 0.36}' --joint B] [--set '{"supply_voltage": 200}'] \\
+        [--config '{"delay_steps": 1, "delay_fraction": 0.0}']
 
 Runs each listed case of a TRAINING seed's draw as ``reach-nnmpc bench control`` does (same draw, controller, loop
 and timing), on its own plant or on that plant with the ``--set`` fields replaced: a per-joint field (friction,
@@ -23,7 +24,7 @@ import numpy as np
 from reach_nnmpc.loop.bench_cases import TRAINING_SEEDS, BenchCase, draw_cases
 from reach_nnmpc.loop.benchmark import DURATION_S, STALL_WINDOW_S, ControllerSpec, build_policy, case_metrics
 from reach_nnmpc.loop.closed_loop import loop_latency, run_closed_loop
-from reach_nnmpc.mpc.config import MPCConfig
+from reach_nnmpc.mpc.config import MPCConfig, fields_from_json
 from reach_nnmpc.sim.mujoco_arm import MujocoArm
 from reach_nnmpc.sim.params import ArmParams
 
@@ -64,12 +65,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--cases", required=True, help="comma-separated indices in the seed's draw")
     ap.add_argument("--set", default="{}", help="JSON object of ArmParams fields to replace")
     ap.add_argument("--joint", choices=list(JOINTS), default=None, help="the joint a per-joint field is set for")
+    ap.add_argument("--config", default="{}", help="JSON object of MPCConfig fields over the packaged defaults")
     args = ap.parse_args(argv)
     if args.seed not in TRAINING_SEEDS:
         ap.error(f"--seed must be a training seed ({TRAINING_SEEDS.start}-{TRAINING_SEEDS.stop - 1})")
     indices = [int(i) for i in args.cases.split(",")]
     fields = json.loads(args.set)
-    config = MPCConfig()
+    config = MPCConfig(**fields_from_json(json.loads(args.config)))
     cases, _ = draw_cases(args.seed, max(indices) + 1, config.u_min, config.u_max, False)
     for i in indices:
         case = cases[i]

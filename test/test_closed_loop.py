@@ -151,7 +151,7 @@ def iae(res: ClosedLoopResult) -> float:
 
 
 @pytest.mark.slow
-def test_immediate_command_with_no_delay_compensation_converges(model: Any) -> None:
+def test_immediate_command_at_another_lag_converges(model: Any) -> None:
     """The ``command_sync: immediate`` pairing at another lag (20 ms, delay_fraction 0.4) runs safely and converges."""
     config = untimed(delay_steps=0, delay_fraction=0.4)
     res = run_case(model, WRENCH, config, latency=0.02)

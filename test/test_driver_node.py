@@ -122,6 +122,28 @@ def test_effort_command_becomes_clamped_current_packets(harness: Harness) -> Non
     assert harness.applied[0][2] == pytest.approx(-clamped.torque_limit, rel=1e-5)
 
 
+def test_a_burst_of_commands_writes_at_most_one_per_cycle(harness: Harness) -> None:
+    """command_sync: immediate (the default) sends a command on arrival, but a burst faster than the cycle does not
+    reach the wire as a burst: within a cycle the first goes out, the newest of the rest at the next cycle's start."""
+    assert harness.driver.command_sync == "immediate"
+    pub = harness.probe.create_publisher(Float64MultiArray, "effort_controller/commands", 50)
+    harness.spin_until(lambda: pub.get_subscription_count() > 0, 5.0)
+    harness.spin_until(lambda: len(harness.states) >= 2, 5.0)
+    e = joint_by_name("axis_e")
+    before = len(harness.emulator.received(PacketID.CURRENT, e.device_id))
+    burst = [[0.01 * k, 0.0, 0.0, 0.0] for k in range(1, 21)]
+    for torques in burst:
+        pub.publish(Float64MultiArray(data=torques))
+    newest = e.torque_to_current_ma(burst[-1][0])
+    assert harness.spin_until(
+        lambda: any(p.float() == pytest.approx(newest, rel=1e-5)
+                    for p in harness.emulator.received(PacketID.CURRENT, e.device_id)[before:]), 2.0)
+    harness.spin_for(0.1)
+    sent = harness.emulator.received(PacketID.CURRENT, e.device_id)[before:]
+    # the burst spans at most a few cycles on a busy machine: far fewer writes than its 20 commands
+    assert 1 <= len(sent) <= 6, [p.float() for p in sent]
+
+
 @pytest.mark.parametrize("bad", [[1.0, float("nan"), 0.0, 0.0], [1.0, 2.0, 3.0], [float("inf")] * 4])
 def test_nan_inf_and_wrong_length_commands_are_rejected(harness: Harness, bad: list[float]) -> None:
     pub = harness.probe.create_publisher(Float64MultiArray, "effort_controller/commands", 10)

@@ -558,3 +558,17 @@ def test_closed_loop_default_timing_is_the_ros_loops(latency: object, first_appl
     assert list(result.u[:, 0]) == [e.applied_torque(0.1 * k) for k in range(1, len(result.u) + 1)]
     assert all(v != 0.0 for t, dev, v in plant.setpoints)  # nothing forced to zero current at the start
     assert [t for t, _ in sent] == pytest.approx([first_apply + 0.05 * k for k in range(len(sent))])
+
+
+def test_same_cycle_mode_pairs_a_period_with_the_blend_of_the_two_commands_that_acted() -> None:
+    """delay_steps 0, delay_fraction α: over the period that just ended the previous command acted for α of it and
+    the newest for the rest, so the filter's input is (1 − α)·u_newest + α·u_previous; before two commands were
+    sent there is none."""
+    alpha = 0.3
+    ctl = NNMPC(make_model(), paper(solver="slsqp", delay_steps=0, delay_fraction=alpha, max_solve_ms=1000.0))
+    first = ctl.solve(X0[:4], X0[4:], R1, now=0.0)
+    assert ctl.acting_command() is None
+    second = ctl.solve(X0[:4], X0[4:], R1, now=0.05)
+    acting = ctl.acting_command()
+    assert acting is not None
+    np.testing.assert_allclose(acting, (1 - alpha) * second.u + alpha * first.u)

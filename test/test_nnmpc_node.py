@@ -146,7 +146,7 @@ def test_status_records_what_reproduces_each_solve(ros: RosHarness, model_file: 
         np.testing.assert_array_equal(result.u, peer.commands[-1])
 
 
-def test_delay_steps_parameter(ros: RosHarness, model_file: Path) -> None:
+def test_the_default_delay_is_the_same_cycle_one(ros: RosHarness, model_file: Path) -> None:
     # the default: the same-cycle command of the driver's command_sync: immediate
     with node_and_peer(ros, model_file) as (node, peer):
         assert (node.config.delay_steps, node.config.delay_fraction) == (0, SAME_CYCLE_DELAY_FRACTION)

@@ -98,7 +98,9 @@ def test_settings_and_config_refuse_bad_values() -> None:
 
 def test_shaping_removes_the_overshoot_of_a_step_on_the_simulated_arm() -> None:
     """Tier 2, nominal unloaded arm, the packaged model: the shoulder up and the elbow down at once, where the
-    unshaped controller carries the elbow and the wrist some 9-10 % past the target (arrival speed × delay)."""
+    unshaped controller carries the elbow and the wrist some 9-10 % past the target (arrival speed × delay). In the
+    cycle command mode (a whole period of delay), where that overshoot is large enough to measure against: with the
+    same-cycle default the unshaped run overshoots ~4 %."""
     from reach_nnmpc.loop.closed_loop import MPCPolicy, mujoco_plant, run_closed_loop
     from reach_nnmpc.model.modelfile import load_model, packaged_model_path
     from reach_nnmpc.mpc.controller import NNMPC
@@ -107,7 +109,8 @@ def test_shaping_removes_the_overshoot_of_a_step_on_the_simulated_arm() -> None:
     start, target = [3.0, 1.2, 1.6, 3.0], [3.3, 1.6, 1.2, 3.3]
     overshoot = {}
     for shaping in (False, True):
-        config = MPCConfig(reference_shaping=shaping, max_solve_ms=1000.0)  # untimed: the same on a busy machine
+        # untimed: the same on a busy machine
+        config = MPCConfig(reference_shaping=shaping, max_solve_ms=1000.0, delay_steps=1, delay_fraction=0.0)
         policy = MPCPolicy(NNMPC(model, config))
         assert (policy.shaper is not None) == shaping
         res = run_closed_loop(mujoco_plant(None, start), policy, target, 4.0)

@@ -458,3 +458,22 @@ def test_a_recording_made_before_the_damping_estimate_replays_with_it_off() -> N
     assert all(kwargs[name] == (0.0,) * 4 for name in OFF_WHEN_MISSING)
     assert any("added after the recording" in note for note in notes)
     assert any(MPCConfig().disturbance_damping_limit) and not any(MPCConfig(**kwargs).disturbance_damping_limit)
+
+
+def test_a_recording_without_the_command_mode_replays_in_the_mode_it_ran() -> None:
+    """Recordings made while the cycle mode was the default may lack ``delay_fraction`` (or ``delay_steps``): they
+    replay with the values they ran with (1 and 0.0), not with today's same-cycle defaults, which would also be an
+    invalid pairing with a recorded ``delay_steps`` 1."""
+    from reach_nnmpc.mpc.config import MPCConfig
+    from reach_nnmpc.replay.recorded_solves import AS_RECORDED_WHEN_MISSING, config_fields, mpc_config_fields
+
+    assert (MPCConfig().delay_steps, MPCConfig().delay_fraction) != (1, 0.0)  # the defaults did change
+    for lacking in (("delay_fraction",), ("delay_steps", "delay_fraction")):
+        recorded = {k: v for k, v in MPCConfig().__dict__.items() if k not in lacking}
+        if "delay_steps" not in lacking:
+            recorded["delay_steps"] = 1  # what it ran with
+        kwargs, notes = config_fields(json.loads(json.dumps(recorded)), mpc_config_fields())
+        config = MPCConfig(**kwargs)
+        assert (config.delay_steps, config.delay_fraction) == (1, 0.0)
+        assert all(name in AS_RECORDED_WHEN_MISSING for name in lacking)
+        assert any("as they were when it ran" in note for note in notes)

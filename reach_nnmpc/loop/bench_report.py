@@ -9,6 +9,7 @@ from typing import Any
 import numpy as np
 
 from reach_nnmpc.loop.bench_cases import PAYLOAD_CLASSES, BenchCase, DrawStats, split_of
+from reach_nnmpc.loop.closed_loop import loop_latency
 
 
 def _pct(values: Sequence[float], q: float) -> float | None:
@@ -68,7 +69,10 @@ def report_json(cases: Sequence[BenchCase], stats: DrawStats, results: Mapping[t
         "duration_s": duration, "base_motion": base_motion,
         "controllers": {s.name: {"kind": s.kind, "u_min": list(s.config.u_min), "u_max": list(s.config.u_max),
                                  "model": (s.model_path or "packaged default of the mount") if s.kind == "nnmpc"
-                                 else None, "gravity_feedforward": s.gravity_feedforward} for s in specs},
+                                 else None, "gravity_feedforward": s.gravity_feedforward,
+                                 # the loop's timing: the driver mode the configuration compensates
+                                 "delay_steps": s.config.delay_steps, "delay_fraction": s.config.delay_fraction,
+                                 "latency": loop_latency(s.config)} for s in specs},
         "draws": {"accepted": len(cases), "rejected": stats.rejected, "rejected_by_class": stats.rejected_by_class},
         "summary": summary,
         "cases": [{**case.as_dict(), "results": {name: results[(case.index, name)] for name in names}}

@@ -167,13 +167,14 @@ def apply_torque(plant: Plant, specs: Sequence[JointSpec], u: npt.ArrayLike) -> 
     return applied
 
 
-def loop_latency(config: MPCConfig) -> float | str:
+def loop_latency(config: MPCConfig, dt: float | None = None) -> float | str:
     """The tier-2 loop's ``latency`` for the driver mode that ``config`` compensates: ``"period"`` for
-    ``delay_steps`` 1 (``command_sync: cycle``), ``delay_fraction``·dt for 0 (``immediate``)."""
+    ``delay_steps`` 1 (``command_sync: cycle``), ``delay_fraction``·dt for 0 (``immediate``); dt the loop's period
+    (default: the configuration's)."""
     if config.delay_steps == 1:
         return "period"
     if config.delay_steps == 0:
-        return config.delay_fraction * config.dt
+        return config.delay_fraction * (config.dt if dt is None else dt)
     raise ValueError(f"the tier-2 loop models a command delay of 0 or 1 period, got delay_steps {config.delay_steps}")
 
 
@@ -182,8 +183,10 @@ def run_closed_loop(plant: Plant, policy: Policy, reference: npt.ArrayLike, dura
                     reset_policy: bool = True) -> ClosedLoopResult:
     """Step ``policy`` against ``plant`` for ``duration`` s towards the constant ``reference`` (n,) [rad]."""
     if latency is None:
+        # an NNMPC policy runs in the mode its configuration compensates; any other policy (the PID) in the
+        # package default's mode, the driver's default
         controller = getattr(policy, "controller", None)
-        latency = loop_latency(controller.config if isinstance(controller, NNMPC) else MPCConfig())
+        latency = loop_latency(controller.config if isinstance(controller, NNMPC) else MPCConfig(), dt)
     specs = _specs(joints)
     n = len(specs)
     r = np.asarray(reference, dtype=np.float64).reshape(n)

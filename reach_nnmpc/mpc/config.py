@@ -55,9 +55,11 @@ SOLVERS: tuple[str, ...] = ("cobyla", "slsqp", "sqp")
 COBYLA_SCALINGS: tuple[str, ...] = ("box", "hessian")
 SAME_CYCLE_DELAY_FRACTION = 0.5
 """``delay_fraction`` for a command sent in the same cycle (driver ``command_sync: immediate``, ``delay_steps`` 0):
-the median dead time from the state request to the current on the wire over the period, measured through ROS on
-the simulated arm by ``bench/bench_latency.py`` (``docs/benchmarks.md`` §Solvers); the wire time of the replies
-(~14 ms of 50 at 115200 baud) is most of it, so it carries over to the real arm's link."""
+the dead time from the state request to the current on the wire over the period, measured through ROS on the
+simulated arm by ``bench/bench_latency.py`` (``docs/benchmarks.md`` §Solvers: median 0.46 periods; 0.40 after
+round 10, where 0.5 was kept — a real lag shorter than the modelled one is the side docs/tuning.md round 10 shows
+to be safe); the wire time of the replies (~14 ms of 50 at 115200 baud) is most of it, so it carries over to the real
+arm's link."""
 DISTURBANCE_FIELDS: tuple[str, ...] = ("disturbance_process_std", "disturbance_noise_q", "disturbance_noise_dq",
                                        "disturbance_noise_per_speed", "disturbance_noise_per_torque",
                                        "disturbance_initial_std", "disturbance_limit", "disturbance_integral_gain",
@@ -319,7 +321,8 @@ class MPCConfig:
             raise MPCConfigError(f"delay_fraction must be a number in [0, 1), got {self.delay_fraction!r}")
         if self.delay_fraction > 0 and self.delay_steps > 0:
             raise MPCConfigError("delay_fraction > 0 needs delay_steps = 0 (a fractional lag is modelled for a "
-                                 f"command sent in the same cycle), got delay_steps = {self.delay_steps}")
+                                 f"command sent in the same cycle), got delay_steps = {self.delay_steps}: for the "
+                                 "driver's command_sync: cycle set delay_steps 1 and delay_fraction 0.0")
         if self.blocks is not None:
             blocks = self.blocks
             if isinstance(blocks, str | bytes) or not isinstance(blocks, Sequence) or not blocks or any(

@@ -7,8 +7,8 @@ Parameters (defaults: reach_nnmpc.interfaces.DRIVER_PARAMETERS = config/driver.y
   command_timeout       s without an effort command → safe_action; also the oldest a state may be (beyond it:
                         safe action, commands refused)
   max_state_age         s; /diagnostics WARN when a state is older (ERROR beyond command_timeout)
-  command_sync          immediate (default: send on arrival, in the same cycle) | cycle (send at the next cycle: a
-                        fixed one-period delay)
+  command_sync          immediate (default: send on arrival, in the same cycle; a second command within one
+                        cycle waits for the next) | cycle (send at the next cycle: a fixed one-period delay)
   safe_action           hold | disable | zero_current
   reply_timeout         s to wait for the replies of one cycle
   capture_serial        publish the raw bytes (for replay)
@@ -123,6 +123,9 @@ class DriverNode(LifecycleNode):
         if p["command_sync"] not in ("cycle", "immediate"):
             raise ParameterError(f"command_sync must be 'cycle' or 'immediate', got {p['command_sync']!r}")
         self.command_sync = p["command_sync"]
+        # immediate mode writes at most one effort command per cycle: a later one in the same cycle waits for the
+        # next cycle's start (the newest wins), so a publisher faster than rate_hz cannot flood the serial line
+        self._sent_in_cycle = False
         try:  # a URL scheme pyserial does not know is the parameter's fault: retrying would never help
             serial.serial_for_url(p["port"], do_not_open=True)
         except ValueError as exc:
@@ -271,12 +274,14 @@ class DriverNode(LifecycleNode):
 
     def _on_cycle(self) -> None:
         self._report_open_error()
+        self._sent_in_cycle = False
         try:
             result = self.loop.cycle(time.monotonic())
         except OSError as exc:  # link down while sending: the command is lost, the watchdog takes over
             self.get_logger().error(f"effort command not sent: {exc}", throttle_duration_sec=1.0)
             return
         if result.applied is not None:
+            self._sent_in_cycle = True
             self._publish_applied(result.applied)
         if result.safe_action_taken:
             self.get_logger().warning(
@@ -293,10 +298,11 @@ class DriverNode(LifecycleNode):
 
     def _on_command(self, msg: Float64MultiArray) -> None:
         try:
-            if self.command_sync == "cycle":
+            if self.command_sync == "cycle" or self._sent_in_cycle:
                 self.loop.submit_command(list(msg.data), time.monotonic())
                 return
             applied = self.loop.apply_command(list(msg.data), time.monotonic())
+            self._sent_in_cycle = True
         except CommandRejectedError as exc:
             self.get_logger().warning(f"effort command rejected ({exc.reason}): {exc}", throttle_duration_sec=1.0)
             return

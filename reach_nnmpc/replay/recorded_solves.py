@@ -107,6 +107,10 @@ OFF_WHEN_MISSING: tuple[str, ...] = ("disturbance_damping_process_std", "disturb
 """Per-joint config fields added after recordings exist whose all-zero value is the code before them (the damping
 estimate): a recording without them is replayed with them off, not with today's defaults."""
 
+AS_RECORDED_WHEN_MISSING: dict[str, Any] = {"delay_steps": 1, "delay_fraction": 0.0}
+"""Config fields whose default changed after recordings exist (the command mode, docs/tuning.md round 10): a
+recording without them ran with these values."""
+
 
 def config_fields(recorded: dict[str, Any], known: set[str]) -> tuple[dict[str, Any], list[str]]:
     """The recorded config as ``MPCConfig`` keyword arguments (lists back to tuples) and notes on the fields this
@@ -125,7 +129,12 @@ def config_fields(recorded: dict[str, Any], known: set[str]) -> tuple[dict[str, 
         kwargs[name] = (0.0,) * n
     if predating:
         notes.append(f"config fields added after the recording, off as it ran: {predating}")
-    missing = sorted(known - set(recorded) - set(predating))
+    old_defaults = sorted((set(AS_RECORDED_WHEN_MISSING) & known) - set(recorded))
+    for name in old_defaults:
+        kwargs[name] = AS_RECORDED_WHEN_MISSING[name]
+    if old_defaults:
+        notes.append(f"config fields the recording lacks, as they were when it ran: {old_defaults}")
+    missing = sorted(known - set(recorded) - set(predating) - set(old_defaults))
     if missing:
         notes.append(f"config fields the recording lacks (today's defaults used): {missing}")
     return kwargs, notes
