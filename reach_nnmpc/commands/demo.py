@@ -195,7 +195,10 @@ def run(args: argparse.Namespace) -> int:
         time.sleep(2.0)  # let the logger discover the driver's topics before the step begins
         stack.check_alive()
         stack.start("controller", [*_node("nnmpc_node"), "--ros-args", *controller_args])
-        print(f"[demo] {args.controller} controller: step {start} -> {target}, {args.duration} s", file=progress)
+        sync_driver, sync_controller = _sync_params(args.command_sync)
+        sync = " ".join(p for p in sync_driver + sync_controller if p != "-p")
+        print(f"[demo] {args.controller} controller: step {start} -> {target}, {args.duration} s; command sync "
+              f"{args.command_sync} ({sync})", file=progress)
         first_command = _wait_for_first_command(stack, out)
         while time.monotonic() - first_command < args.duration:
             stack.check_alive()
