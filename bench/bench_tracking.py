@@ -32,7 +32,7 @@ import numpy as np
 
 from reach_nnmpc.arm import CONTROLLED_JOINTS, joint_by_name
 from reach_nnmpc.kinematics import tool_position
-from reach_nnmpc.loop.closed_loop import apply_torque, loop_latency, mujoco_plant, read_state
+from reach_nnmpc.loop.closed_loop import StepInfo, mujoco_plant, run_closed_loop
 from reach_nnmpc.model.modelfile import load_model, packaged_model_path
 from reach_nnmpc.mpc.config import MPCConfig
 from reach_nnmpc.mpc.controller import NNMPC
@@ -54,58 +54,64 @@ def random_trajectory(seed: int, waypoints: int = 4) -> JointTrajectoryReference
     return minimum_jerk(np.asarray(points), durations, sample_dt=0.1)
 
 
+class TrajectoryPolicy:
+    """One of the ``CONTROLLERS`` following ``trajectory`` (the loop's constant reference is ignored): a policy for
+    ``run_closed_loop``, which then times its commands as the ROS loop would for the configuration."""
+
+    def __init__(self, kind: str, model: Any, trajectory: JointTrajectoryReference, config: MPCConfig,
+                 dt: float) -> None:
+        self.name = kind
+        self.trajectory = trajectory
+        self.config = config
+        self.dt = dt
+        # ``controller``: the attribute run_closed_loop reads for the timing (a PID runs in the default mode)
+        self.controller = NNMPC(model, config) if kind.startswith("nnmpc") else None
+        self.pid = JointPID(PIDGains.default(config)) if kind == "pid" else None
+        self.started = False
+
+    def reset(self) -> None:
+        if self.controller is not None:
+            self.controller.reset()
+        if self.pid is not None:
+            self.pid.reset()
+        self.started = False
+
+    def __call__(self, t: float, q: np.ndarray, dq: np.ndarray, r: np.ndarray) -> tuple[np.ndarray, StepInfo]:
+        r_now, v_now = self.trajectory.sample(t)
+        wall = time.perf_counter()
+        if self.controller is not None and self.name == "nnmpc":
+            # one row per period from now: now, the delay steps, then the plan's N predicted states
+            rows = 1 + self.config.delay_steps + self.config.horizon
+            r_h, v_h = self.trajectory.sample(t + self.dt * np.arange(rows))
+            u = self.controller.solve(q, dq, r_h, v_h, now=t, reference_changed=not self.started).u
+        elif self.controller is not None:
+            u = self.controller.solve(q, dq, r_now, v_now, now=t).u
+        else:
+            assert self.pid is not None
+            u = self.pid.step(q, dq, r_now, self.dt)
+        self.started = True
+        return u, StepInfo(solve_ms=(time.perf_counter() - wall) * 1000.0)
+
+
 def track(kind: str, model: Any, trajectory: JointTrajectoryReference, seed: int, dt: float = 0.05,
           tail_s: float = 1.0) -> dict[str, Any]:
-    """One run: the trajectory, then ``tail_s`` holding its end. The command computed at t_k takes effect with the
-    ROS loop's timing for the configuration, as in ``run_closed_loop`` (``closed_loop.loop_latency``): by default
-    ``delay_fraction``·dt after t_k (the driver's ``command_sync: immediate``), with ``delay_steps`` 1 at t_(k+1)."""
+    """One run: the trajectory, then ``tail_s`` holding its end, in ``run_closed_loop`` with the ROS loop's timing
+    for the configuration (``closed_loop.loop_latency``: by default the command ``delay_fraction``·dt after its
+    state, the driver's ``command_sync: immediate``)."""
     config = MPCConfig(max_solve_ms=500.0)  # the evaluation budget binds, not the wall clock: deterministic
     start, _ = trajectory.sample(0.0)
-    plant = mujoco_plant(None, start, seed=seed)
-    controller = NNMPC(model, config) if kind.startswith("nnmpc") else None
-    pid = JointPID(PIDGains.default(config)) if kind == "pid" else None
+    end, _ = trajectory.sample(trajectory.end)
     steps = round((trajectory.end + tail_s) / dt)
-    d = config.delay_steps
-    latency = loop_latency(config)
-    lag = dt if latency == "period" else float(latency)  # the command in force until then is the previous one
-    pending: np.ndarray | None = None
-    q_log, r_log, solve_ms = [], [], []
-    t0 = plant.time
-    for _ in range(steps + 1):
-        q, dq = read_state(plant, SPECS)
-        t = plant.time - t0
-        r_now, v_now = trajectory.sample(t)
-        wall = time.perf_counter()
-        if controller is not None and kind == "nnmpc":
-            # one row per period from now: now, the delay steps, then the plan's N predicted states
-            r_h, v_h = trajectory.sample(t + dt * np.arange(1 + d + config.horizon))
-            u = controller.solve(q, dq, r_h, v_h, now=t, reference_changed=not q_log).u
-        elif controller is not None:
-            u = controller.solve(q, dq, r_now, v_now, now=t).u
-        else:
-            assert pid is not None
-            u = pid.step(q, dq, r_now, dt)
-        solve_ms.append((time.perf_counter() - wall) * 1000.0)
-        q_log.append(q)
-        r_log.append(r_now)
-        if pending is not None:  # before the first command the arm holds in its start mode
-            apply_torque(plant, SPECS, pending)
-        pending = np.asarray(u, dtype=np.float64)
-        if lag < dt:  # same cycle: this command goes out lag after its state and holds until the next one's
-            if lag > 0:
-                plant.advance(lag)
-            apply_torque(plant, SPECS, pending)
-            pending = None
-            plant.advance(dt - lag)
-        else:
-            plant.advance(dt)
-    q_arr, r_arr = np.asarray(q_log), np.asarray(r_log)
+    policy = TrajectoryPolicy(kind, model, trajectory, config, dt)
+    res = run_closed_loop(mujoco_plant(None, list(start), seed=seed), policy, end, steps * dt, dt=dt)
+    q_arr = res.q
+    r_arr = np.asarray([trajectory.sample(float(t))[0] for t in res.t])
     tool_err = [np.linalg.norm(tool_position(a) - tool_position(b)) for a, b in zip(q_arr, r_arr, strict=True)]
     return {"controller": kind, "seed": seed, "duration_s": float(steps * dt),
             "rmse_rad": np.sqrt(np.mean((q_arr - r_arr) ** 2, axis=0)).tolist(),
             "tool_rmse_mm": float(np.sqrt(np.mean(np.square(tool_err))) * 1000.0),
             "tool_max_mm": float(np.max(tool_err) * 1000.0),
-            "solve_ms_p50": float(np.median(solve_ms)), "q": q_arr.tolist(), "r": r_arr.tolist()}
+            "solve_ms_p50": float(np.median(res.solve_ms)), "q": q_arr.tolist(), "r": r_arr.tolist()}
 
 
 def plot(runs: list[dict[str, Any]], path: Path) -> None:

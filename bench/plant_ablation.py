@@ -22,10 +22,8 @@ from typing import Any
 import numpy as np
 
 from reach_nnmpc.loop.bench_cases import TRAINING_SEEDS, BenchCase, draw_cases
-from reach_nnmpc.loop.benchmark import DURATION_S, STALL_WINDOW_S, ControllerSpec, build_policy, case_metrics
-from reach_nnmpc.loop.closed_loop import loop_latency, run_closed_loop
+from reach_nnmpc.loop.benchmark import STALL_WINDOW_S, ControllerSpec, build_policy, case_metrics, run_case
 from reach_nnmpc.mpc.config import MPCConfig, fields_from_json
-from reach_nnmpc.sim.mujoco_arm import MujocoArm
 from reach_nnmpc.sim.params import ArmParams
 
 JOINTS = "EDCB"
@@ -48,10 +46,7 @@ def modified_params(params: ArmParams, fields: dict[str, Any], joint: str | None
 
 
 def run_modified(case: BenchCase, params: ArmParams, config: MPCConfig) -> dict[str, Any]:
-    plant = MujocoArm(params, case.payload, seed=case.noise_seed, base_motion=case.base_motion)
-    plant.set_joint_positions(np.asarray(case.start, dtype=np.float64))
-    policy = build_policy(case, ControllerSpec("nnmpc", "nnmpc", config))
-    res = run_closed_loop(plant, policy, case.target, DURATION_S, dt=config.dt, latency=loop_latency(config))
+    res = run_case(case, build_policy(case, ControllerSpec("nnmpc", "nnmpc", config)), config, params=params)
     metrics = case_metrics(res, config.u_min, config.u_max)
     t = res.t - res.t[0]
     tail = t >= t[-1] - STALL_WINDOW_S

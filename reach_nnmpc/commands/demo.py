@@ -156,8 +156,9 @@ def run(args: argparse.Namespace) -> int:
         from reach_nnmpc.model.modelfile import load_model
 
         load_model(args.model)  # ModelFileError (a ValueError): missing, truncated, not a model
-    driver_args, controller_args = _sync_params(args.command_sync)
-    driver_args += _params(args.driver_param, "--driver-param")  # ValueError for an entry without ':='
+    sync_driver, sync_controller = _sync_params(args.command_sync)
+    driver_args = sync_driver + _params(args.driver_param, "--driver-param")  # ValueError for an entry without ':='
+    controller_args = list(sync_controller)
     controller_extra = _params(args.controller_param, "--controller-param")
     out.mkdir(parents=True, exist_ok=True)
     env = dict(os.environ)
@@ -195,7 +196,6 @@ def run(args: argparse.Namespace) -> int:
         time.sleep(2.0)  # let the logger discover the driver's topics before the step begins
         stack.check_alive()
         stack.start("controller", [*_node("nnmpc_node"), "--ros-args", *controller_args])
-        sync_driver, sync_controller = _sync_params(args.command_sync)
         sync = " ".join(p for p in sync_driver + sync_controller if p != "-p")
         print(f"[demo] {args.controller} controller: step {start} -> {target}, {args.duration} s; command sync "
               f"{args.command_sync} ({sync})", file=progress)

@@ -26,7 +26,7 @@ import multiprocessing
 import os
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field, replace
-from typing import Any, Literal
+from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
 
@@ -34,6 +34,9 @@ from reach_nnmpc.loop.bench_cases import BenchCase
 from reach_nnmpc.loop.closed_loop import ClosedLoopResult, MPCPolicy, PIDPolicy, Policy, loop_latency, run_closed_loop
 from reach_nnmpc.mpc.config import MPCConfig
 from reach_nnmpc.mpc.pid import JointPID, PIDGains
+
+if TYPE_CHECKING:
+    from reach_nnmpc.sim.params import ArmParams
 
 SUCCESS_TIME_S = 3.0
 STALL_WINDOW_S = 1.0
@@ -111,10 +114,11 @@ def case_metrics(res: ClosedLoopResult, u_min: Sequence[float], u_max: Sequence[
     }
 
 
-def _plant(case: BenchCase) -> Any:
+def _plant(case: BenchCase, params: ArmParams | None = None) -> Any:
     from reach_nnmpc.sim.mujoco_arm import MujocoArm
 
-    arm = MujocoArm(case.params(), case.payload, seed=case.noise_seed, base_motion=case.base_motion)
+    arm = MujocoArm(case.params() if params is None else params, case.payload, seed=case.noise_seed,
+                    base_motion=case.base_motion)
     arm.set_joint_positions(case.start)
     return arm
 
@@ -138,10 +142,13 @@ def build_policy(case: BenchCase, spec: ControllerSpec) -> Policy:
     return spec.build(model, case)
 
 
-def run_case(case: BenchCase, policy: Policy, config: MPCConfig, duration: float = DURATION_S) -> ClosedLoopResult:
-    """``policy`` on ``case``'s plant, from its start towards its target, with the ROS loop's timing for the driver
-    mode ``config`` compensates (every controller of a benchmark runs in the mode of its spec's configuration)."""
-    return run_closed_loop(_plant(case), policy, case.target, duration, dt=config.dt, latency=loop_latency(config))
+def run_case(case: BenchCase, policy: Policy, config: MPCConfig, duration: float = DURATION_S,
+             params: ArmParams | None = None) -> ClosedLoopResult:
+    """``policy`` on ``case``'s plant (or on ``params`` instead of the case's, e.g. one parameter changed), from its
+    start towards its target, with the ROS loop's timing for the driver mode ``config`` compensates (every
+    controller of a benchmark runs in the mode of its spec's configuration)."""
+    return run_closed_loop(_plant(case, params), policy, case.target, duration, dt=config.dt,
+                           latency=loop_latency(config))
 
 
 def run_one(case: BenchCase, spec: ControllerSpec, duration: float = DURATION_S) -> tuple[dict[str, Any], list[float]]:
