@@ -10,7 +10,7 @@
     horizon: 7                      # periods of 0.05 s (0.35 s): the paper's horizon (16 measured: docs/tuning.md)
     dt: 0.05                        # s; must equal the model's dt
     blocks: [1, 2, 4]               # move blocking (sum = horizon): u_0 free, then blocks of equal commands
-    q1: [1959.0, 448.0, 671.0, 832.0]  # position error weight [1/rad²]
+    q1: [2938.5, 672.0, 1006.5, 1248.0]  # position error weight [1/rad²]
     q2: [12.5, 9.04, 12.3, 17.0]    # velocity error weight [s²/rad²]
     r: [1.9, 0.143, 0.962, 1.39]   # command change weight [1/(N·m)²]
     p: [0.0, 0.0, 0.0, 0.0]         # the paper's integral-of-error weight [1/(rad·s)²] (0: offsets go to the estimator)
@@ -39,12 +39,12 @@
     disturbance_damping_process_std: [0.2, 0.2, 0.1, 0.05]     # N·m·s/rad/√s, random walk of the damping β the model lacks
     disturbance_damping_initial_std: [1.0, 1.0, 0.5, 0.2]     # N·m·s/rad, prior σ of β (input g·u + d − β·q̇)
     disturbance_damping_limit: [3.0, 3.0, 1.5, 0.5]           # |β̂| ≤ this; all 0 = β not estimated (round 5: docs/tuning.md)
-    disturbance_integral_gain: [54.7, 115.0, 34.0, 34.5]       # N·m/(rad·s), integral push of d̂ at rest
+    disturbance_integral_gain: [218.8, 460.0, 136.0, 138.0]    # N·m/(rad·s), integral push of d̂ at rest
     disturbance_integral_speed: 0.073                          # rad/s, v0 of the push's stillness 1/(1+(q̇/v0)²)
     reference_shaping: true         # a step of the position reference → accelerate, cruise, exponential approach
-    shaping_speed: [0.644, 0.644, 0.644, 0.736]   # rad/s, cruise speed (about the arm's no-load speed at 15 V)
-    shaping_accel: [1.76, 1.76, 1.76, 2.64]   # rad/s², acceleration from rest
-    shaping_rate: [2.24, 1.81, 1.99, 2.48]    # 1/s, exponential rate of the approach (speed = rate · distance left)
+    shaping_speed: [0.7084, 0.7084, 0.7084, 0.8096]  # rad/s, cruise: 96 % (B 100 %) of the nominal no-load speed at 15 V
+    shaping_accel: [2.2, 2.2, 2.2, 3.3]        # rad/s², acceleration from rest
+    shaping_rate: [2.8, 2.2625, 2.4875, 3.1]   # 1/s, exponential rate of the approach (speed = rate · distance left)
     model_correction: 0.0           # optional velocity-bias correction, 0 = off (not in the paper)
     torque_integral_gain: [0.0, 0.0, 0.0, 0.0]  # N·m/(rad·s): optional torque-offset integrator (0 = off)
     torque_integral_limit: [2.0, 2.0, 2.0, 0.4]   # N·m

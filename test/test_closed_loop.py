@@ -56,8 +56,8 @@ WRENCH = ("wrench", [1.2, 1.3, 1.1, 1.1], [1.7, 1.8, 1.6, 1.6])
 WEIGHTS = ("weights", [2.0, 1.5, 1.1, 1.7], [2.5, 2.0, 1.6, 2.2])
 UNLOADED = ("none", [1.2, 1.3, 1.1, 1.1], [1.7, 1.8, 1.6, 1.6])
 DURATION = 5.0
-SETTLE_BOUND_S = 3.5
-"""Largest slowest-joint settling time of the measured distribution (see the module docstring; 2.5 s over 24 runs,
+SETTLE_BOUND_S = 3.1
+"""Largest slowest-joint settling time of the measured distribution (see the module docstring; 2.1 s over 24 runs,
 bench/results/closed_loop_settling.json) + 1 s."""
 ENCODER_COUNT = math.radians(0.1)  # rad: the arm reports positions in 0.1° steps (docs/physics.md §4)
 

@@ -2,10 +2,10 @@
 # Written by bench/tune_pid.py on the benchmark's training seeds; reported on validation seeds (docs/benchmarks.md).
 # kp [N·m/rad], ki [N·m/(rad·s)], kd [N·m·s/rad] per joint E, D, C, B; anti_windup: clamp | back_calculation;
 # tracking_time [s] (back-calculation only); gravity_feedforward: add the unloaded nominal arm's static torque.
-kp: [28.860576844875805, 52.291147451201425, 21.896663235941567, 5.621293634212352]
-ki: [66.12662767577874, 23.08670479307825, 28.997863137359374, 7.6958223205341385]
-kd: [3.721558157301062, 2.4335881491303506, 2.47243719145659, 0.33627087980321285]
+kp: [29.43748500482586, 56.71851489869804, 36.8214368560131, 9.74132934145727]
+ki: [51.28248201409239, 27.329741445290335, 24.80242348998307, 5.2771838330748855]
+kd: [3.9358463761717117, 2.514866490864082, 1.8253447329441488, 0.4384361373482684]
 anti_windup: clamp
-tracking_time: 0.08122219157449462  # unused with clamp
+tracking_time: 0.10442087327017625
 gravity_feedforward: true
-tuning: "bench/tune_pid.py --seed 1 --cases 80 --candidates 60 --search-seed 1 --sigma 0.25 0.08 --start bench/results/tune_pid.json: score -0.280"
+tuning: 'bench/tune_pid.py --seed 1 --cases 80 --candidates 60 --search-seed 2 --sigma 0.25 0.08: score -0.215'

@@ -114,7 +114,8 @@ def case_metrics(res: ClosedLoopResult, u_min: Sequence[float], u_max: Sequence[
     }
 
 
-def _plant(case: BenchCase, params: ArmParams | None = None) -> Any:
+def case_plant(case: BenchCase, params: ArmParams | None = None) -> Any:
+    """The case's simulated arm (its plant, or ``params``; payload, sensor noise, base motion) at rest at the start."""
     from reach_nnmpc.sim.mujoco_arm import MujocoArm
 
     arm = MujocoArm(case.params() if params is None else params, case.payload, seed=case.noise_seed,
@@ -147,7 +148,7 @@ def run_case(case: BenchCase, policy: Policy, config: MPCConfig, duration: float
     """``policy`` on ``case``'s plant (or on ``params`` instead of the case's, e.g. one parameter changed), from its
     start towards its target, with the ROS loop's timing for the driver mode ``config`` compensates (every
     controller of a benchmark runs in the mode of its spec's configuration)."""
-    return run_closed_loop(_plant(case, params), policy, case.target, duration, dt=config.dt,
+    return run_closed_loop(case_plant(case, params), policy, case.target, duration, dt=config.dt,
                            latency=loop_latency(config))
 
 
