@@ -1,18 +1,13 @@
-"""How low the control benchmark's IAE can go: every joint racing at the torque bound (docs/benchmarks.md).
+"""How low the control benchmark's IAE can go, beside a result file's controllers (docs/benchmarks.md §Rounds 12–14).
 
     MPLBACKEND=Agg .venv/bin/python bench/iae_floor.py --results bench/results/control_validation.json \\
         [--out bench/results/iae_floor.json]
 
-For each case of a ``reach-nnmpc bench control --json`` result, the case's own plant (payload, mount, randomised
-physics, base motion) starts at rest at the case's start and every joint is driven at the controller's torque bound
-(``u_min`` / ``u_max`` of the packaged configuration, in the firmware's nominal N·m per amp, as the NNMPC and the PID
-are) towards its target, with nothing held back for braking. A joint's error counts until it first reaches its
-target and is zero after — as if it could stop dead there. That is optimistic twice over (no deceleration, no
-settling), so the IAE of this race is a floor that no controller with the same bound reaches; it is not a strict
-lower bound (a joint can gain from the coupling of another's motion under a different policy), an estimate of one.
-
-Prints the floor's mean over the cases beside each controller's mean IAE in the result file and the share of cases
-where a controller's IAE target (``--target`` × the PID's IAE) lies below the floor.
+For each case of a ``reach-nnmpc bench control --json`` result, the IAE of a race at the packaged configuration's
+torque bound that stops dead at the target (``reach_nnmpc/loop/iae_floor.py``: a floor no controller with that
+bound reaches, an estimate rather than a strict bound). Prints the floor's mean over the cases beside each
+controller's mean IAE in the result file and the share of cases where the IAE target (``--target`` × the PID's IAE)
+lies below the floor.
 """
 
 from __future__ import annotations
@@ -25,37 +20,9 @@ from typing import Any
 
 import numpy as np
 
-from reach_nnmpc.arm import CONTROLLED_JOINTS, joint_by_name
-from reach_nnmpc.driver.protocol import Mode
 from reach_nnmpc.loop.bench_cases import draw_cases
-from reach_nnmpc.loop.benchmark import DURATION_S, case_plant
+from reach_nnmpc.loop.iae_floor import race_iae
 from reach_nnmpc.mpc.config import MPCConfig
-
-STEP_S = 0.001
-
-
-def race_iae(case: Any, u_max: np.ndarray, duration: float = DURATION_S) -> float:
-    """Σ_j ∫ |e_j| dt until joint j first reaches its target, every joint at its full bound towards it."""
-    arm = case_plant(case)
-    nominal_tpa = np.array([joint_by_name(n).torque_per_amp for n in CONTROLLED_JOINTS]) / 1000.0  # N·m/mA
-    target = np.asarray(case.target, dtype=float)
-    direction = np.sign(target - np.asarray(case.start, dtype=float))
-    demand_ma = direction * u_max / nominal_tpa
-    for dev, ma in zip(arm.controlled_device_ids, demand_ma, strict=True):
-        arm.set_setpoint(dev, Mode.CURRENT, float(ma))
-    racing = np.ones(4, dtype=bool)
-    iae = 0.0
-    for _ in range(int(duration / STEP_S)):
-        err = (target - arm.joint_positions()) * direction
-        racing &= err > 0.0
-        if not racing.any():
-            break
-        iae += float(err[racing].sum()) * STEP_S
-        for dev, still in zip(arm.controlled_device_ids, racing, strict=True):
-            if not still:  # arrived: stop pushing so that it does not drag the others with it
-                arm.set_setpoint(dev, Mode.CURRENT, 0.0)
-        arm.advance(STEP_S)
-    return iae
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -66,7 +33,7 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     result = json.loads(args.results.read_text(encoding="utf-8"))
     config = MPCConfig()
-    u_max = np.minimum(np.abs(config.u_min), np.abs(config.u_max))
+    u_bound = np.minimum(np.abs(config.u_min), np.abs(config.u_max))
     cases, _ = draw_cases(result["seed"], result["cases_requested"], config.u_min, config.u_max,
                           bool(result["base_motion"]))
     recorded = {c["index"]: c for c in result["cases"]}
@@ -76,7 +43,7 @@ def main(argv: list[str] | None = None) -> int:
         if list(case.target) != entry["target"]:
             raise SystemExit(f"case {case.index} differs from the result file's: another code version drew it")
         iae = {name: r["iae"] for name, r in entry["results"].items()}
-        rows.append({"index": case.index, "payload_class": case.payload_class, "floor": race_iae(case, u_max),
+        rows.append({"index": case.index, "payload_class": case.payload_class, "floor": race_iae(case, u_bound),
                      "iae": iae})
         print(".", end="", file=sys.stderr, flush=True)
     print(file=sys.stderr)

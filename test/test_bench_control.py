@@ -25,8 +25,9 @@ from reach_nnmpc.loop.bench_cases import (
     net_mass,
     static_check,
 )
-from reach_nnmpc.loop.benchmark import STALL_ERROR_RAD, case_metrics
+from reach_nnmpc.loop.benchmark import STALL_ERROR_RAD, ControllerSpec, case_metrics, run_one
 from reach_nnmpc.loop.closed_loop import ClosedLoopResult
+from reach_nnmpc.loop.iae_floor import race_iae
 from reach_nnmpc.mpc.config import MPCConfig
 from reach_nnmpc.mpc.metrics import step_metrics
 from reach_nnmpc.sim import payloads, statics
@@ -159,6 +160,19 @@ def test_case_metrics_tell_success_stall_and_bound() -> None:
     late[:, 0] = np.where(t < 3.5, 0.6, 1.0)
     m = case_metrics(_result(late, r, np.zeros((t.size, 2))), (-1.0, -1.0), (1.0, 1.0))
     assert not m["success"] and not m["stall"] and m["settle_s"] == pytest.approx(3.5)
+
+
+@pytest.mark.slow
+def test_the_iae_floor_is_below_the_controllers_and_rises_with_a_weaker_bound() -> None:
+    """The race at the bound (bench/iae_floor.py) is a floor: below what the NNMPC reaches on the same case, higher
+    with half the torque (only a little: the motors' speed limits the race more than the torque), and zero for a
+    case that asks for no move."""
+    for case in draw_cases(3, 2, U_MIN, U_MAX)[0]:
+        floor = race_iae(case, U_MAX)
+        nnmpc = run_one(case, ControllerSpec("nnmpc", "nnmpc", CONFIG))[0]["iae"]
+        assert 0.0 < floor < nnmpc
+        assert race_iae(case, np.asarray(U_MAX) / 2) > floor
+        assert race_iae(dataclasses.replace(case, target=case.start), U_MAX) == 0.0
 
 
 def _bench(capsys: pytest.CaptureFixture[str], workers: int) -> dict[str, Any]:
