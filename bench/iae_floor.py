@@ -1,4 +1,4 @@
-"""How low the control benchmark's IAE can go, beside a result file's controllers (docs/benchmarks.md §Rounds 12–14).
+"""How low the control benchmark's IAE can go, beside a result file's controllers (docs/benchmarks.md §Rounds 12–19).
 
     MPLBACKEND=Agg .venv/bin/python bench/iae_floor.py --results bench/results/control_validation.json \\
         [--out bench/results/iae_floor.json]

@@ -1,4 +1,4 @@
-"""How low a benchmark case's IAE can go: every joint racing at the torque bound (docs/benchmarks.md §Rounds 12–14).
+"""How low a benchmark case's IAE can go: every joint racing at the torque bound (docs/benchmarks.md §Rounds 12–19).
 
 The case's own plant (payload, mount, randomised physics, base motion) starts at rest at the case's start and every
 joint is driven at the torque bound (in the firmware's nominal N·m per amp, as the controllers' bounds are) towards
