@@ -12,9 +12,9 @@ The assertions are properties, not tuned margins:
 - the error shrinks: over the last second every joint's mean |r − q| is below a tenth of its step and below its
   mean over the first half second;
 - offset-free: with a constant unknown input torque the mean error over the last second is within one encoder count
-  (0.1°) and the estimate moves by the torque (expected to fail: a stick-slip of a count or so remains, and d̂
-  absorbs more than the torque); with three times the nominal Coulomb friction and the largest current dead-band,
-  within ``FRICTION_TAIL_COUNTS`` on each of four sensor-noise seeds;
+  (0.1°) and the estimate moves by the torque (expected to fail: a stick-slip of a count or so remains); with three
+  times the nominal Coulomb friction and the largest current dead-band, within ``FRICTION_TAIL_COUNTS`` on each of
+  four sensor-noise seeds;
 - settling: the paper's two cases settle (every joint inside its 2 % band and staying) within ``SETTLE_BOUND_S``,
   which is the largest slowest-joint settling time measured over ``bench/closed_loop_settling.py``'s distribution
   (both cases × 12 sensor-noise seeds with the default configuration, bench/results/closed_loop_settling.json)
