@@ -13,7 +13,8 @@ half a period after its state). Controllers:
 - ``nnmpc_chase``: the same controller given only the trajectory's current point and velocity each period, held
   over the horizon (what a plain ``~/reference`` stream gives it);
 - ``pid``: the baseline PID on the trajectory's current point, with the tuned gains and the unloaded-gravity
-  feed-forward of ``reach_nnmpc/data/pid.yaml`` (as nnmpc_node's ``controller: pid`` and the benchmark run it).
+  feed-forward of ``reach_nnmpc/data/pid.yaml`` (``nodes/nnmpc_setup.pid_baseline``: what nnmpc_node's
+  ``controller: pid`` runs).
 
 Figures per run: RMSE of each joint against the trajectory over the whole run, and the tool point's RMSE (mm,
 forward kinematics of the measured and the reference pose). The JSON holds every run; the plot shows the
@@ -33,11 +34,12 @@ import numpy as np
 
 from reach_nnmpc.arm import CONTROLLED_JOINTS, joint_by_name
 from reach_nnmpc.kinematics import tool_position
-from reach_nnmpc.loop.closed_loop import StepInfo, mujoco_plant, run_closed_loop, unloaded_gravity
+from reach_nnmpc.loop.closed_loop import StepInfo, mujoco_plant, run_closed_loop
 from reach_nnmpc.model.modelfile import load_model, packaged_model_path
 from reach_nnmpc.mpc.config import MPCConfig
 from reach_nnmpc.mpc.controller import NNMPC
-from reach_nnmpc.mpc.pid import JointPID, load_pid_config
+from reach_nnmpc.mpc.pid import JointPID
+from reach_nnmpc.nodes.nnmpc_setup import pid_baseline
 from reach_nnmpc.trajectory import JointTrajectoryReference, minimum_jerk
 
 CONTROLLERS = ("nnmpc", "nnmpc_chase", "pid")
@@ -67,11 +69,7 @@ class TrajectoryPolicy:
         self.dt = dt
         # ``controller``: the attribute run_closed_loop reads for the timing (a PID runs in the default mode)
         self.controller = NNMPC(model, config) if kind.startswith("nnmpc") else None
-        self.pid: JointPID | None = None
-        if kind == "pid":
-            tuned = load_pid_config()
-            self.pid = JointPID(tuned.gains(config),
-                                unloaded_gravity("upright") if tuned.gravity_feedforward else None)
+        self.pid: JointPID | None = pid_baseline(config, "upright") if kind == "pid" else None
         self.started = False
 
     def reset(self) -> None:

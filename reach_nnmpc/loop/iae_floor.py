@@ -15,9 +15,9 @@ from collections.abc import Sequence
 import numpy as np
 
 from reach_nnmpc.arm import CONTROLLED_JOINTS, joint_by_name
-from reach_nnmpc.driver.protocol import Mode
 from reach_nnmpc.loop.bench_cases import BenchCase
 from reach_nnmpc.loop.benchmark import DURATION_S, case_plant
+from reach_nnmpc.loop.closed_loop import apply_torque
 
 STEP_S = 0.001
 """s between the race's current updates and error samples (the physics runs finer)."""
@@ -26,21 +26,19 @@ STEP_S = 0.001
 def race_iae(case: BenchCase, u_bound: Sequence[float], duration: float = DURATION_S) -> float:
     """Σ_j ∫ |e_j| dt [rad·s] until joint j first reaches its target, every joint at ``u_bound`` [N·m] towards it."""
     arm = case_plant(case)
-    nominal_tpa = np.array([joint_by_name(n).torque_per_amp for n in CONTROLLED_JOINTS]) / 1000.0  # N·m/mA
+    specs = [joint_by_name(name) for name in CONTROLLED_JOINTS]
     target = np.asarray(case.target, dtype=float)
     direction = np.sign(target - np.asarray(case.start, dtype=float))
-    demand_ma = direction * np.abs(np.asarray(u_bound, dtype=float)) / nominal_tpa
-    devices = arm.controlled_device_ids
-    for dev, ma in zip(devices, demand_ma, strict=True):
-        arm.set_setpoint(dev, Mode.CURRENT, float(ma))
+    push = direction * np.abs(np.asarray(u_bound, dtype=float))
     racing = direction != 0.0
+    apply_torque(arm, specs, push)  # as the driver sends a torque: the nominal N·m per amp, the current clamp
     iae = 0.0
     for _ in range(round(duration / STEP_S)):
         err = (target - arm.joint_positions()) * direction
         arrived = racing & (err <= 0.0)
-        for dev in np.asarray(devices)[arrived]:  # stop pushing, so that it does not drag the others with it
-            arm.set_setpoint(int(dev), Mode.CURRENT, 0.0)
         racing &= ~arrived
+        if arrived.any():  # stop pushing the arrived, so that they do not drag the others with them
+            apply_torque(arm, specs, np.where(racing, push, 0.0))
         if not racing.any():
             break
         iae += float(err[racing].sum()) * STEP_S
